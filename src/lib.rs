@@ -8,5 +8,6 @@ pub mod data;
 pub mod eval;
 pub mod geometry;
 pub mod gpu;
+pub mod model;
 pub mod ops;
 pub mod sim;

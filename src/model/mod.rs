@@ -1,0 +1,1 @@
+//! Models: Stage 1 (P2P-voxel), the IMM (TrajFormer CVAE) and weight loading.
