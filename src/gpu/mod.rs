@@ -1,1 +1,18 @@
-//! placeholder
+//! The GPU runtime: device context, shaders, programs and profiling.
+//!
+//! Modelled on ratchet's executable: a [`Program`] is compiled once (buffers
+//! at their maximum size, pipelines, bind groups, one uniform buffer holding
+//! every step's parameters), then each run records one command encoder with
+//! one compute pass, submits once and reads back once.
+
+mod device;
+mod error;
+mod profile;
+mod program;
+mod shader;
+
+pub use device::{ADAPTER_ENV, AdapterRequest, Gpu};
+pub use error::GpuError;
+pub use profile::Profile;
+pub use program::{Dispatch, Program, ProgramBuilder, TensorId};
+pub use shader::Shader;

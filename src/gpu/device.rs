@@ -1,0 +1,160 @@
+//! The device context: adapter choice, device creation and limits.
+
+use super::GpuError;
+use std::collections::HashMap;
+use std::sync::Mutex;
+
+/// Environment variable that overrides the adapter choice.
+///
+/// Its value is a case-insensitive substring of the adapter name (for example
+/// `llvmpipe` or `NVIDIA`). `WGPU_BACKEND` (wgpu's own variable) narrows the
+/// backends, e.g. `WGPU_BACKEND=vulkan`.
+pub const ADAPTER_ENV: &str = "TRAJTRACK_ADAPTER";
+
+/// How to choose an adapter.
+#[derive(Clone, Debug, Default)]
+pub struct AdapterRequest {
+    /// Case-insensitive substring the adapter name must contain.
+    pub name_contains: Option<String>,
+    /// Backends to consider; `None` means Vulkan, Metal and DX12 (`WGPU_BACKEND` overrides).
+    pub backends: Option<wgpu::Backends>,
+}
+
+impl AdapterRequest {
+    /// The request described by `TRAJTRACK_ADAPTER` and `WGPU_BACKEND`.
+    pub fn from_env() -> Self {
+        Self {
+            name_contains: std::env::var(ADAPTER_ENV).ok().filter(|s| !s.is_empty()),
+            backends: wgpu::Backends::from_env(),
+        }
+    }
+}
+
+/// A GPU device with its queue and what trajtrack needs to know about it.
+pub struct Gpu {
+    /// The wgpu device.
+    pub device: wgpu::Device,
+    /// Its queue.
+    pub queue: wgpu::Queue,
+    /// The chosen adapter's description.
+    pub info: wgpu::AdapterInfo,
+    /// Why this adapter was chosen.
+    pub reason: String,
+    /// Whether per-dispatch timestamps can be written inside a compute pass.
+    pub timestamps: bool,
+    /// Compiled pipelines by shader file, entry point and constants.
+    pub(super) kernels: Mutex<HashMap<String, wgpu::ComputePipeline>>,
+}
+
+/// Preference rank of a device type: hardware first, then the software adapter.
+fn rank(kind: wgpu::DeviceType) -> u8 {
+    match kind {
+        wgpu::DeviceType::DiscreteGpu => 0,
+        wgpu::DeviceType::IntegratedGpu => 1,
+        wgpu::DeviceType::VirtualGpu => 2,
+        wgpu::DeviceType::Other => 3,
+        wgpu::DeviceType::Cpu => 4,
+    }
+}
+
+impl Gpu {
+    /// Opens the adapter chosen by the environment (see [`ADAPTER_ENV`]).
+    pub fn from_env() -> Result<Self, GpuError> {
+        Self::new(&AdapterRequest::from_env())
+    }
+
+    /// Opens the best adapter matching `request`: discrete, then integrated,
+    /// then the software adapter (lavapipe/llvmpipe).
+    pub fn new(request: &AdapterRequest) -> Result<Self, GpuError> {
+        pollster::block_on(Self::new_async(request))
+    }
+
+    async fn new_async(request: &AdapterRequest) -> Result<Self, GpuError> {
+        // GL only when asked for: probing EGL on a headless box just logs errors.
+        let backends = request.backends.unwrap_or(wgpu::Backends::PRIMARY);
+        let instance = wgpu::Instance::new(wgpu::InstanceDescriptor {
+            backends,
+            ..wgpu::InstanceDescriptor::new_without_display_handle()
+        });
+        let adapters = instance.enumerate_adapters(backends).await;
+        let tried: Vec<String> = adapters
+            .iter()
+            .map(|a| {
+                let i = a.get_info();
+                format!("{} ({:?}, {:?})", i.name, i.device_type, i.backend)
+            })
+            .collect();
+        let wanted = request.name_contains.as_ref().map(|s| s.to_lowercase());
+        let chosen = adapters
+            .into_iter()
+            .filter(|a| {
+                let name = a.get_info().name.to_lowercase();
+                wanted.as_ref().is_none_or(|w| name.contains(w.as_str()))
+            })
+            .min_by_key(|a| rank(a.get_info().device_type));
+        let Some(adapter) = chosen else {
+            let mut tried = if tried.is_empty() {
+                format!("no adapters on backends {backends:?}")
+            } else {
+                tried.join(", ")
+            };
+            if let Some(w) = &request.name_contains {
+                tried.push_str(&format!("; filter {ADAPTER_ENV}=`{w}` matched none"));
+            }
+            return Err(GpuError::NoAdapter { tried });
+        };
+        let info = adapter.get_info();
+        let reason = match &request.name_contains {
+            Some(w) => format!("name contains `{w}`"),
+            None => format!("best device type available ({:?})", info.device_type),
+        };
+        log::info!(
+            "GPU adapter: {} ({:?}, {:?}, driver {} {}); chosen because {reason}",
+            info.name,
+            info.device_type,
+            info.backend,
+            info.driver,
+            info.driver_info
+        );
+        let available = adapter.features();
+        let stamp = wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::TIMESTAMP_QUERY_INSIDE_PASSES;
+        let timestamps = available.contains(stamp);
+        let required_features = if timestamps {
+            stamp
+        } else {
+            wgpu::Features::empty()
+        };
+        let (device, queue) = adapter
+            .request_device(&wgpu::DeviceDescriptor {
+                label: Some("trajtrack"),
+                required_features,
+                required_limits: adapter.limits(),
+                ..Default::default()
+            })
+            .await
+            .map_err(|source| GpuError::RequestDevice {
+                adapter: info.name.clone(),
+                source,
+            })?;
+        Ok(Self {
+            device,
+            queue,
+            info,
+            reason,
+            timestamps,
+            kernels: Mutex::default(),
+        })
+    }
+
+    /// One line naming the adapter, for reports next to every number.
+    pub fn describe(&self) -> String {
+        format!(
+            "{} ({:?}, {:?}, {} {})",
+            self.info.name,
+            self.info.device_type,
+            self.info.backend,
+            self.info.driver,
+            self.info.driver_info
+        )
+    }
+}

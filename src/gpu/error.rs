@@ -1,0 +1,50 @@
+//! Typed errors of the GPU runtime.
+
+use thiserror::Error;
+
+/// Everything that can go wrong between the host and the GPU.
+#[derive(Debug, Error)]
+pub enum GpuError {
+    /// No adapter matched; lists what was tried.
+    #[error(
+        "no GPU adapter found (tried: {tried}). Install a Vulkan driver; on Debian/Ubuntu \
+         `apt-get install mesa-vulkan-drivers libvulkan1` gives the lavapipe software adapter"
+    )]
+    NoAdapter {
+        /// Human-readable list of the adapters and filters that were tried.
+        tried: String,
+    },
+    /// The adapter refused to create a device.
+    #[error("adapter `{adapter}` refused to create a device: {source}")]
+    RequestDevice {
+        /// Adapter name.
+        adapter: String,
+        /// wgpu's reason.
+        #[source]
+        source: wgpu::RequestDeviceError,
+    },
+    /// A WGSL module failed validation or a pipeline failed to build.
+    #[error("shader `{file}` entry `{entry}` failed to compile:\n{message}")]
+    Shader {
+        /// The `.wgsl` file under `shaders/`.
+        file: &'static str,
+        /// The entry point.
+        entry: String,
+        /// wgpu/naga's message, with the source around the error.
+        message: String,
+    },
+    /// A buffer could not be mapped for readback.
+    #[error("reading back GPU results failed: {0}")]
+    Readback(String),
+    /// Waiting for the device failed or timed out.
+    #[error("waiting for the GPU failed: {0}")]
+    Poll(#[from] wgpu::PollError),
+    /// A program was given data that does not fit what it was built for.
+    #[error("tensor `{tensor}`: {message}")]
+    Shape {
+        /// The tensor's label.
+        tensor: String,
+        /// What did not fit.
+        message: String,
+    },
+}

@@ -1,0 +1,32 @@
+//! Per-pass GPU timings from timestamp queries.
+
+/// GPU time per pass name, in microseconds, in the order passes first ran.
+///
+/// Steps sharing a name are summed. Present only where the adapter supports
+/// timestamps inside compute passes.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Profile {
+    /// (pass name, µs) pairs.
+    pub passes: Vec<(String, f64)>,
+}
+
+impl Profile {
+    /// Builds a profile from step labels and the `labels.len() + 1` raw ticks
+    /// that bracket them, with `period_ns` nanoseconds per tick.
+    pub fn from_ticks(labels: &[&str], ticks: &[u64], period_ns: f32) -> Self {
+        let mut passes: Vec<(String, f64)> = Vec::new();
+        for (i, label) in labels.iter().enumerate() {
+            let us = ticks[i + 1].saturating_sub(ticks[i]) as f64 * period_ns as f64 / 1e3;
+            match passes.iter_mut().find(|(n, _)| n == label) {
+                Some((_, t)) => *t += us,
+                None => passes.push((label.to_string(), us)),
+            }
+        }
+        Self { passes }
+    }
+
+    /// Total GPU time in microseconds.
+    pub fn total_us(&self) -> f64 {
+        self.passes.iter().map(|(_, t)| t).sum()
+    }
+}

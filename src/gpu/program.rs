@@ -1,0 +1,398 @@
+//! Programs: a fixed list of compute steps over preallocated tensors.
+
+use super::{Gpu, GpuError, Profile};
+use bytemuck::Pod;
+
+/// Handle of a tensor (a storage buffer of 4-byte elements) in a program.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct TensorId(usize);
+
+/// How a step's workgroup count is given.
+#[derive(Clone, Copy, Debug)]
+pub enum Dispatch {
+    /// A workgroup count fixed when the program is built.
+    Direct([u32; 3]),
+    /// Three u32 workgroup counts written on the GPU into `args` at element `offset`.
+    Indirect {
+        /// Tensor holding the arguments.
+        args: TensorId,
+        /// Element offset of the first of the three counts.
+        offset: u32,
+    },
+}
+
+struct TensorDesc {
+    label: String,
+    len: usize,
+}
+
+struct StepDesc {
+    label: &'static str,
+    pipeline: wgpu::ComputePipeline,
+    params: Vec<u8>,
+    bindings: Vec<TensorId>,
+    dispatch: Dispatch,
+}
+
+/// Collects tensors and steps; [`ProgramBuilder::build`] allocates everything once.
+pub struct ProgramBuilder<'g> {
+    gpu: &'g Gpu,
+    tensors: Vec<TensorDesc>,
+    steps: Vec<StepDesc>,
+    readback: Vec<TensorId>,
+    scope: Option<&'static str>,
+}
+
+impl<'g> ProgramBuilder<'g> {
+    /// An empty program on `gpu`.
+    pub fn new(gpu: &'g Gpu) -> Self {
+        Self {
+            gpu,
+            tensors: Vec::new(),
+            steps: Vec::new(),
+            readback: Vec::new(),
+            scope: None,
+        }
+    }
+
+    /// Names the steps added from now on (for the profile), e.g. `"fuser"`;
+    /// `None` goes back to naming each step after its op.
+    pub fn scope(&mut self, name: Option<&'static str>) {
+        self.scope = name;
+    }
+
+    /// Label of a declared tensor.
+    pub fn label(&self, t: TensorId) -> &str {
+        &self.tensors[t.0].label
+    }
+
+    /// The device this program is built for.
+    pub fn gpu(&self) -> &'g Gpu {
+        self.gpu
+    }
+
+    /// Declares a tensor of `len` 4-byte elements (f32 or u32).
+    pub fn tensor(&mut self, label: impl Into<String>, len: usize) -> TensorId {
+        self.tensors.push(TensorDesc {
+            label: label.into(),
+            len: len.max(1),
+        });
+        TensorId(self.tensors.len() - 1)
+    }
+
+    /// Number of elements of a declared tensor.
+    pub fn len(&self, t: TensorId) -> usize {
+        self.tensors[t.0].len
+    }
+
+    /// Marks a tensor to be copied back to the host at the end of every run.
+    pub fn read_back(&mut self, t: TensorId) {
+        if !self.readback.contains(&t) {
+            self.readback.push(t);
+        }
+    }
+
+    /// Appends a step: `pipeline` bound with `params` as a uniform at
+    /// binding 0 (skipped when empty) and `bindings` as storage buffers at
+    /// bindings 1.., in group 0.
+    pub fn step(
+        &mut self,
+        label: &'static str,
+        pipeline: wgpu::ComputePipeline,
+        params: &[u8],
+        bindings: &[TensorId],
+        dispatch: Dispatch,
+    ) {
+        self.steps.push(StepDesc {
+            label: self.scope.unwrap_or(label),
+            pipeline,
+            params: params.to_vec(),
+            bindings: bindings.to_vec(),
+            dispatch,
+        });
+    }
+
+    /// Allocates all buffers at their declared size, writes the parameters
+    /// and creates the bind groups.
+    pub fn build(self) -> Result<Program<'g>, GpuError> {
+        let device = &self.gpu.device;
+        let usage = wgpu::BufferUsages::STORAGE
+            | wgpu::BufferUsages::COPY_DST
+            | wgpu::BufferUsages::COPY_SRC
+            | wgpu::BufferUsages::INDIRECT;
+        let max_binding = device.limits().max_storage_buffer_binding_size;
+        let mut buffers = Vec::with_capacity(self.tensors.len());
+        for t in &self.tensors {
+            let size = (t.len * 4) as u64;
+            if size > max_binding {
+                return Err(GpuError::Shape {
+                    tensor: t.label.clone(),
+                    message: format!(
+                        "{size} bytes exceed the adapter's binding limit {max_binding}"
+                    ),
+                });
+            }
+            buffers.push(device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some(&t.label),
+                size,
+                usage,
+                mapped_at_creation: false,
+            }));
+        }
+        let align = device.limits().min_uniform_buffer_offset_alignment as usize;
+        let mut uniform_bytes = Vec::new();
+        let mut offsets = Vec::with_capacity(self.steps.len());
+        for s in &self.steps {
+            offsets.push(uniform_bytes.len());
+            uniform_bytes.extend_from_slice(&s.params);
+            uniform_bytes.resize(uniform_bytes.len().next_multiple_of(align), 0);
+        }
+        let uniform = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("params"),
+            size: uniform_bytes.len().max(align) as u64,
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        self.gpu.queue.write_buffer(&uniform, 0, &uniform_bytes);
+        let mut steps = Vec::with_capacity(self.steps.len());
+        for (s, &off) in self.steps.into_iter().zip(&offsets) {
+            let mut entries = Vec::new();
+            if !s.params.is_empty() {
+                entries.push(wgpu::BindGroupEntry {
+                    binding: 0,
+                    resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                        buffer: &uniform,
+                        offset: off as u64,
+                        size: wgpu::BufferSize::new(s.params.len() as u64),
+                    }),
+                });
+            }
+            for (i, t) in s.bindings.iter().enumerate() {
+                entries.push(wgpu::BindGroupEntry {
+                    binding: i as u32 + 1,
+                    resource: buffers[t.0].as_entire_binding(),
+                });
+            }
+            let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+                label: Some(s.label),
+                layout: &s.pipeline.get_bind_group_layout(0),
+                entries: &entries,
+            });
+            steps.push(Step {
+                label: s.label,
+                pipeline: s.pipeline,
+                bind_group,
+                dispatch: s.dispatch,
+            });
+        }
+        let mut staging_offsets = Vec::new();
+        let mut staging_len = 0u64;
+        for t in &self.readback {
+            staging_offsets.push(staging_len);
+            staging_len += buffers[t.0].size();
+        }
+        let queries = if self.gpu.timestamps && !steps.is_empty() {
+            let count = steps.len() as u32 + 1;
+            let set = device.create_query_set(&wgpu::QuerySetDescriptor {
+                label: Some("timestamps"),
+                ty: wgpu::QueryType::Timestamp,
+                count,
+            });
+            let resolve = device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("timestamps resolve"),
+                size: count as u64 * 8,
+                usage: wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC,
+                mapped_at_creation: false,
+            });
+            let offset = staging_len.next_multiple_of(8);
+            staging_len = offset + count as u64 * 8;
+            Some(Queries {
+                set,
+                resolve,
+                staging_offset: offset,
+                count,
+            })
+        } else {
+            None
+        };
+        let staging = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("readback"),
+            size: staging_len.max(8),
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let host = self
+            .readback
+            .iter()
+            .map(|t| vec![0u8; buffers[t.0].size() as usize])
+            .collect();
+        Ok(Program {
+            gpu: self.gpu,
+            tensors: self.tensors,
+            buffers,
+            _uniform: uniform,
+            steps,
+            readback: self.readback,
+            staging,
+            staging_offsets,
+            host,
+            queries,
+            profile: None,
+        })
+    }
+}
+
+struct Step {
+    label: &'static str,
+    pipeline: wgpu::ComputePipeline,
+    bind_group: wgpu::BindGroup,
+    dispatch: Dispatch,
+}
+
+struct Queries {
+    set: wgpu::QuerySet,
+    resolve: wgpu::Buffer,
+    staging_offset: u64,
+    count: u32,
+}
+
+/// A compiled program: every buffer, bind group and pipeline exists already;
+/// [`Program::run`] only records, submits and reads back.
+pub struct Program<'g> {
+    gpu: &'g Gpu,
+    tensors: Vec<TensorDesc>,
+    buffers: Vec<wgpu::Buffer>,
+    _uniform: wgpu::Buffer,
+    steps: Vec<Step>,
+    readback: Vec<TensorId>,
+    staging: wgpu::Buffer,
+    staging_offsets: Vec<u64>,
+    host: Vec<Vec<u8>>,
+    queries: Option<Queries>,
+    profile: Option<Profile>,
+}
+
+impl Program<'_> {
+    /// Uploads `data` to the start of tensor `t` (queued; applied at the next run).
+    pub fn write<T: Pod>(&self, t: TensorId, data: &[T]) -> Result<(), GpuError> {
+        let bytes: &[u8] = bytemuck::cast_slice(data);
+        let desc = &self.tensors[t.0];
+        if bytes.len() > desc.len * 4 || bytes.len() % 4 != 0 {
+            return Err(GpuError::Shape {
+                tensor: desc.label.clone(),
+                message: format!("{} bytes do not fit {} elements", bytes.len(), desc.len),
+            });
+        }
+        if !bytes.is_empty() {
+            self.gpu.queue.write_buffer(&self.buffers[t.0], 0, bytes);
+        }
+        Ok(())
+    }
+
+    /// Records every step into one compute pass of one encoder, submits once,
+    /// and copies the read-back tensors (and timestamps) to the host.
+    pub fn run(&mut self) -> Result<(), GpuError> {
+        let device = &self.gpu.device;
+        let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
+            label: Some("frame"),
+        });
+        {
+            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("frame"),
+                timestamp_writes: None,
+            });
+            if let Some(q) = &self.queries {
+                pass.write_timestamp(&q.set, 0);
+            }
+            for (i, s) in self.steps.iter().enumerate() {
+                pass.set_pipeline(&s.pipeline);
+                pass.set_bind_group(0, &s.bind_group, &[]);
+                match s.dispatch {
+                    Dispatch::Direct([x, y, z]) => pass.dispatch_workgroups(x, y, z),
+                    Dispatch::Indirect { args, offset } => {
+                        pass.dispatch_workgroups_indirect(&self.buffers[args.0], offset as u64 * 4)
+                    }
+                }
+                if let Some(q) = &self.queries {
+                    pass.write_timestamp(&q.set, i as u32 + 1);
+                }
+            }
+        }
+        for (t, &off) in self.readback.iter().zip(&self.staging_offsets) {
+            let b = &self.buffers[t.0];
+            encoder.copy_buffer_to_buffer(b, 0, &self.staging, off, b.size());
+        }
+        if let Some(q) = &self.queries {
+            encoder.resolve_query_set(&q.set, 0..q.count, &q.resolve, 0);
+            encoder.copy_buffer_to_buffer(
+                &q.resolve,
+                0,
+                &self.staging,
+                q.staging_offset,
+                q.count as u64 * 8,
+            );
+        }
+        let slice = self.staging.slice(..);
+        let (tx, rx) = std::sync::mpsc::channel();
+        encoder.map_buffer_on_submit(&self.staging, wgpu::MapMode::Read, .., move |r| {
+            let _ = tx.send(r);
+        });
+        let index = self.gpu.queue.submit([encoder.finish()]);
+        device.poll(wgpu::PollType::Wait {
+            submission_index: Some(index),
+            timeout: None,
+        })?;
+        rx.recv()
+            .map_err(|e| GpuError::Readback(e.to_string()))?
+            .map_err(|e| GpuError::Readback(e.to_string()))?;
+        {
+            let view = slice
+                .get_mapped_range()
+                .map_err(|e| GpuError::Readback(e.to_string()))?;
+            for (h, &off) in self.host.iter_mut().zip(&self.staging_offsets) {
+                let n = h.len();
+                h.copy_from_slice(&view[off as usize..off as usize + n]);
+            }
+            if let Some(q) = &self.queries {
+                let at = q.staging_offset as usize;
+                let ticks: &[u64] = bytemuck::cast_slice(&view[at..at + q.count as usize * 8]);
+                let labels: Vec<&str> = self.steps.iter().map(|s| s.label).collect();
+                self.profile = Some(Profile::from_ticks(
+                    &labels,
+                    ticks,
+                    self.gpu.queue.get_timestamp_period(),
+                ));
+            }
+        }
+        self.staging.unmap();
+        Ok(())
+    }
+
+    /// The last run's copy of a read-back tensor, as elements of `T`.
+    ///
+    /// Panics if `t` was not marked with [`ProgramBuilder::read_back`]: that
+    /// is a programming error, not bad input.
+    pub fn read<T: Pod>(&self, t: TensorId) -> &[T] {
+        let i = self
+            .readback
+            .iter()
+            .position(|&r| r == t)
+            .expect("tensor was not marked for read-back");
+        bytemuck::cast_slice(&self.host[i])
+    }
+
+    /// GPU time per pass of the last run, where the adapter has timestamps.
+    pub fn profile(&self) -> Option<&Profile> {
+        self.profile.as_ref()
+    }
+
+    /// Number of dispatches one run records.
+    pub fn dispatch_count(&self) -> usize {
+        self.steps.len()
+    }
+
+    /// Bytes of GPU memory this program allocated (tensors and staging).
+    pub fn allocated_bytes(&self) -> u64 {
+        self.buffers.iter().map(|b| b.size()).sum::<u64>() + self.staging.size()
+    }
+}

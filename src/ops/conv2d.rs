@@ -1,0 +1,125 @@
+//! Dense 2D convolution (NCHW): 3×3 with stride 1 or 2 and zero padding 1,
+//! or 1×1; batch-norm folded into the weights and bias; optional ReLU.
+
+use super::{check_len, groups, params};
+use crate::gpu::{Dispatch, GpuError, ProgramBuilder, TensorId};
+use crate::shader;
+
+/// Output pixels per invocation along x (`TPX` in conv2d.wgsl).
+const TPX: usize = 4;
+/// Output channels per workgroup (`TCO` in conv2d.wgsl).
+const TCO: usize = 8;
+
+/// Shape of a convolution over a batch of NCHW images.
+#[derive(Clone, Copy, Debug)]
+pub struct Conv2dShape {
+    /// Batch size.
+    pub batch: usize,
+    /// Input channels.
+    pub cin: usize,
+    /// Input height.
+    pub h: usize,
+    /// Input width.
+    pub w: usize,
+    /// Output channels.
+    pub cout: usize,
+    /// Kernel size: 3 (padding 1) or 1 (padding 0).
+    pub ksize: usize,
+    /// Stride: 1 or 2.
+    pub stride: usize,
+    /// Apply ReLU after the bias.
+    pub relu: bool,
+}
+
+impl Conv2dShape {
+    /// Output (height, width).
+    pub fn out_hw(&self) -> (usize, usize) {
+        let pad = self.ksize / 2;
+        let o = |n: usize| (n + 2 * pad - self.ksize) / self.stride + 1;
+        (o(self.h), o(self.w))
+    }
+
+    /// Floating-point operations of one application.
+    pub fn flops(&self) -> f64 {
+        let (ho, wo) = self.out_hw();
+        2.0 * (self.batch * self.cout * ho * wo * self.cin * self.ksize * self.ksize) as f64
+    }
+}
+
+/// Appends the convolution `y = conv(x, w) + bias` (then ReLU if asked).
+/// `w` is [cout, cin, k, k], `bias` [cout], `x` [batch, cin, h, w].
+pub fn conv2d(
+    b: &mut ProgramBuilder,
+    s: &Conv2dShape,
+    x: TensorId,
+    w: TensorId,
+    bias: TensorId,
+    y: TensorId,
+) -> Result<(), GpuError> {
+    if !matches!((s.ksize, s.stride), (3, 1) | (3, 2) | (1, 1)) {
+        return Err(GpuError::Shape {
+            tensor: b.label(w).to_string(),
+            message: format!("unsupported conv {0}×{0} stride {1}", s.ksize, s.stride),
+        });
+    }
+    let (ho, wo) = s.out_hw();
+    check_len(b, x, s.batch * s.cin * s.h * s.w, "conv input")?;
+    check_len(b, w, s.cout * s.cin * s.ksize * s.ksize, "conv weight")?;
+    check_len(b, bias, s.cout, "conv bias")?;
+    check_len(b, y, s.batch * s.cout * ho * wo, "conv output")?;
+    let constants = [("KSIZE", s.ksize as f64), ("STRIDE", s.stride as f64)];
+    let k = b
+        .gpu()
+        .kernel(&shader!("conv2d.wgsl"), "main", &constants)?;
+    let p = params(&[
+        s.batch as u32,
+        s.cin as u32,
+        s.h as u32,
+        s.w as u32,
+        s.cout as u32,
+        ho as u32,
+        wo as u32,
+        s.relu as u32,
+    ]);
+    let grid = [
+        groups(ho * wo.div_ceil(TPX), 64),
+        groups(s.cout, TCO),
+        s.batch as u32,
+    ];
+    b.step("conv2d", k, &p, &[x, w, bias, y], Dispatch::Direct(grid));
+    Ok(())
+}
+
+/// CPU reference of [`conv2d`], in f64.
+pub fn conv2d_ref(s: &Conv2dShape, x: &[f32], w: &[f32], bias: &[f32]) -> Vec<f64> {
+    let (ho, wo) = s.out_hw();
+    let pad = (s.ksize / 2) as isize;
+    let mut y = vec![0.0; s.batch * s.cout * ho * wo];
+    for n in 0..s.batch {
+        for co in 0..s.cout {
+            for oy in 0..ho {
+                for ox in 0..wo {
+                    let mut acc = bias[co] as f64;
+                    for ci in 0..s.cin {
+                        for ky in 0..s.ksize {
+                            for kx in 0..s.ksize {
+                                let iy = (oy * s.stride + ky) as isize - pad;
+                                let ix = (ox * s.stride + kx) as isize - pad;
+                                if iy < 0 || ix < 0 || iy >= s.h as isize || ix >= s.w as isize {
+                                    continue;
+                                }
+                                let xv =
+                                    x[((n * s.cin + ci) * s.h + iy as usize) * s.w + ix as usize];
+                                let wv = w[((co * s.cin + ci) * s.ksize + ky) * s.ksize + kx];
+                                acc += xv as f64 * wv as f64;
+                            }
+                        }
+                    }
+                    y[((n * s.cout + co) * ho + oy) * wo + ox] =
+                        if s.relu { acc.max(0.0) } else { acc };
+                }
+            }
+        }
+    }
+    y
+}

@@ -1,0 +1,65 @@
+//! Tests of the device context and of shader error reporting.
+
+mod common;
+
+use trajtrack::gpu::{AdapterRequest, Gpu, GpuError, Shader};
+
+#[test]
+fn a_filter_matching_nothing_is_a_typed_error() {
+    let request = AdapterRequest {
+        name_contains: Some("no-such-adapter-xyz".into()),
+        backends: None,
+    };
+    match Gpu::new(&request) {
+        Err(GpuError::NoAdapter { tried }) => {
+            assert!(tried.contains("no-such-adapter-xyz"), "{tried}");
+            let msg = GpuError::NoAdapter { tried }.to_string();
+            assert!(msg.contains("mesa-vulkan-drivers"), "{msg}");
+        }
+        Err(e) => panic!("expected NoAdapter, got {e}"),
+        Ok(g) => panic!("expected NoAdapter, got {}", g.describe()),
+    }
+}
+
+#[test]
+fn the_default_adapter_is_described() {
+    let gpu = common::gpu();
+    assert!(!gpu.describe().is_empty());
+    assert!(!gpu.reason.is_empty());
+}
+
+#[test]
+fn a_broken_shader_names_file_entry_and_error() {
+    let bad = Shader {
+        file: "broken.wgsl",
+        source: "@compute @workgroup_size(1)\nfn main() { let x: u32 = 1.5; }\n",
+    };
+    match common::gpu().kernel(&bad, "main", &[]) {
+        Err(GpuError::Shader {
+            file,
+            entry,
+            message,
+        }) => {
+            assert_eq!(file, "broken.wgsl");
+            assert_eq!(entry, "main");
+            assert!(
+                message.contains("let x: u32 = 1.5"),
+                "source missing from: {message}"
+            );
+        }
+        other => panic!("expected a shader error, got {:?}", other.map(|_| ())),
+    }
+}
+
+#[test]
+fn a_missing_entry_point_is_a_typed_error() {
+    let ok = Shader {
+        file: "ok.wgsl",
+        source: "@compute @workgroup_size(1)\nfn main() {}\n",
+    };
+    assert!(matches!(
+        common::gpu().kernel(&ok, "nope", &[]),
+        Err(GpuError::Shader { .. })
+    ));
+    assert!(common::gpu().kernel(&ok, "main", &[]).is_ok());
+}
