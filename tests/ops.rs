@@ -7,7 +7,7 @@ mod common;
 use common::{assert_close, gpu, poison, rng, uniform};
 use trajtrack::gpu::{GpuError, ProgramBuilder};
 use trajtrack::ops::attention::{AttentionShape, View, attention, attention_ref};
-use trajtrack::ops::conv2d::{Conv2dShape, conv2d, conv2d_ref};
+use trajtrack::ops::conv2d::{Conv2dShape, conv2d, conv2d_ref, pack_weights};
 use trajtrack::ops::elementwise::{PER_GROUP, add, add_dispatched, add_ref};
 use trajtrack::ops::indirect::{dispatch_args, dispatch_args_ref};
 use trajtrack::ops::layer_norm::{layer_norm, layer_norm_ref};
@@ -94,7 +94,7 @@ fn conv2d_matches_reference() {
         b.read_back(ty);
         let mut p = b.build().unwrap();
         p.write(tx, &x).unwrap();
-        p.write(tw, &wt).unwrap();
+        p.write(tw, &pack_weights(&s, &wt)).unwrap();
         p.write(tb, &bias).unwrap();
         p.write(ty, &poison(n_out)).unwrap();
         p.run().unwrap();

@@ -5,7 +5,7 @@ use super::CliResult;
 use rand::{Rng, SeedableRng};
 use trajtrack::gpu::{Gpu, ProgramBuilder};
 use trajtrack::ops::attention::{AttentionShape, attention, attention_ref};
-use trajtrack::ops::conv2d::{Conv2dShape, conv2d, conv2d_ref};
+use trajtrack::ops::conv2d::{Conv2dShape, conv2d, conv2d_ref, pack_weights};
 
 /// Arguments of `trajtrack demo`.
 #[derive(clap::Args)]

@@ -5,10 +5,10 @@ use super::{check_len, groups, params};
 use crate::gpu::{Dispatch, GpuError, ProgramBuilder, TensorId};
 use crate::shader;
 
-/// Output pixels per invocation along x (`TPX` in conv2d.wgsl).
-const TPX: usize = 4;
-/// Output channels per workgroup (`TCO` in conv2d.wgsl).
-const TCO: usize = 8;
+/// Output pixels per workgroup, along x (the 8 accumulators of conv2d.wgsl).
+const TILE_X: usize = 8;
+/// Output channels per workgroup (its size in conv2d.wgsl).
+const LANES: usize = 64;
 
 /// Shape of a convolution over a batch of NCHW images.
 #[derive(Clone, Copy, Debug)]
@@ -46,8 +46,22 @@ impl Conv2dShape {
     }
 }
 
+/// Repacks PyTorch-layout weights [cout, cin, k, k] into the kernel's
+/// [cin, k, k, cout] layout (done once, when weights are loaded).
+pub fn pack_weights(s: &Conv2dShape, w: &[f32]) -> Vec<f32> {
+    let taps = s.cin * s.ksize * s.ksize;
+    let mut packed = vec![0.0; w.len()];
+    for co in 0..s.cout {
+        for t in 0..taps {
+            packed[t * s.cout + co] = w[co * taps + t];
+        }
+    }
+    packed
+}
+
 /// Appends the convolution `y = conv(x, w) + bias` (then ReLU if asked).
-/// `w` is [cout, cin, k, k], `bias` [cout], `x` [batch, cin, h, w].
+/// `w` is packed by [`pack_weights`], `bias` is [cout], `x` [batch, cin, h, w],
+/// `y` [batch, cout, ho, wo].
 pub fn conv2d(
     b: &mut ProgramBuilder,
     s: &Conv2dShape,
@@ -82,15 +96,15 @@ pub fn conv2d(
         s.relu as u32,
     ]);
     let grid = [
-        groups(ho * wo.div_ceil(TPX), 64),
-        groups(s.cout, TCO),
+        groups(s.cout, LANES),
+        (ho * wo.div_ceil(TILE_X)) as u32,
         s.batch as u32,
     ];
     b.step("conv2d", k, &p, &[x, w, bias, y], Dispatch::Direct(grid));
     Ok(())
 }
 
-/// CPU reference of [`conv2d`], in f64.
+/// CPU reference of [`conv2d`], in f64, with `w` in PyTorch layout [cout, cin, k, k].
 pub fn conv2d_ref(s: &Conv2dShape, x: &[f32], w: &[f32], bias: &[f32]) -> Vec<f64> {
     let (ho, wo) = s.out_hw();
     let pad = (s.ksize / 2) as isize;
