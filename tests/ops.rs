@@ -81,12 +81,13 @@ fn conv2d_matches_reference() {
         let (ho, wo) = s.out_hw();
         let x = uniform(&mut r, batch * cin * h * w);
         let wt = uniform(&mut r, cout * cin * ksize * ksize);
+        let packed = pack_weights(&s, &wt);
         let bias = uniform(&mut r, cout);
         let n_out = batch * cout * ho * wo;
         let mut b = ProgramBuilder::new(gpu());
         let (tx, tw, tb, ty) = (
             b.tensor("x", x.len()),
-            b.tensor("w", wt.len()),
+            b.tensor("w", packed.len()),
             b.tensor("b", cout),
             b.tensor("y", n_out),
         );
@@ -94,7 +95,7 @@ fn conv2d_matches_reference() {
         b.read_back(ty);
         let mut p = b.build().unwrap();
         p.write(tx, &x).unwrap();
-        p.write(tw, &pack_weights(&s, &wt)).unwrap();
+        p.write(tw, &packed).unwrap();
         p.write(tb, &bias).unwrap();
         p.write(ty, &poison(n_out)).unwrap();
         p.run().unwrap();

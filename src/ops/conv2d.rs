@@ -5,10 +5,10 @@ use super::{check_len, groups, params};
 use crate::gpu::{Dispatch, GpuError, ProgramBuilder, TensorId};
 use crate::shader;
 
-/// Output pixels per workgroup, along x (the 8 accumulators of conv2d.wgsl).
-const TILE_X: usize = 8;
-/// Output channels per workgroup (its size in conv2d.wgsl).
-const LANES: usize = 64;
+/// Output pixels per workgroup, along x (the accumulators of conv2d.wgsl).
+const TILE_X: usize = 4;
+/// Most lanes per workgroup; each lane owns 4 output channels.
+const MAX_LANES: usize = 64;
 
 /// Shape of a convolution over a batch of NCHW images.
 #[derive(Clone, Copy, Debug)]
@@ -46,14 +46,21 @@ impl Conv2dShape {
     }
 }
 
+/// Output channels rounded up to the kernel's vec4 granularity.
+fn cout4(s: &Conv2dShape) -> usize {
+    s.cout.next_multiple_of(4)
+}
+
 /// Repacks PyTorch-layout weights [cout, cin, k, k] into the kernel's
-/// [cin, k, k, cout] layout (done once, when weights are loaded).
+/// [cin, k, k, cout4] layout, zero-padded to a multiple of 4 output channels
+/// (done once, when weights are loaded).
 pub fn pack_weights(s: &Conv2dShape, w: &[f32]) -> Vec<f32> {
     let taps = s.cin * s.ksize * s.ksize;
-    let mut packed = vec![0.0; w.len()];
+    let c4 = cout4(s);
+    let mut packed = vec![0.0; taps * c4];
     for co in 0..s.cout {
         for t in 0..taps {
-            packed[t * s.cout + co] = w[co * taps + t];
+            packed[t * c4 + co] = w[co * taps + t];
         }
     }
     packed
@@ -78,13 +85,23 @@ pub fn conv2d(
     }
     let (ho, wo) = s.out_hw();
     check_len(b, x, s.batch * s.cin * s.h * s.w, "conv input")?;
-    check_len(b, w, s.cout * s.cin * s.ksize * s.ksize, "conv weight")?;
+    check_len(
+        b,
+        w,
+        cout4(s) * s.cin * s.ksize * s.ksize,
+        "conv weight (packed)",
+    )?;
     check_len(b, bias, s.cout, "conv bias")?;
     check_len(b, y, s.batch * s.cout * ho * wo, "conv output")?;
-    let constants = [("KSIZE", s.ksize as f64), ("STRIDE", s.stride as f64)];
-    let k = b
-        .gpu()
-        .kernel(&shader!("conv2d.wgsl"), "main", &constants)?;
+    let lanes = (cout4(s) / 4).next_power_of_two().clamp(8, MAX_LANES);
+    let (entry, constants) = match s.ksize {
+        3 => (
+            "conv3x3",
+            vec![("STRIDE", s.stride as f64), ("LANES", lanes as f64)],
+        ),
+        _ => ("conv1x1", vec![("LANES", lanes as f64)]),
+    };
+    let k = b.gpu().kernel(&shader!("conv2d.wgsl"), entry, &constants)?;
     let p = params(&[
         s.batch as u32,
         s.cin as u32,
@@ -96,7 +113,7 @@ pub fn conv2d(
         s.relu as u32,
     ]);
     let grid = [
-        groups(s.cout, LANES),
+        groups(s.cout, 4 * lanes),
         (ho * wo.div_ceil(TILE_X)) as u32,
         s.batch as u32,
     ];
