@@ -447,3 +447,18 @@ fn wrong_sizes_are_typed_errors() {
         Err(GpuError::Shape { .. })
     ));
 }
+
+#[test]
+fn constants_are_uploaded_when_the_program_is_built() {
+    let mut r = rng("constant");
+    let (a, c) = (uniform(&mut r, 777), uniform(&mut r, 777));
+    let mut b = ProgramBuilder::new(gpu());
+    let (ta, tc, ty) = (b.constant("a", &a), b.constant("c", &c), b.tensor("y", 777));
+    assert_eq!(b.len(ta), 777);
+    add(&mut b, 777, false, ta, tc, ty).unwrap();
+    b.read_back(ty);
+    let mut p = b.build().unwrap();
+    p.write(ty, &poison(777)).unwrap();
+    p.run().unwrap();
+    assert_close("add of constants", p.read(ty), &add_ref(false, &a, &c), TOL);
+}

@@ -61,32 +61,22 @@ pub fn run(args: Args) -> CliResult {
 
     let mut b = ProgramBuilder::new(&gpu);
     let (tx, tw, tb) = (
-        b.tensor("x", x.len()),
-        b.tensor("w", w.len()),
-        b.tensor("b", 24),
+        b.constant("x", &x),
+        b.constant("w", &pack_weights(&conv, &w)),
+        b.constant("b", &bias),
     );
     let ty = b.tensor("y", 2 * 24 * ho * wo);
     conv2d(&mut b, &conv, tx, tw, tb, ty)?;
     let (tq, tk, tv, to) = (
-        b.tensor("q", q.len()),
-        b.tensor("k", k.len()),
-        b.tensor("v", v.len()),
+        b.constant("q", &q),
+        b.constant("k", &k),
+        b.constant("v", &v),
         b.tensor("o", q.len()),
     );
     attention(&mut b, &att, tq, tk, tv, to)?;
     b.read_back(ty);
     b.read_back(to);
     let mut p = b.build()?;
-    for (t, d) in [
-        (tx, &x),
-        (tw, &w),
-        (tb, &bias),
-        (tq, &q),
-        (tk, &k),
-        (tv, &v),
-    ] {
-        p.write(t, d)?;
-    }
     let start = std::time::Instant::now();
     p.run()?;
     let elapsed = start.elapsed();

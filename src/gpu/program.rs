@@ -24,6 +24,7 @@ pub enum Dispatch {
 struct TensorDesc {
     label: String,
     len: usize,
+    init: Option<Vec<u8>>,
 }
 
 struct StepDesc {
@@ -76,6 +77,19 @@ impl<'g> ProgramBuilder<'g> {
         self.tensors.push(TensorDesc {
             label: label.into(),
             len: len.max(1),
+            init: None,
+        });
+        TensorId(self.tensors.len() - 1)
+    }
+
+    /// Declares a tensor holding `data` from the start (weights, tables):
+    /// uploaded once, when the program is built.
+    pub fn constant<T: Pod>(&mut self, label: impl Into<String>, data: &[T]) -> TensorId {
+        let bytes: Vec<u8> = bytemuck::cast_slice(data).to_vec();
+        self.tensors.push(TensorDesc {
+            label: label.into(),
+            len: bytes.len().div_ceil(4).max(1),
+            init: Some(bytes),
         });
         TensorId(self.tensors.len() - 1)
     }
@@ -132,12 +146,16 @@ impl<'g> ProgramBuilder<'g> {
                     ),
                 });
             }
-            buffers.push(device.create_buffer(&wgpu::BufferDescriptor {
+            let buffer = device.create_buffer(&wgpu::BufferDescriptor {
                 label: Some(&t.label),
                 size,
                 usage,
                 mapped_at_creation: false,
-            }));
+            });
+            if let Some(init) = &t.init {
+                self.gpu.queue.write_buffer(&buffer, 0, init);
+            }
+            buffers.push(buffer);
         }
         let align = device.limits().min_uniform_buffer_offset_alignment as usize;
         let mut uniform_bytes = Vec::new();
