@@ -1,0 +1,9 @@
+//! Stage 1, the explicit motion proposal (P2P-voxel): configuration,
+//! official tensor names, batch-norm folding and the dense BEV tail.
+
+pub mod config;
+pub mod dense;
+pub mod fold;
+pub mod names;
+
+pub use config::Stage1Config;
