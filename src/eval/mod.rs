@@ -1,1 +1,14 @@
-//! placeholder
+//! Evaluation: one-pass Success and Precision (spec §2.3).
+//!
+//! Feed each frame's [`crate::geometry::iou_3d`] (default
+//! [`crate::geometry::IouMode::Open3dSot`]) and
+//! [`crate::geometry::center_distance`] into one [`SuccessPrecision`] per
+//! category; combine categories with [`frame_weighted_mean`].
+
+mod success;
+mod thresholds;
+
+pub use success::{CategoryScore, SuccessPrecision, frame_weighted_mean};
+pub use thresholds::{
+    NUM_THRESHOLDS, precision_thresholds, success_thresholds, torch_linspace_f32,
+};

@@ -1,0 +1,115 @@
+//! `PointCloud`: N points of (x, y, z, intensity) in f32.
+
+use glam::DVec3;
+
+use super::Pose;
+
+/// A LiDAR point cloud: N rows of (x, y, z, intensity), f32.
+///
+/// Non-finite rows are never stored: the constructors drop every row with a
+/// NaN or ±Inf component and count them in [`PointCloud::dropped`].
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct PointCloud {
+    points: Vec<[f32; 4]>,
+    dropped: usize,
+}
+
+impl PointCloud {
+    /// A cloud from rows of (x, y, z, intensity); non-finite rows are dropped
+    /// and counted.
+    pub fn from_points(points: Vec<[f32; 4]>) -> Self {
+        let total = points.len();
+        let mut points = points;
+        points.retain(|p| p.iter().all(|v| v.is_finite()));
+        let dropped = total - points.len();
+        Self { points, dropped }
+    }
+
+    /// A cloud from `stride`-wide little-endian f32 records, keeping the first
+    /// four values of each. `bytes.len()` must be a multiple of `4·stride`
+    /// (checked by the caller; a trailing partial record is ignored here).
+    pub(crate) fn from_le_records(bytes: &[u8], stride: usize) -> Self {
+        let record = 4 * stride;
+        let mut points = Vec::with_capacity(bytes.len() / record);
+        let mut dropped = 0;
+        for rec in bytes.chunks_exact(record) {
+            let p: [f32; 4] = std::array::from_fn(|i| {
+                let b = [rec[4 * i], rec[4 * i + 1], rec[4 * i + 2], rec[4 * i + 3]];
+                f32::from_le_bytes(b)
+            });
+            if p.iter().all(|v| v.is_finite()) {
+                points.push(p);
+            } else {
+                dropped += 1;
+            }
+        }
+        Self { points, dropped }
+    }
+
+    /// The single point (0, 0, 0, 0), which stands for an empty or missing cloud.
+    pub fn zero_point() -> Self {
+        Self {
+            points: vec![[0.0; 4]],
+            dropped: 0,
+        }
+    }
+
+    /// The rows, (x, y, z, intensity) each.
+    pub fn points(&self) -> &[[f32; 4]] {
+        &self.points
+    }
+
+    /// The rows as one flat N·4 slice.
+    pub fn as_flat(&self) -> &[f32] {
+        self.points.as_flattened()
+    }
+
+    /// Consumes the cloud and returns its rows.
+    pub fn into_points(self) -> Vec<[f32; 4]> {
+        self.points
+    }
+
+    /// Number of points N.
+    pub fn len(&self) -> usize {
+        self.points.len()
+    }
+
+    /// True when the cloud has no points.
+    pub fn is_empty(&self) -> bool {
+        self.points.is_empty()
+    }
+
+    /// Number of non-finite rows dropped when this cloud was built.
+    pub fn dropped(&self) -> usize {
+        self.dropped
+    }
+
+    /// The points kept by `keep`, with the dropped count carried over.
+    pub fn filter(&self, mut keep: impl FnMut(&[f32; 4]) -> bool) -> PointCloud {
+        PointCloud {
+            points: self.points.iter().copied().filter(|p| keep(p)).collect(),
+            dropped: self.dropped,
+        }
+    }
+
+    /// Applies a rigid transform to rows 0–2 in place, the way the nuScenes
+    /// devkit does on its f32 array: rotate, round to f32, then translate and
+    /// round to f32 again. Intensity is untouched.
+    pub fn transform(&mut self, pose: &Pose) {
+        let m = glam::DMat3::from_quat(pose.rotation);
+        let t = pose.translation;
+        for p in &mut self.points {
+            let v = DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+            let r = (m * v).as_vec3();
+            p[0] = (r.x as f64 + t.x) as f32;
+            p[1] = (r.y as f64 + t.y) as f32;
+            p[2] = (r.z as f64 + t.z) as f32;
+        }
+    }
+
+    /// The (x, y, z) of row `i` widened to f64.
+    pub fn xyz(&self, i: usize) -> DVec3 {
+        let p = self.points[i];
+        DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64)
+    }
+}
