@@ -4,6 +4,7 @@
 pub mod config;
 pub mod dense;
 pub mod fold;
+pub mod load;
 pub mod names;
 
 pub use config::Stage1Config;

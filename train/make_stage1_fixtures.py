@@ -1,0 +1,104 @@
+"""Writes the Stage 1 golden fixtures under tests/fixtures/stage1/.
+
+- `tiny_car.safetensors`: random small-width car weights under the official names
+  (BN statistics included), with the Stage 1 config as JSON under the
+  metadata key `config`.
+- `tiny_car_io.safetensors`: two crops of a synthetic car (prev, this) in
+  the reference box frame, `wlh`, the per-frame voxel features/coords, the
+  BEV map [2, C·D, 16, 16], the fused feature [1, F] and the head output [1, 6].
+
+Run (torch + spconv 2.3.8 CPU): python train/make_stage1_fixtures.py [out_dir]
+"""
+
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import spconv.pytorch as spconv
+import torch
+from safetensors.torch import save_file
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from trajtrack_ref.stage1 import Stage1, Stage1Config, crop_in_range, voxelize  # noqa: E402
+
+torch.set_num_threads(1)  # spconv 2.3.8 CPU scatter-add is wrong with more threads
+
+
+def randomize(model: torch.nn.Module, gen: torch.Generator) -> None:
+    """He-scaled weights and perturbed BN statistics, so every layer matters."""
+    with torch.no_grad():
+        for mod_name, m in model.named_modules():
+            if isinstance(m, (torch.nn.BatchNorm1d, torch.nn.BatchNorm2d)):
+                c = m.num_features
+                m.weight.copy_(1.0 + 0.2 * torch.randn(c, generator=gen))
+                m.bias.copy_(0.1 * torch.randn(c, generator=gen))
+                m.running_mean.copy_(0.1 * torch.randn(c, generator=gen))
+                m.running_var.copy_(1.0 + 0.3 * torch.rand(c, generator=gen))
+            elif isinstance(m, (torch.nn.Linear, torch.nn.Conv2d, spconv.SubMConv3d, spconv.SparseConv3d)):
+                w = m.weight
+                fan_in = w.numel() // w.shape[0]
+                w.copy_(torch.randn(w.shape, generator=gen) * math.sqrt(2.0 / fan_in))
+                if getattr(m, "bias", None) is not None:
+                    m.bias.copy_(0.1 * torch.randn(m.bias.shape, generator=gen))
+
+
+def car_scan(rng: np.random.Generator, center, yaw, n: int) -> np.ndarray:
+    """Points on the visible faces of a 4.5×1.9×1.6 m car plus some ground."""
+    l, w, h = 4.5, 1.9, 1.6
+    pts = []
+    for _ in range(n):
+        face = rng.integers(0, 3)
+        if face == 0:  # side at +y
+            p = [rng.uniform(-l / 2, l / 2), w / 2, rng.uniform(-h / 2, h / 2)]
+        elif face == 1:  # rear at -x
+            p = [-l / 2, rng.uniform(-w / 2, w / 2), rng.uniform(-h / 2, h / 2)]
+        else:  # ground around the car
+            p = [rng.uniform(-4.5, 4.5), rng.uniform(-4.5, 4.5), -h / 2 - 0.05]
+        pts.append(p)
+    pts = np.asarray(pts) + rng.normal(0, 0.02, (n, 3))
+    c, s = math.cos(yaw), math.sin(yaw)
+    world = np.stack([c * pts[:, 0] - s * pts[:, 1], s * pts[:, 0] + c * pts[:, 1], pts[:, 2]], 1) + center
+    intensity = rng.uniform(0, 255, (n, 1))
+    return np.concatenate([world, intensity], 1)
+
+
+def main(out_dir: Path) -> None:
+    out_dir.mkdir(parents=True, exist_ok=True)
+    cfg = Stage1Config(
+        name="tiny-car", backbone_channels=[4, 4, 8, 8, 8], bev_channels=8,
+        fuser_channels=[8, 8, 8, 16, 16, 16, 16, 16, 16], head_widths=[16, 8, 8], wlh_hidden=8)
+    gen = torch.Generator().manual_seed(11)
+    model = Stage1(cfg).eval()
+    randomize(model, gen)
+    rng = np.random.default_rng(5)
+
+    ref_center, ref_yaw = np.array([20.0, 5.0, 0.8]), 0.4
+    prev = crop_in_range(car_scan(rng, ref_center + [0.1, 0.0, 0.0], 0.4, 900), ref_center, ref_yaw, cfg.point_cloud_range)
+    this = crop_in_range(car_scan(rng, ref_center + [0.9, 0.3, 0.0], 0.42, 800), ref_center, ref_yaw, cfg.point_cloud_range)
+    wlh = torch.tensor([[1.9, 4.5, 1.6]], dtype=torch.float32)
+
+    vf, vc = [], []
+    for b, pts in enumerate([prev, this]):
+        f, c = voxelize(pts, cfg)
+        vf.append(f)
+        vc.append(np.concatenate([np.full((len(c), 1), b, np.int32), c], 1))
+    feats = torch.from_numpy(np.concatenate(vf))
+    coords = torch.from_numpy(np.concatenate(vc))
+    with torch.no_grad():
+        bev, fused, out = model.forward_voxels(feats, coords, 2, wlh)
+
+    state = {k: v.contiguous() for k, v in model.state_dict().items()}
+    save_file(state, str(out_dir / "tiny_car.safetensors"), metadata={"config": json.dumps(cfg.to_json_dict())})
+    io = {
+        "points_prev": torch.from_numpy(prev), "points_this": torch.from_numpy(this), "wlh": wlh,
+        "voxel_features": feats, "voxel_coords": coords,
+        "bev": bev.contiguous(), "feature": fused.contiguous(), "output": out.contiguous(),
+    }
+    save_file(io, str(out_dir / "tiny_car_io.safetensors"))
+    print(f"prev {len(prev)} pts, this {len(this)} pts, voxels {len(feats)}, output {out.numpy().round(4)}")
+
+
+if __name__ == "__main__":
+    main(Path(sys.argv[1]) if len(sys.argv) > 1 else Path(__file__).resolve().parent.parent / "tests/fixtures/stage1")
