@@ -1,0 +1,341 @@
+//! IMM building blocks (spec §3) in f64: parameters under their official
+//! names and the CPU reference forward of each block.
+//!
+//! Activations are row-major `[rows, width]` slices. Every block is loaded
+//! through a [`ParamSource`], so the weight-name table and the loader are the
+//! same code and cannot drift apart.
+
+use crate::model::weights::{TensorSet, TensorSpec, WeightsError};
+
+/// PyTorch's default LayerNorm epsilon.
+const LAYER_NORM_EPS: f64 = 1e-5;
+
+/// Where parameters come from: a checked tensor set, or a collector that
+/// only records the names and shapes asked for.
+pub(crate) trait ParamSource {
+    /// The values of tensor `name` with shape `shape`, row-major.
+    fn take(&mut self, name: &str, shape: &[usize]) -> Result<Vec<f64>, WeightsError>;
+}
+
+/// Records every requested tensor; returns zeros.
+#[derive(Default)]
+pub(crate) struct SpecCollector(pub Vec<TensorSpec>);
+
+impl ParamSource for SpecCollector {
+    fn take(&mut self, name: &str, shape: &[usize]) -> Result<Vec<f64>, WeightsError> {
+        let spec = TensorSpec::new(name, shape);
+        let zeros = vec![0.0; spec.numel()];
+        self.0.push(spec);
+        Ok(zeros)
+    }
+}
+
+impl ParamSource for &TensorSet {
+    fn take(&mut self, name: &str, _shape: &[usize]) -> Result<Vec<f64>, WeightsError> {
+        Ok(self.get(name)?.to_f64())
+    }
+}
+
+/// `Linear(inp → out)`: y = x·Wᵀ + b, W of shape `[out, inp]`.
+pub(crate) struct Linear {
+    weight: Vec<f64>,
+    bias: Vec<f64>,
+    inp: usize,
+    out: usize,
+}
+
+impl Linear {
+    pub fn load(
+        src: &mut impl ParamSource,
+        prefix: &str,
+        inp: usize,
+        out: usize,
+    ) -> Result<Self, WeightsError> {
+        Ok(Self {
+            weight: src.take(&format!("{prefix}.weight"), &[out, inp])?,
+            bias: src.take(&format!("{prefix}.bias"), &[out])?,
+            inp,
+            out,
+        })
+    }
+
+    /// Applies the layer to every row of `x` (`[rows, inp]`).
+    pub fn apply(&self, x: &[f64]) -> Vec<f64> {
+        let mut y = Vec::with_capacity(x.len() / self.inp * self.out);
+        for row in x.chunks_exact(self.inp) {
+            for (w, b) in self.weight.chunks_exact(self.inp).zip(&self.bias) {
+                y.push(b + w.iter().zip(row).map(|(w, x)| w * x).sum::<f64>());
+            }
+        }
+        y
+    }
+}
+
+/// In-place ReLU.
+pub(crate) fn relu(x: &mut [f64]) {
+    x.iter_mut().for_each(|v| *v = v.max(0.0));
+}
+
+/// Row-wise x + y.
+fn add(x: &[f64], y: &[f64]) -> Vec<f64> {
+    x.iter().zip(y).map(|(a, b)| a + b).collect()
+}
+
+/// Mean over the rows of `x` (`[rows, width]`).
+pub(crate) fn mean_rows(x: &[f64], width: usize) -> Vec<f64> {
+    let rows = x.len() / width;
+    let mut mean = vec![0.0; width];
+    for row in x.chunks_exact(width) {
+        mean.iter_mut().zip(row).for_each(|(m, v)| *m += v);
+    }
+    mean.iter_mut().for_each(|m| *m /= rows as f64);
+    mean
+}
+
+/// LayerNorm over the last axis with affine weight and bias.
+pub(crate) struct LayerNorm {
+    weight: Vec<f64>,
+    bias: Vec<f64>,
+}
+
+impl LayerNorm {
+    pub fn load(src: &mut impl ParamSource, prefix: &str, d: usize) -> Result<Self, WeightsError> {
+        Ok(Self {
+            weight: src.take(&format!("{prefix}.weight"), &[d])?,
+            bias: src.take(&format!("{prefix}.bias"), &[d])?,
+        })
+    }
+
+    pub fn apply(&self, mut x: Vec<f64>) -> Vec<f64> {
+        let d = self.weight.len();
+        for row in x.chunks_exact_mut(d) {
+            let mean = row.iter().sum::<f64>() / d as f64;
+            let var = row.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / d as f64;
+            let inv = 1.0 / (var + LAYER_NORM_EPS).sqrt();
+            for ((v, w), b) in row.iter_mut().zip(&self.weight).zip(&self.bias) {
+                *v = (*v - mean) * inv * w + b;
+            }
+        }
+        x
+    }
+}
+
+/// Standard multi-head attention without any mask (spec §3.1).
+pub(crate) struct Attention {
+    query: Linear,
+    key: Linear,
+    value: Linear,
+    out: Linear,
+    heads: usize,
+}
+
+impl Attention {
+    pub fn load(
+        src: &mut impl ParamSource,
+        prefix: &str,
+        d: usize,
+        heads: usize,
+    ) -> Result<Self, WeightsError> {
+        Ok(Self {
+            query: Linear::load(src, &format!("{prefix}.query_proj"), d, d)?,
+            key: Linear::load(src, &format!("{prefix}.key_proj"), d, d)?,
+            value: Linear::load(src, &format!("{prefix}.value_proj"), d, d)?,
+            out: Linear::load(src, &format!("{prefix}.out_proj"), d, d)?,
+            heads,
+        })
+    }
+
+    /// Attends every row of `query_in` over all rows of `memory`.
+    pub fn apply(&self, query_in: &[f64], memory: &[f64]) -> Vec<f64> {
+        let d = self.query.out;
+        let dh = d / self.heads;
+        let scale = 1.0 / (dh as f64).sqrt();
+        let q = self.query.apply(query_in);
+        let k = self.key.apply(memory);
+        let v = self.value.apply(memory);
+        let mut mixed = vec![0.0; q.len()];
+        let mut scores = Vec::new();
+        for (qi, out) in q.chunks_exact(d).zip(mixed.chunks_exact_mut(d)) {
+            for h in 0..self.heads {
+                let cols = h * dh..(h + 1) * dh;
+                scores.clear();
+                scores.extend(k.chunks_exact(d).map(|kj| {
+                    let dot: f64 = qi[cols.clone()]
+                        .iter()
+                        .zip(&kj[cols.clone()])
+                        .map(|(a, b)| a * b)
+                        .sum();
+                    dot * scale
+                }));
+                let max = scores.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                scores.iter_mut().for_each(|s| *s = (*s - max).exp());
+                let total: f64 = scores.iter().sum();
+                for (p, vj) in scores.iter().zip(v.chunks_exact(d)) {
+                    for (o, x) in out[cols.clone()].iter_mut().zip(&vj[cols.clone()]) {
+                        *o += p / total * x;
+                    }
+                }
+            }
+        }
+        self.out.apply(&mixed)
+    }
+}
+
+/// The ReLU feed-forward block linear2(ReLU(linear1(x))).
+struct FeedForward {
+    linear1: Linear,
+    linear2: Linear,
+}
+
+impl FeedForward {
+    fn load(
+        src: &mut impl ParamSource,
+        prefix: &str,
+        d: usize,
+        ff: usize,
+    ) -> Result<Self, WeightsError> {
+        Ok(Self {
+            linear1: Linear::load(src, &format!("{prefix}.linear1"), d, ff)?,
+            linear2: Linear::load(src, &format!("{prefix}.linear2"), ff, d)?,
+        })
+    }
+
+    fn apply(&self, x: &[f64]) -> Vec<f64> {
+        let mut hidden = self.linear1.apply(x);
+        relu(&mut hidden);
+        self.linear2.apply(&hidden)
+    }
+}
+
+/// Post-norm transformer layer with ReLU feed-forward: the encoder layer
+/// (spec §3.2) without cross-attention, the decoder layer (spec §3.3) with
+/// it. No attention is masked.
+pub(crate) struct TransformerLayer {
+    self_attn: Attention,
+    /// `multihead_attn` over the memory, decoder layers only.
+    cross_attn: Option<Attention>,
+    ffn: FeedForward,
+    /// norm1 after self-attention, norm2 after cross-attention (decoder),
+    /// the last one after the feed-forward block.
+    norms: Vec<LayerNorm>,
+}
+
+impl TransformerLayer {
+    /// Loads an encoder layer (`cross` false) or a decoder layer.
+    pub fn load(
+        src: &mut impl ParamSource,
+        prefix: &str,
+        (d, ff, heads): (usize, usize, usize),
+        cross: bool,
+    ) -> Result<Self, WeightsError> {
+        let self_attn = Attention::load(src, &format!("{prefix}.self_attn"), d, heads)?;
+        let cross_attn = if cross {
+            Some(Attention::load(
+                src,
+                &format!("{prefix}.multihead_attn"),
+                d,
+                heads,
+            )?)
+        } else {
+            None
+        };
+        let ffn = FeedForward::load(src, prefix, d, ff)?;
+        let norms = (1..=if cross { 3 } else { 2 })
+            .map(|i| LayerNorm::load(src, &format!("{prefix}.norm{i}"), d))
+            .collect::<Result<_, _>>()?;
+        Ok(Self {
+            self_attn,
+            cross_attn,
+            ffn,
+            norms,
+        })
+    }
+
+    /// Applies the layer to `x`; `memory` feeds the cross-attention.
+    pub fn apply(&self, x: &[f64], memory: &[f64]) -> Vec<f64> {
+        let mut norms = self.norms.iter();
+        let mut next_norm = |v: Vec<f64>| match norms.next() {
+            Some(norm) => norm.apply(v),
+            None => v,
+        };
+        let mut x = next_norm(add(x, &self.self_attn.apply(x, x)));
+        if let Some(cross) = &self.cross_attn {
+            x = next_norm(add(&x, &cross.apply(&x, memory)));
+        }
+        next_norm(add(&x, &self.ffn.apply(&x)))
+    }
+}
+
+/// Concatenated sinusoidal encoding followed by `fc` (spec §3.5). The `pe`
+/// buffer is loaded from the file, not recomputed.
+pub(crate) struct PositionalEncoding {
+    pe: Vec<f64>,
+    fc: Linear,
+    d: usize,
+}
+
+impl PositionalEncoding {
+    pub fn load(
+        src: &mut impl ParamSource,
+        prefix: &str,
+        d: usize,
+        pe_len: usize,
+    ) -> Result<Self, WeightsError> {
+        Ok(Self {
+            pe: src.take(&format!("{prefix}.pe"), &[pe_len, 1, d])?,
+            fc: Linear::load(src, &format!("{prefix}.fc"), 2 * d, d)?,
+            d,
+        })
+    }
+
+    /// Row t of `x` is concatenated with pe[t], then projected by `fc`.
+    pub fn apply(&self, x: &[f64]) -> Vec<f64> {
+        let d = self.d;
+        let cat: Vec<f64> = x
+            .chunks_exact(d)
+            .zip(self.pe.chunks_exact(d))
+            .flat_map(|(row, pe)| row.iter().chain(pe).copied())
+            .collect();
+        self.fc.apply(&cat)
+    }
+}
+
+/// `out_mlp` (Linear + ReLU for every hidden width, the last included)
+/// followed by `out_fc` (spec §3.6).
+pub(crate) struct OutputHead {
+    mlp: Vec<Linear>,
+    out_fc: Linear,
+}
+
+impl OutputHead {
+    pub fn load(
+        src: &mut impl ParamSource,
+        prefix: &str,
+        d: usize,
+        hidden: &[usize],
+        out: usize,
+    ) -> Result<Self, WeightsError> {
+        let mut mlp = Vec::with_capacity(hidden.len());
+        let mut inp = d;
+        for (i, &width) in hidden.iter().enumerate() {
+            mlp.push(Linear::load(
+                src,
+                &format!("{prefix}.out_mlp.affine_layers.{i}"),
+                inp,
+                width,
+            )?);
+            inp = width;
+        }
+        let out_fc = Linear::load(src, &format!("{prefix}.out_fc"), inp, out)?;
+        Ok(Self { mlp, out_fc })
+    }
+
+    pub fn apply(&self, x: &[f64]) -> Vec<f64> {
+        let mut h = x.to_vec();
+        for layer in &self.mlp {
+            h = layer.apply(&h);
+            relu(&mut h);
+        }
+        self.out_fc.apply(&h)
+    }
+}

@@ -1,0 +1,280 @@
+//! The f64 CPU reference of IMM inference (spec §2, §4–§6, §12), following
+//! the literal schedule: 12 full decoder passes, each recomputing every
+//! position (the self-attention has no causal mask).
+
+use std::path::Path;
+
+use super::config::{ImmConfig, ImmConfigError};
+use super::latent::{Latent, sample_eps};
+use super::layers::SpecCollector;
+use super::network::{Context, IMM_SCOPE, ImmNetwork, PAST_FEATURES, module_names};
+use crate::model::weights::{TensorSelection, TensorSpec, WeightFile, WeightsError};
+
+/// Section of the weight file's config that holds the [`ImmConfig`].
+pub const IMM_CONFIG_SECTION: &str = "imm";
+
+/// Metres per IMM unit: the released code divides positions by 10 (spec §2).
+pub const METRES_PER_IMM_UNIT: f64 = 10.0;
+
+/// One target to predict: its past box centres and heading.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ImmTarget {
+    /// Past box centres (x, y) in global metres, oldest first,
+    /// `history_len` of them.
+    pub history: Vec<[f64; 2]>,
+    /// Yaw in radians.
+    pub heading: f64,
+    /// ChaCha8 stream of this target's latent samples (e.g. its track id);
+    /// only [`Latent::Sampled`] reads it.
+    pub stream: u64,
+}
+
+/// The K predicted trajectories of one target.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Trajectories {
+    /// Number of samples K.
+    pub samples: usize,
+    /// Future steps per sample.
+    pub horizon: usize,
+    /// Scene origin: the newest history centre as the model sees it
+    /// (rounded to f32 IMM units), in metres.
+    pub origin: [f64; 2],
+    /// Offsets from `origin` in metres, `[samples, horizon]`, sample-major.
+    pub offsets: Vec<[f64; 2]>,
+}
+
+impl Trajectories {
+    /// Global position in metres of sample `k` at future step `step`.
+    pub fn position(&self, k: usize, step: usize) -> Option<[f64; 2]> {
+        if step >= self.horizon {
+            return None;
+        }
+        let [dx, dy] = *self.offsets.get(k * self.horizon + step)?;
+        Some([self.origin[0] + dx, self.origin[1] + dy])
+    }
+}
+
+/// Errors of IMM loading or inference.
+#[derive(Debug, thiserror::Error)]
+pub enum ImmError {
+    /// The weight file is unreadable or does not match the model.
+    #[error(transparent)]
+    Weights(#[from] WeightsError),
+    /// The stored configuration is unusable.
+    #[error("{path}: {source}")]
+    Config {
+        /// Weight file.
+        path: String,
+        /// What is wrong.
+        source: ImmConfigError,
+    },
+    /// A target has the wrong number of history boxes.
+    #[error("IMM target {target}: {found} history boxes, the model needs {expected}")]
+    HistoryLength {
+        /// Index of the target in the batch.
+        target: usize,
+        /// Required count.
+        expected: usize,
+        /// Given count.
+        found: usize,
+    },
+    /// A target has a NaN or infinite coordinate or heading.
+    #[error("IMM target {target}: non-finite history or heading")]
+    NonFinite {
+        /// Index of the target in the batch.
+        target: usize,
+    },
+    /// Injected ε has the wrong size or is non-finite.
+    #[error(
+        "injected epsilon: {found} values, expected {expected} (targets × samples × nz), all finite"
+    )]
+    Epsilon {
+        /// Required length.
+        expected: usize,
+        /// Given length.
+        found: usize,
+    },
+}
+
+/// The weight-name table of `config`: every tensor inference reads, with
+/// its shape, in registration order.
+pub fn tensor_specs(config: &ImmConfig) -> Vec<TensorSpec> {
+    let mut collector = SpecCollector::default();
+    // The collector never fails, so the network is always built.
+    let _ = ImmNetwork::load(&mut collector, config);
+    collector.0
+}
+
+/// The tensors of a weight file that the IMM looks at: the `imm.` scope
+/// without the training-only (and, for the MLP variant, unused) modules.
+pub fn tensor_selection(config: &ImmConfig) -> TensorSelection {
+    TensorSelection {
+        scope: IMM_SCOPE.to_string(),
+        ignored_prefixes: module_names(config.variant)
+            .ignored
+            .iter()
+            .map(|p| p.to_string())
+            .collect(),
+    }
+}
+
+/// The IMM with its weights, evaluated in f64 on the CPU.
+pub struct ImmReference {
+    config: ImmConfig,
+    network: ImmNetwork,
+}
+
+impl ImmReference {
+    /// Opens a weight file and loads the IMM from it.
+    pub fn from_file(path: impl AsRef<Path>) -> Result<Self, ImmError> {
+        Self::from_weights(&WeightFile::open(path)?)
+    }
+
+    /// Loads the IMM from the `imm` config section and `imm.*` tensors.
+    pub fn from_weights(file: &WeightFile) -> Result<Self, ImmError> {
+        let config: ImmConfig = file.config_section(IMM_CONFIG_SECTION)?;
+        config.validate().map_err(|source| ImmError::Config {
+            path: file.path().display().to_string(),
+            source,
+        })?;
+        let tensors = file.check(&tensor_specs(&config), &tensor_selection(&config))?;
+        let network = ImmNetwork::load(&mut &tensors, &config)?;
+        Ok(Self { config, network })
+    }
+
+    /// The configuration read from the weight file.
+    pub fn config(&self) -> &ImmConfig {
+        &self.config
+    }
+
+    /// Predicts trajectories for every target, each independently.
+    pub fn predict(
+        &self,
+        targets: &[ImmTarget],
+        latent: &Latent,
+    ) -> Result<Vec<Trajectories>, ImmError> {
+        let k = latent.sample_count(&self.config);
+        let nz = self.config.nz;
+        if let Latent::Injected { eps, .. } = latent {
+            let expected = targets.len() * k * nz;
+            if eps.len() != expected || eps.iter().any(|e| !e.is_finite()) {
+                return Err(ImmError::Epsilon {
+                    expected,
+                    found: eps.len(),
+                });
+            }
+        }
+        targets
+            .iter()
+            .enumerate()
+            .map(|(index, target)| {
+                let inputs = PreparedTarget::new(&self.config, index, target)?;
+                let eps = match latent {
+                    Latent::PriorMean => vec![0.0; nz],
+                    Latent::Sampled => sample_eps(&self.config, target.stream),
+                    Latent::Injected { eps, .. } => {
+                        eps[index * k * nz..(index + 1) * k * nz].to_vec()
+                    }
+                };
+                Ok(self.predict_one(&inputs, &eps, k))
+            })
+            .collect()
+    }
+
+    fn predict_one(&self, target: &PreparedTarget, eps: &[f64], samples: usize) -> Trajectories {
+        let context = self.network.encode(&target.features);
+        let prior = self.network.prior(&context);
+        let (mu, logvar) = prior.split_at(self.config.nz);
+        let mut offsets = Vec::with_capacity(samples * self.config.horizon);
+        for eps_k in eps.chunks_exact(self.config.nz) {
+            let z: Vec<f64> = mu
+                .iter()
+                .zip(logvar)
+                .zip(eps_k)
+                .map(|((m, lv), e)| m + (0.5 * lv).exp() * e)
+                .collect();
+            let seq = self.decode(&context, &z, target.heading_vec);
+            offsets.extend(
+                seq.chunks_exact(2)
+                    .map(|y| [y[0] * METRES_PER_IMM_UNIT, y[1] * METRES_PER_IMM_UNIT]),
+            );
+        }
+        Trajectories {
+            samples,
+            horizon: self.config.horizon,
+            origin: target.origin.map(|o| o * METRES_PER_IMM_UNIT),
+            offsets,
+        }
+    }
+
+    /// The autoregressive loop of spec §6 for one sample: returns the
+    /// scene-normalised output `[horizon, 2]` of the last pass.
+    fn decode(&self, context: &Context, z: &[f64], heading_vec: [f64; 2]) -> Vec<f64> {
+        let token = |position: &[f64]| -> Vec<f64> {
+            position
+                .iter()
+                .chain(z)
+                .chain(&heading_vec)
+                .copied()
+                .collect()
+        };
+        // The first position input is s_{H-1}, exactly zero.
+        let mut inputs = token(&[0.0, 0.0]);
+        let mut outputs = Vec::new();
+        for step in 0..self.config.horizon {
+            outputs = self.network.decode_pass(&inputs, context);
+            inputs.extend(token(&outputs[2 * step..2 * step + 2]));
+        }
+        outputs
+    }
+}
+
+/// A target's model inputs (spec §2): positions in IMM units rounded to f32,
+/// differences taken in f32 as the reference does, everything later in f64.
+struct PreparedTarget {
+    /// Past feature rows `[history_len, 6]`: s_t, v̄_t, h.
+    features: Vec<f64>,
+    /// (cos ψ, sin ψ) of the f32-rounded yaw.
+    heading_vec: [f64; 2],
+    /// Newest history position in IMM units.
+    origin: [f64; 2],
+}
+
+impl PreparedTarget {
+    fn new(config: &ImmConfig, index: usize, target: &ImmTarget) -> Result<Self, ImmError> {
+        if target.history.len() != config.history_len {
+            return Err(ImmError::HistoryLength {
+                target: index,
+                expected: config.history_len,
+                found: target.history.len(),
+            });
+        }
+        let finite =
+            target.heading.is_finite() && target.history.iter().flatten().all(|v| v.is_finite());
+        if !finite {
+            return Err(ImmError::NonFinite { target: index });
+        }
+        let p: Vec<[f32; 2]> = target
+            .history
+            .iter()
+            .map(|c| c.map(|v| (v / METRES_PER_IMM_UNIT) as f32))
+            .collect();
+        let o = p[p.len() - 1];
+        let yaw = f64::from(target.heading as f32);
+        let heading_vec = [yaw.cos(), yaw.sin()];
+        let diff = |a: [f32; 2], b: [f32; 2]| [f64::from(a[0] - b[0]), f64::from(a[1] - b[1])];
+        let mut features = Vec::with_capacity(p.len() * PAST_FEATURES);
+        for t in 0..p.len() {
+            // v̄ = [v_1, v_1, v_2, …]: the first velocity is duplicated.
+            let v = diff(p[t.max(1)], p[t.max(1) - 1]);
+            features.extend(diff(p[t], o));
+            features.extend(v);
+            features.extend(heading_vec);
+        }
+        Ok(Self {
+            features,
+            heading_vec,
+            origin: o.map(f64::from),
+        })
+    }
+}

@@ -1,0 +1,127 @@
+"""Tests of the PyTorch IMM reference. Run by hand: pytest train/tests
+(CI has no torch)."""
+
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from trajtrack_ref.imm import IMM, ImmConfig, MultiHeadAttention, Normal  # noqa: E402
+
+SMALL = dict(model_dim=16, ff_dim=24, num_heads=4, nz=6, out_mlp_dims=[20, 12], pe_len=16, num_samples=3)
+
+
+def small_model(variant="trajformer", seed=0):
+    torch.manual_seed(seed)
+    model = IMM(ImmConfig(variant=variant, **SMALL))
+    with torch.no_grad():
+        for p in model.parameters():
+            p.normal_(0, 0.3)
+    return model.eval()
+
+
+def inputs(b=2):
+    g = torch.Generator().manual_seed(1)
+    start = torch.randn(b, 1, 2, generator=g) * 30
+    steps = torch.randn(b, 1, 2, generator=g) * 0.3
+    pre = start + steps * torch.arange(4.0).view(1, 4, 1)
+    return pre, torch.randn(b, generator=g)
+
+
+def test_released_state_dict_matches_spec():
+    model = IMM(ImmConfig())
+    sd = model.inference_state_dict()
+    assert len(sd) == 161
+    params = dict(model.named_parameters())
+
+    def count(prefix):
+        return sum(p.numel() for n, p in params.items() if n.startswith(prefix))
+
+    assert count("past_encoder.") == 1_187_328
+    assert count("future_encoder.") == 1_731_136
+    assert count("trajectory_decoder.") == 2_002_242
+    assert sd["imm.trajectory_decoder.input_fc.weight"].shape == (256, 36)
+    assert sd["imm.past_encoder.pos_encoder.pe"].shape == (200, 1, 256)
+    # deepcopy clones: both layers start identical.
+    layers = model.trajectory_decoder.tf_decoder.layers
+    assert torch.equal(layers[0].linear1.weight, layers[1].linear1.weight)
+
+
+def test_attention_has_no_causal_mask():
+    torch.manual_seed(0)
+    attn = MultiHeadAttention(16, 4)
+    x = torch.randn(1, 5, 3, 16)
+    y = attn(x, x, x)
+    x2 = x.clone()
+    x2[:, -1] += 1.0
+    y2 = attn(x2, x2, x2)
+    # Changing the last token changes the first position's output.
+    assert not torch.allclose(y[:, 0], y2[:, 0])
+
+
+def test_eps_zero_equals_mean_and_batch_is_independent():
+    model = small_model()
+    pre, heading = inputs(3)
+    with torch.no_grad():
+        mean = model.infer(pre, heading, use_mean=True, sample_num=1)
+        zero = model.infer(pre, heading, eps=torch.zeros(3, 1, 6))
+        assert torch.allclose(mean, zero)
+        eps = torch.randn(3, 2, 6)
+        batch = model.infer(pre, heading, eps=eps)
+        for i in range(3):
+            alone = model.infer(pre[i:i + 1], heading[i:i + 1], eps=eps[i:i + 1])
+            assert torch.allclose(alone, batch[i:i + 1], atol=1e-6)
+    assert batch.shape == (3, 2, 12, 2)
+
+
+def first_step_full_and_alone(variant):
+    """Step 0 of the full 12-pass output, and of a 1-pass run."""
+    model = small_model(variant)
+    pre, heading = inputs(1)
+    eps = torch.randn(1, 2, 6)
+    with torch.no_grad():
+        full = model.infer(pre, heading, eps=eps)
+        short = IMM(ImmConfig(**{**model.cfg.to_json_dict(), "horizon": 1})).eval()
+        short.load_state_dict(model.state_dict())
+        first = short.infer(pre, heading, eps=eps)
+    return full[:, :, 0], first[:, :, 0]
+
+
+def test_trajformer_returned_positions_differ_from_fed_back_ones():
+    """Spec §6 (b): with no causal mask the last pass rewrites j < 11."""
+    full, first = first_step_full_and_alone("trajformer")
+    assert not torch.allclose(full, first)
+
+
+def test_mlp_tokens_do_not_interact():
+    full, first = first_step_full_and_alone("mlp")
+    assert torch.allclose(full, first, atol=1e-6)
+
+
+@pytest.mark.parametrize("variant", ["trajformer", "mlp"])
+def test_losses_are_finite_and_differentiable(variant):
+    model = small_model(variant).train()
+    pre, heading = inputs(4)
+    fut = pre[:, -1:] + torch.cumsum(torch.full((4, 12, 2), 0.1), dim=1)
+    mask = torch.ones(4, 12, dtype=torch.bool)
+    losses = model.losses(pre, heading, fut, mask, sample_k=3)
+    assert set(losses) == {"mse_loss", "kld_loss", "sample_loss"}
+    total = sum(losses.values())
+    assert torch.isfinite(total)
+    total.backward()
+    assert model.encoder.input_fc.weight.grad is not None
+
+
+def test_kld_is_all_pairs():
+    q = Normal(torch.randn(3, 8))
+    p = Normal(torch.randn(3, 1, 8))
+    kl = q.kl(p)
+    assert kl.shape == (3, 3, 4)  # nz = 4 from 8 params
+    manual = sum(
+        Normal(torch.cat([q.mu[j], q.logvar[j]])).kl(Normal(torch.cat([p.mu[i, 0], p.logvar[i, 0]]))).sum()
+        for i in range(3)
+        for j in range(3)
+    )
+    assert torch.allclose(kl.sum(), manual)

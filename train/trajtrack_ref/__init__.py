@@ -1,0 +1,1 @@
+"""PyTorch reference models of TrajTrack (used for golden fixtures and training)."""
