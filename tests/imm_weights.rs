@@ -37,6 +37,7 @@ fn selection(scope: &str, ignored: &[&str]) -> TensorSelection {
     TensorSelection {
         scope: scope.to_string(),
         ignored_prefixes: ignored.iter().map(|s| s.to_string()).collect(),
+        ignored_suffixes: Vec::new(),
     }
 }
 

@@ -9,7 +9,7 @@ use trajtrack::gpu::ProgramBuilder;
 use trajtrack::model::stage1::Stage1Config;
 use trajtrack::model::stage1::dense::{DenseTailWeights, dense_tail, dense_tail_ref};
 use trajtrack::model::stage1::fold::{BatchNorm, fold_batch_norm};
-use trajtrack::model::stage1::names::{learnable_parameters, stage1_tensors};
+use trajtrack::model::stage1::names::{learnable_parameters, stage1_bn_counters, stage1_tensors};
 
 const CHAIN_TOL: f64 = 1e-4;
 
@@ -39,25 +39,35 @@ fn every_preset_builds_and_lite_is_a_tenth_of_full() {
 
 #[test]
 fn the_official_tensor_table_matches_the_spec_counts() {
-    let car = stage1_tensors(&Stage1Config::preset("nuscenes-car").unwrap());
+    // Entries of a checkpoint = float tensors + BN step counters.
+    let entries = |name: &str| {
+        let cfg = Stage1Config::preset(name).unwrap();
+        let mut names: Vec<String> = stage1_tensors(&cfg).into_iter().map(|t| t.name).collect();
+        names.extend(stage1_bn_counters(&cfg));
+        names
+    };
+    let car = entries("nuscenes-car");
     assert_eq!(car.len(), 225);
-    assert_eq!(learnable_parameters(&car), 34_789_862);
-    let backbone = car
-        .iter()
-        .filter(|t| t.name.starts_with("backbone.backbone."))
-        .count();
-    assert_eq!(backbone, 142);
-    let ped = stage1_tensors(&Stage1Config::preset("nuscenes-pedestrian").unwrap());
+    assert_eq!(
+        car.iter()
+            .filter(|n| n.starts_with("backbone.backbone."))
+            .count(),
+        142
+    );
+    let car_params = learnable_parameters(&stage1_tensors(
+        &Stage1Config::preset("nuscenes-car").unwrap(),
+    ));
+    let ped_params = learnable_parameters(&stage1_tensors(
+        &Stage1Config::preset("nuscenes-pedestrian").unwrap(),
+    ));
+    assert_eq!(car_params, 34_789_862);
     // §7 says pedestrian lacks "12" head.wlh_mlp entries, but its own listing
     // (two Linear layers with bias and one BN) is 9 entries, and 9 is what
     // makes the car total 225.
-    assert_eq!(car.len() - ped.len(), 9);
-    assert_eq!(
-        learnable_parameters(&car) - learnable_parameters(&ped),
-        132_864
-    );
-    let w = car
-        .iter()
+    assert_eq!(car.len() - entries("nuscenes-pedestrian").len(), 9);
+    assert_eq!(car_params - ped_params, 132_864);
+    let w = stage1_tensors(&Stage1Config::preset("nuscenes-car").unwrap())
+        .into_iter()
         .find(|t| t.name == "backbone.backbone.conv2.0.0.weight")
         .unwrap();
     assert_eq!(w.shape, vec![32, 3, 3, 3, 16]);

@@ -5,56 +5,68 @@
 mod common;
 
 use common::{assert_close, gpu, poison};
-use safetensors::SafeTensors;
 use trajtrack::gpu::ProgramBuilder;
-use trajtrack::model::stage1::Stage1Config;
 use trajtrack::model::stage1::dense::dense_tail;
-use trajtrack::model::stage1::load::dense_tail_weights;
+use trajtrack::model::stage1::load::load_dense_tail;
+use trajtrack::model::weights::{TensorSelection, TensorSpec, WeightFile};
 
 const FIXTURES: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/stage1");
 
-fn f32s(st: &SafeTensors, name: &str) -> Result<Vec<f32>, String> {
-    let t = st.tensor(name).map_err(|e| format!("{name}: {e}"))?;
-    Ok(t.data()
-        .chunks_exact(4)
-        .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-        .collect())
+/// The fixture's input/output tensors, read through the same loader.
+fn io_tensor(io: &WeightFile, name: &str, shape: &[usize]) -> Vec<f32> {
+    let selection = TensorSelection {
+        scope: name.to_string(),
+        ..Default::default()
+    };
+    let set = io
+        .check(&[TensorSpec::new(name, shape)], &selection)
+        .unwrap();
+    set.get(name).unwrap().to_f32()
 }
 
 #[test]
 fn dense_tail_matches_pytorch_reference() {
-    let weights = std::fs::read(format!("{FIXTURES}/tiny_car.safetensors")).unwrap();
-    let io = std::fs::read(format!("{FIXTURES}/tiny_car_io.safetensors")).unwrap();
-    let (_, meta) = SafeTensors::read_metadata(&weights).unwrap();
-    let config_json = meta
-        .metadata()
-        .as_ref()
-        .and_then(|m| m.get("config"))
-        .expect("config metadata");
-    let cfg: Stage1Config = serde_json::from_str(config_json).unwrap();
-    let st = SafeTensors::deserialize(&weights).unwrap();
-    let io = SafeTensors::deserialize(&io).unwrap();
-    let w = dense_tail_weights(&cfg, |n| f32s(&st, n)).unwrap();
+    let file = WeightFile::open(format!("{FIXTURES}/tiny_car.safetensors")).unwrap();
+    let (cfg, w) = load_dense_tail(&file).unwrap();
+    assert_eq!(cfg.name, "tiny-car");
+    let io = WeightFile::open(format!("{FIXTURES}/tiny_car_io.safetensors")).unwrap();
+    let bev = io_tensor(&io, "bev", &[2, cfg.bev_in_channels(), 16, 16]);
+    let wlh = io_tensor(&io, "wlh", &[1, 3]);
+    let expected: Vec<f64> = io_tensor(&io, "output", &[1, 6])
+        .iter()
+        .map(|&v| v as f64)
+        .collect();
 
-    let bev = f32s(&io, "bev").unwrap();
-    assert_eq!(bev.len(), 2 * cfg.bev_in_channels() * 16 * 16);
     let mut b = ProgramBuilder::new(gpu());
     let tb = b.constant("bev", &bev);
-    let tw = b.constant("wlh", &f32s(&io, "wlh").unwrap());
+    let tw = b.constant("wlh", &wlh);
     let out = dense_tail(&mut b, &cfg, &w, 1, tb, tw).unwrap();
     b.read_back(out);
     let mut p = b.build().unwrap();
     p.write(out, &poison(6)).unwrap();
     p.run().unwrap();
-    let expected: Vec<f64> = f32s(&io, "output")
-        .unwrap()
-        .iter()
-        .map(|&v| v as f64)
-        .collect();
     assert_close(
         "tiny-car dense tail vs PyTorch",
         p.read(out),
         &expected,
         1e-4,
     );
+}
+
+#[test]
+fn a_stage1_file_missing_tensors_reports_them_all() {
+    // The IMM fixture holds no Stage 1 tensor (and no stage1 config), so
+    // loading Stage 1 from it must fail with a typed error, not a panic.
+    let imm = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/imm");
+    let any = std::fs::read_dir(imm)
+        .unwrap()
+        .filter_map(Result::ok)
+        .find(|e| {
+            e.file_name()
+                .to_string_lossy()
+                .ends_with("_small.safetensors")
+        });
+    let file = WeightFile::open(any.expect("an IMM fixture").path()).unwrap();
+    let err = load_dense_tail(&file).err().expect("must fail");
+    assert!(err.to_string().contains("stage1"), "{err}");
 }

@@ -2,7 +2,7 @@
 
 - `tiny_car.safetensors`: random small-width car weights under the official names
   (BN statistics included), with the Stage 1 config as JSON under the
-  metadata key `config`.
+  metadata key `config`, member `stage1`.
 - `tiny_car_io.safetensors`: two crops of a synthetic car (prev, this) in
   the reference box frame, `wlh`, the per-frame voxel features/coords, the
   BEV map [2, C·D, 16, 16], the fused feature [1, F] and the head output [1, 6].
@@ -90,7 +90,7 @@ def main(out_dir: Path) -> None:
         bev, fused, out = model.forward_voxels(feats, coords, 2, wlh)
 
     state = {k: v.contiguous() for k, v in model.state_dict().items()}
-    save_file(state, str(out_dir / "tiny_car.safetensors"), metadata={"config": json.dumps(cfg.to_json_dict())})
+    save_file(state, str(out_dir / "tiny_car.safetensors"), metadata={"config": json.dumps({"stage1": cfg.to_json_dict()})})
     io = {
         "points_prev": torch.from_numpy(prev), "points_this": torch.from_numpy(this), "wlh": wlh,
         "voxel_features": feats, "voxel_coords": coords,

@@ -45,15 +45,18 @@ impl TensorSpec {
 /// Which tensors of a file a model looks at.
 ///
 /// Tensors outside `scope` belong to another model part and are skipped.
-/// Inside `scope`, tensors under one of `ignored_prefixes` are accepted
-/// whether present or not (e.g. training-only modules); every other tensor
-/// that is not expected is reported as unexpected.
+/// Inside `scope`, tensors under one of `ignored_prefixes` or ending in one
+/// of `ignored_suffixes` are accepted whether present or not (training-only
+/// modules, batch-norm step counters); every other tensor that is not
+/// expected is reported as unexpected.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct TensorSelection {
     /// Name prefix of the model part, e.g. `imm.`; empty selects everything.
     pub scope: String,
     /// Name prefixes inside the scope that are ignored.
     pub ignored_prefixes: Vec<String>,
+    /// Name suffixes inside the scope that are ignored.
+    pub ignored_suffixes: Vec<String>,
 }
 
 impl TensorSelection {
@@ -64,6 +67,10 @@ impl TensorSelection {
                 .ignored_prefixes
                 .iter()
                 .any(|prefix| name.starts_with(prefix.as_str()))
+            && !self
+                .ignored_suffixes
+                .iter()
+                .any(|suffix| name.ends_with(suffix.as_str()))
     }
 }
 

@@ -115,6 +115,7 @@ pub fn tensor_selection(config: &ImmConfig) -> TensorSelection {
             .iter()
             .map(|p| p.to_string())
             .collect(),
+        ignored_suffixes: Vec::new(),
     }
 }
 

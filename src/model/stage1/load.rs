@@ -3,7 +3,11 @@
 use super::config::{BN_EPS, FUSER_STRIDES, Stage1Config};
 use super::dense::{DenseTailWeights, FoldedConv, FoldedLinear};
 use super::fold::{BatchNorm, fold_batch_norm};
-use super::names::{BACKBONE, FUSER, HEAD};
+use super::names::{BACKBONE, FUSER, HEAD, stage1_selection, stage1_tensors};
+use crate::model::weights::{WeightFile, WeightsError};
+
+/// Member of the weights file's `config` metadata that holds the Stage 1 config.
+pub const CONFIG_SECTION: &str = "stage1";
 
 /// Reads the four BN tensors under prefix `p`.
 fn batch_norm<E>(
@@ -135,4 +139,15 @@ pub fn dense_tail_weights<E>(
         wlh_mlp,
         head,
     })
+}
+
+/// Reads the Stage 1 config (metadata `config` → `stage1`), checks every
+/// Stage 1 tensor of `file` at once and returns the folded dense tail.
+pub fn load_dense_tail(
+    file: &WeightFile,
+) -> Result<(Stage1Config, DenseTailWeights), WeightsError> {
+    let cfg: Stage1Config = file.config_section(CONFIG_SECTION)?;
+    let set = file.check(&stage1_tensors(&cfg), &stage1_selection())?;
+    let weights = dense_tail_weights(&cfg, |name| set.get(name).map(|t| t.to_f32()))?;
+    Ok((cfg, weights))
 }

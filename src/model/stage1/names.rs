@@ -1,26 +1,7 @@
 //! The official state_dict names and shapes of Stage 1 (spec stage1-backbone.md §7).
 
 use super::config::Stage1Config;
-
-/// Element type of a stored tensor.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Dtype {
-    /// 32-bit float (weights, BN statistics).
-    F32,
-    /// 64-bit integer (BN `num_batches_tracked`, unused at inference).
-    I64,
-}
-
-/// One expected tensor: official name, shape, element type.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub struct TensorSpec {
-    /// Official state_dict name.
-    pub name: String,
-    /// Expected shape; spconv weights are KRSC [out, 3, 3, 3, in].
-    pub shape: Vec<usize>,
-    /// Element type.
-    pub dtype: Dtype,
-}
+use crate::model::weights::{TensorSelection, TensorSpec};
 
 /// Prefix of the sparse backbone and conv_out.
 pub const BACKBONE: &str = "backbone.backbone.";
@@ -30,29 +11,27 @@ pub const FUSER: &str = "fuse.conv.";
 pub const HEAD: &str = "head.";
 /// Prefixes stored in official checkpoints that Stage 1 inference ignores.
 pub const IGNORED_PREFIXES: [&str; 2] = ["imm.", "head.criterion."];
+/// Batch-norm step counters (int64 scalars), unused at inference.
+pub const BN_COUNTER: &str = "num_batches_tracked";
 
-/// Appends tensor specs in official order.
-struct Table(Vec<TensorSpec>);
+/// Collects the official float tensors and the names of the BN counters.
+#[derive(Default)]
+struct Table {
+    tensors: Vec<TensorSpec>,
+    counters: Vec<String>,
+}
 
 impl Table {
     fn f32(&mut self, name: String, shape: &[usize]) {
-        self.0.push(TensorSpec {
-            name,
-            shape: shape.to_vec(),
-            dtype: Dtype::F32,
-        });
+        self.tensors.push(TensorSpec::new(name, shape));
     }
 
-    /// ⟨BN p, C⟩: weight, bias, running_mean, running_var, num_batches_tracked.
+    /// ⟨BN p, C⟩: weight, bias, running_mean, running_var (+ the counter).
     fn bn(&mut self, p: &str, c: usize) {
         for field in ["weight", "bias", "running_mean", "running_var"] {
             self.f32(format!("{p}.{field}"), &[c]);
         }
-        self.0.push(TensorSpec {
-            name: format!("{p}.num_batches_tracked"),
-            shape: vec![],
-            dtype: Dtype::I64,
-        });
+        self.counters.push(format!("{p}.{BN_COUNTER}"));
     }
 
     fn spconv(&mut self, name: String, cin: usize, cout: usize) {
@@ -71,9 +50,8 @@ impl Table {
     }
 }
 
-/// Every Stage 1 tensor a weights file must hold for `cfg`, in official order.
-pub fn stage1_tensors(cfg: &Stage1Config) -> Vec<TensorSpec> {
-    let mut t = Table(Vec::new());
+fn table(cfg: &Stage1Config) -> Table {
+    let mut t = Table::default();
     let [c0, c1, c2, c3, c4] = cfg.backbone_channels;
     t.spconv(format!("{BACKBONE}conv_input.0.weight"), 4, c0);
     t.bn(&format!("{BACKBONE}conv_input.1"), c0);
@@ -83,10 +61,8 @@ pub fn stage1_tensors(cfg: &Stage1Config) -> Vec<TensorSpec> {
         t.bn(&format!("{BACKBONE}{stage}.0.1"), c);
         t.blocks(stage, 1, c);
     }
-    t.f32(
-        format!("{BACKBONE}conv_out.conv.weight"),
-        &[cfg.bev_channels, cfg.bev_in_channels(), 1, 1],
-    );
+    let conv_out = [cfg.bev_channels, cfg.bev_in_channels(), 1, 1];
+    t.f32(format!("{BACKBONE}conv_out.conv.weight"), &conv_out);
     t.bn(&format!("{BACKBONE}conv_out.bn"), cfg.bev_channels);
     let mut cin = 2 * cfg.bev_channels;
     for (i, &cout) in cfg.fuser_channels.iter().enumerate() {
@@ -109,18 +85,34 @@ pub fn stage1_tensors(cfg: &Stage1Config) -> Vec<TensorSpec> {
         t.f32(format!("{HEAD}wlh_mlp.3.weight"), &[feat, cfg.wlh_hidden]);
         t.f32(format!("{HEAD}wlh_mlp.3.bias"), &[feat]);
     }
-    t.0
+    t
 }
 
-/// Number of learnable parameters (BN running statistics and counters excluded).
+/// Every float tensor a weights file must hold for `cfg`, in official order.
+pub fn stage1_tensors(cfg: &Stage1Config) -> Vec<TensorSpec> {
+    table(cfg).tensors
+}
+
+/// The names of the BN step counters that official checkpoints also hold.
+pub fn stage1_bn_counters(cfg: &Stage1Config) -> Vec<String> {
+    table(cfg).counters
+}
+
+/// The part of a weights file Stage 1 checks: everything but the IMM, the
+/// training loss's flow model and the BN counters.
+pub fn stage1_selection() -> TensorSelection {
+    TensorSelection {
+        scope: String::new(),
+        ignored_prefixes: IGNORED_PREFIXES.iter().map(|p| p.to_string()).collect(),
+        ignored_suffixes: vec![BN_COUNTER.to_string()],
+    }
+}
+
+/// Number of learnable parameters (BN running statistics excluded).
 pub fn learnable_parameters(specs: &[TensorSpec]) -> usize {
     specs
         .iter()
-        .filter(|s| {
-            !(s.name.ends_with("running_mean")
-                || s.name.ends_with("running_var")
-                || s.dtype == Dtype::I64)
-        })
-        .map(|s| s.shape.iter().product::<usize>())
+        .filter(|s| !(s.name.ends_with("running_mean") || s.name.ends_with("running_var")))
+        .map(TensorSpec::numel)
         .sum()
 }
