@@ -1,6 +1,7 @@
 //! Command-line front end: one module per subcommand.
 
 mod demo;
+mod eval;
 mod render;
 mod simulate;
 
@@ -25,6 +26,8 @@ struct Cli {
 enum Command {
     /// Runs the shipped demo (for now: adapter report and GPU self-check).
     Demo(demo::Args),
+    /// Evaluates a tracker (one-pass Success/Precision) on a dataset.
+    Eval(eval::Args),
     /// Generates a simulated LiDAR dataset on disk.
     Simulate(simulate::Args),
     /// Renders a bird's-eye-view PNG of a dataset frame or tracklet.
@@ -37,6 +40,7 @@ pub fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Demo(args) => demo::run(args),
+        Command::Eval(args) => eval::run(args),
         Command::Simulate(args) => simulate::run(args),
         Command::Render(args) => render::run(args),
     };

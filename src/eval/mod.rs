@@ -5,6 +5,7 @@
 //! [`crate::geometry::center_distance`] into one [`SuccessPrecision`] per
 //! category; combine categories with [`frame_weighted_mean`].
 
+pub mod ope;
 mod success;
 mod thresholds;
 

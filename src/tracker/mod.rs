@@ -1,0 +1,53 @@
+//! Trackers that follow objects through LiDAR frames.
+//!
+//! [`BatchTracker`] is what the evaluation drives: several independent
+//! targets (slots) advanced in lockstep, one batch per frame. Only past and
+//! current frames are ever given to a tracker, and never a ground-truth box
+//! after the first frame.
+
+pub mod kalman;
+
+use crate::geometry::{Box3, PointCloud};
+
+/// Which estimate a tracker output for a frame.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Chosen {
+    /// Frame 0: the given initial box.
+    Init,
+    /// The local (measurement-driven) estimate.
+    Local,
+    /// The global (motion-model) estimate.
+    Global,
+}
+
+/// One target's result for one frame.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StepOutput {
+    /// The tracker's final box.
+    pub pred: Box3,
+    /// The local estimate (Stage 1 for TrajTrack, the filtered
+    /// measurement for the Kalman baseline).
+    pub local: Option<Box3>,
+    /// The global, motion-model estimate, where the tracker has one.
+    pub global: Option<Box3>,
+    /// Which of the two became `pred`.
+    pub chosen: Chosen,
+}
+
+/// Independent targets in numbered slots, advanced together.
+pub trait BatchTracker {
+    /// The tracker's error type.
+    type Error: std::error::Error + Send + Sync + 'static;
+
+    /// A name for reports, e.g. `kalman`.
+    fn label(&self) -> String;
+
+    /// (Re)starts `slot` from a first-frame box and cloud, dropping
+    /// whatever the slot tracked before.
+    fn start(&mut self, slot: usize, first: &Box3, cloud: &PointCloud) -> Result<(), Self::Error>;
+
+    /// Advances each listed slot by one frame with its current cloud;
+    /// returns one output per input, in order.
+    fn step(&mut self, inputs: &[(usize, &PointCloud)]) -> Result<Vec<StepOutput>, Self::Error>;
+}

@@ -1,0 +1,236 @@
+//! End-to-end `trajtrack eval` on a small written nuScenes dataset: the
+//! results schema, the table equal to a recomputation from the per-frame
+//! records, shard/merge equality, and the Kalman baseline following a
+//! moving car.
+
+use glam::DVec3;
+use serde_json::Value;
+use std::path::Path;
+use std::process::Command;
+use trajtrack::data::nuscenes::write_dataset;
+use trajtrack::data::{AnnotatedBox, Category, FrameInput, SceneInput};
+use trajtrack::eval::SuccessPrecision;
+use trajtrack::geometry::{Box3, PointCloud, Pose};
+
+/// Points on the two visible sides of a box, in the sensor frame at the origin.
+fn surface_points(b: &Box3) -> PointCloud {
+    let mut pts = Vec::new();
+    for i in 0..12 {
+        for k in 0..4 {
+            let (u, v) = (i as f64 / 11.0 - 0.5, k as f64 / 3.0 - 0.5);
+            for local in [
+                DVec3::new(u * b.l(), -b.w() / 2.0, v * b.h()),
+                DVec3::new(-b.l() / 2.0, u * b.w(), v * b.h()),
+            ] {
+                let p = b.to_parent(local);
+                pts.push([p.x as f32, p.y as f32, p.z as f32, 50.0]);
+            }
+        }
+    }
+    PointCloud::from_points(pts)
+}
+
+fn dataset(root: &Path) {
+    let scenes: Vec<SceneInput> = ["scene-0003", "scene-0012", "scene-0013"]
+        .iter()
+        .enumerate()
+        .map(|(s, name)| {
+            let frames = (0..8)
+                .map(|t| {
+                    let car = Box3::new(
+                        DVec3::new(10.0 + 1.5 * t as f64, 3.0 + s as f64, 0.8),
+                        DVec3::new(1.9, 4.5, 1.6),
+                        0.0,
+                    );
+                    let ped = Box3::new(
+                        DVec3::new(6.0, -4.0 + 0.6 * t as f64, 0.9),
+                        DVec3::new(0.7, 0.7, 1.8),
+                        1.57,
+                    );
+                    let mut points = surface_points(&car).into_points();
+                    points.extend(surface_points(&ped).into_points());
+                    FrameInput {
+                        timestamp_us: 1_000_000 + 500_000 * t as u64,
+                        points: PointCloud::from_points(points),
+                        sensor_to_ego: Pose::from_yaw(DVec3::ZERO, 0.0),
+                        ego_to_global: Pose::from_yaw(DVec3::ZERO, 0.0),
+                        boxes: vec![
+                            AnnotatedBox {
+                                instance_id: 1,
+                                category: Category::Car,
+                                bbox: car,
+                                num_lidar_pts: 96,
+                            },
+                            AnnotatedBox {
+                                instance_id: 2,
+                                category: Category::Pedestrian,
+                                bbox: ped,
+                                num_lidar_pts: 96,
+                            },
+                        ],
+                    }
+                })
+                .collect();
+            SceneInput {
+                name: name.to_string(),
+                frames,
+            }
+        })
+        .collect();
+    write_dataset(root, "v1.0-trainval", &scenes).unwrap();
+}
+
+fn eval(args: &[&str]) -> Value {
+    let out = Command::new(env!("CARGO_BIN_EXE_trajtrack"))
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let path = args
+        .iter()
+        .position(|a| *a == "--out")
+        .map(|i| args[i + 1])
+        .unwrap();
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+fn summary_of(v: &Value) -> Vec<(String, u64, f64, f64)> {
+    v["summary"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| {
+            (
+                r["category"].as_str().unwrap().to_string(),
+                r["frames"].as_u64().unwrap(),
+                r["success"].as_f64().unwrap(),
+                r["precision"].as_f64().unwrap(),
+            )
+        })
+        .collect()
+}
+
+#[test]
+fn eval_writes_the_schema_and_a_consistent_table_and_shards_merge() {
+    let dir = std::env::temp_dir().join(format!("trajtrack-eval-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dataset(&dir);
+    let data = dir.to_str().unwrap();
+    let full_path = dir.join("full.json");
+    let full = eval(&[
+        "eval",
+        "--data",
+        data,
+        "--refine",
+        "kalman",
+        "--batch",
+        "4",
+        "--out",
+        full_path.to_str().unwrap(),
+    ]);
+
+    for key in [
+        "command",
+        "adapter",
+        "weights_hash",
+        "tracker",
+        "tracklets",
+        "summary",
+    ] {
+        assert!(full.get(key).is_some(), "missing `{key}`");
+    }
+    let tracklets = full["tracklets"].as_array().unwrap();
+    assert_eq!(tracklets.len(), 6, "3 cars and 3 pedestrians");
+    let mut recomputed = std::collections::BTreeMap::<String, SuccessPrecision>::new();
+    for t in tracklets {
+        let frames = t["frames"].as_array().unwrap();
+        assert_eq!(frames.len(), 8);
+        assert_eq!(frames[0]["chosen"], "init");
+        assert_eq!(frames[0]["dist"].as_f64().unwrap(), 0.0);
+        for f in frames {
+            for key in [
+                "frame", "gt", "pred", "local", "global", "iou", "dist", "chosen",
+            ] {
+                assert!(f.get(key).is_some(), "frame record lacks `{key}`");
+            }
+            assert_eq!(f["gt"].as_array().unwrap().len(), 7);
+            recomputed
+                .entry(t["category"].as_str().unwrap().to_string())
+                .or_default()
+                .add(f["iou"].as_f64().unwrap(), f["dist"].as_f64().unwrap());
+        }
+    }
+    let table = summary_of(&full);
+    for (name, acc) in &recomputed {
+        let row = table.iter().find(|r| &r.0 == name).unwrap();
+        assert_eq!(
+            (row.1, row.2, row.3),
+            (acc.frames(), acc.success(), acc.precision()),
+            "{name}"
+        );
+    }
+    assert_eq!(table.last().unwrap().0, "Mean");
+    // The car moves 10.5 m over the tracklet; a filter that did not follow
+    // it would end 10.5 m off. The centroid of the visible faces is biased by
+    // about a metre, so allow 3 m.
+    for t in tracklets.iter().filter(|t| t["category"] == "Car") {
+        let last = t["frames"].as_array().unwrap().last().unwrap()["dist"]
+            .as_f64()
+            .unwrap();
+        assert!(last < 3.0, "Kalman lost the car: final distance {last} m");
+    }
+
+    let (s0, s1, merged) = (
+        dir.join("s0.json"),
+        dir.join("s1.json"),
+        dir.join("merged.json"),
+    );
+    eval(&[
+        "eval",
+        "--data",
+        data,
+        "--shard",
+        "0/2",
+        "--out",
+        s0.to_str().unwrap(),
+    ]);
+    eval(&[
+        "eval",
+        "--data",
+        data,
+        "--shard",
+        "1/2",
+        "--out",
+        s1.to_str().unwrap(),
+    ]);
+    let m = eval(&[
+        "eval",
+        "merge",
+        s0.to_str().unwrap(),
+        s1.to_str().unwrap(),
+        "--out",
+        merged.to_str().unwrap(),
+    ]);
+    assert_eq!(summary_of(&m), table);
+    assert_eq!(m["tracklets"], full["tracklets"]);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn eval_rejects_bad_arguments_with_a_message() {
+    let out = Command::new(env!("CARGO_BIN_EXE_trajtrack"))
+        .args(["eval", "--data", "/nonexistent-dir", "--out", "/tmp/x.json"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent-dir"));
+    let out = Command::new(env!("CARGO_BIN_EXE_trajtrack"))
+        .args(["eval", "--data", "/tmp", "--shard", "3/2"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+}
