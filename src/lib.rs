@@ -10,4 +10,5 @@ pub mod geometry;
 pub mod gpu;
 pub mod model;
 pub mod ops;
+pub mod render;
 pub mod sim;

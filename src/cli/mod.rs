@@ -11,7 +11,11 @@ use std::process::ExitCode;
 pub type CliResult = Result<(), Box<dyn std::error::Error>>;
 
 #[derive(Parser)]
-#[command(name = "trajtrack", version, about = "TrajTrack LiDAR 3D single-object tracker on wgpu")]
+#[command(
+    name = "trajtrack",
+    version,
+    about = "TrajTrack LiDAR 3D single-object tracker on wgpu"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
