@@ -10,6 +10,7 @@
 //! sensor frame; `SimScene::sensor_to_global` maps them to the global frame.
 
 mod agents;
+mod bev;
 mod difficulty;
 mod ground;
 mod layout;
@@ -23,6 +24,7 @@ mod shapes;
 mod traffic;
 
 pub use agents::AgentKind;
+pub use bev::frame_bev;
 pub use difficulty::{Difficulty, DifficultyParams};
 pub use ground::Ground;
 pub use material::Material;
