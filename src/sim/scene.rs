@@ -190,65 +190,124 @@ pub fn generate_scene(config: &SimConfig, index: u64) -> SimScene {
         range_sigma: sensor.range_noise_sigma,
     };
     let annotation_range = sensor.annotation_range * params.annotation_range_scale;
-    let mut scanner = Scanner::new(sensor.clone());
-    let mut frames = Vec::with_capacity(config.frames);
-    for f in 0..config.frames {
-        let step = f * steps_per_frame;
-        let ego = history[0][step];
+    let maker = FrameMaker {
+        sensor: &sensor,
+        ground: &ground,
+        statics: &statics,
+        plans: &traffic.plans,
+        history: &history,
+        kept: &kept,
+        looks: &looks,
+        street_to_global,
+        sensor_to_ego,
+        noise,
+        annotation_range,
+        steps_per_frame,
+        frame_seed: derive_seed(config.seed, index),
+    };
+    let frames = maker.all_frames(config.frames);
+    SimScene {
+        sensor,
+        sensor_to_ego,
+        frames,
+    }
+}
+
+/// Everything a frame needs, shared read-only by the worker threads.
+struct FrameMaker<'a> {
+    sensor: &'a SensorSpec,
+    ground: &'a Ground,
+    statics: &'a [Prepared],
+    plans: &'a [motion::AgentPlan],
+    history: &'a [Vec<AgentState>],
+    kept: &'a [bool],
+    looks: &'a [Appearance],
+    street_to_global: YawPose,
+    sensor_to_ego: YawPose,
+    noise: ScanNoise,
+    annotation_range: f64,
+    steps_per_frame: usize,
+    frame_seed: u64,
+}
+
+impl FrameMaker<'_> {
+    /// Frames `0..n`, swept on up to 8 threads. Each frame has its own random stream, so
+    /// the result does not depend on the number of threads.
+    fn all_frames(&self, n: usize) -> Vec<SimFrame> {
+        let threads = std::thread::available_parallelism()
+            .map_or(1, |t| t.get())
+            .clamp(1, 8)
+            .min(n.max(1));
+        let mut slots: Vec<Option<SimFrame>> = vec![None; n];
+        std::thread::scope(|scope| {
+            let workers: Vec<_> = (0..threads)
+                .map(|t| {
+                    scope.spawn(move || {
+                        let mut scanner = Scanner::new(self.sensor.clone());
+                        (t..n)
+                            .step_by(threads)
+                            .map(|f| (f, self.frame(f, &mut scanner)))
+                            .collect::<Vec<_>>()
+                    })
+                })
+                .collect();
+            for w in workers {
+                // A worker only panics if the simulator has a bug; pass the panic on.
+                for (f, frame) in w.join().unwrap_or_else(|e| std::panic::resume_unwind(e)) {
+                    slots[f] = Some(frame);
+                }
+            }
+        });
+        slots.into_iter().flatten().collect()
+    }
+
+    /// Frame `f`: place the agents, sweep, annotate.
+    fn frame(&self, f: usize, scanner: &mut Scanner) -> SimFrame {
+        let step = f * self.steps_per_frame;
+        let ego = self.history[0][step];
         let ego_street = YawPose {
-            translation: on_ground(&ground, ego.pos),
+            translation: on_ground(self.ground, ego.pos),
             yaw: ego.yaw,
         };
-        let sensor_street = ego_street.compose(&sensor_to_ego);
-        let mut prims = statics.clone();
+        let sensor_street = ego_street.compose(&self.sensor_to_ego);
+        let mut prims = self.statics.to_vec();
         let mut boxes = Vec::new();
-        for (i, plan) in traffic.plans.iter().enumerate().skip(1) {
-            if !kept[i] {
+        let reach = self.sensor.max_range.max(self.annotation_range) + 20.0;
+        for (i, plan) in self.plans.iter().enumerate().skip(1) {
+            let s: AgentState = self.history[i][step];
+            if !self.kept[i] || s.pos.distance(ego.pos) > reach {
                 continue;
             }
-            let s: AgentState = history[i][step];
-            if s.pos.distance(ego.pos) > sensor.max_range.max(annotation_range) + 20.0 {
-                continue;
-            }
-            let center = on_ground(&ground, s.pos) + DVec3::Z * (0.5 * plan.size.z);
+            let center = on_ground(self.ground, s.pos) + DVec3::Z * (0.5 * plan.size.z);
             let b = Box3::new(center, plan.size, s.yaw);
-            prims.extend(
-                agents::body(plan.kind, &b, looks[i], s.gait, i as u32)
-                    .into_iter()
-                    .map(Prepared::new),
-            );
-            if s.pos.distance(ego.pos) <= annotation_range {
+            let parts = agents::body(plan.kind, &b, self.looks[i], s.gait, i as u32);
+            prims.extend(parts.into_iter().map(Prepared::new));
+            if s.pos.distance(ego.pos) <= self.annotation_range {
                 boxes.push((i, plan.kind, b));
             }
         }
-        let mut frame_rng =
-            ChaCha8Rng::seed_from_u64(derive_seed(derive_seed(config.seed, index), f as u64 + 1));
+        let mut rng = ChaCha8Rng::seed_from_u64(derive_seed(self.frame_seed, f as u64 + 1));
         let pose = SensorPose {
             origin: sensor_street.translation,
             yaw: sensor_street.yaw,
         };
-        let points = scanner.scan(pose, &ground, &prims, noise, &mut frame_rng);
+        let points = scanner.scan(pose, self.ground, &prims, self.noise, &mut rng);
         let to_sensor = sensor_street.inverse();
         let objects = boxes
             .into_iter()
             .map(|(i, kind, b)| SimObject {
                 instance: i as u32,
                 kind,
-                global_box: street_to_global.apply_box(&b),
+                global_box: self.street_to_global.apply_box(&b),
                 num_lidar_pts: count_points_in_box(&to_sensor.apply_box(&b), &points),
             })
             .collect();
-        frames.push(SimFrame {
-            time_s: f as f64 * frame_dt,
-            ego_pose: street_to_global.compose(&ego_street),
+        SimFrame {
+            time_s: f as f64 * self.sensor.frame_dt(),
+            ego_pose: self.street_to_global.compose(&ego_street),
             points,
             objects,
-        });
-    }
-    SimScene {
-        sensor,
-        sensor_to_ego,
-        frames,
+        }
     }
 }
 
