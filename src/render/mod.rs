@@ -104,7 +104,8 @@ pub fn render_bev(content: &BevContent, view: &BevView) -> Result<Pixmap, Render
     if !(16..=8192).contains(&view.pixels) {
         return Err(RenderError::Size(view.pixels));
     }
-    if !(view.half_extent.is_finite() && view.half_extent > 0.0) || !view.center.is_finite() {
+    let valid = view.half_extent.is_finite() && view.half_extent > 0.0 && view.center.is_finite();
+    if !valid {
         return Err(RenderError::View(view.half_extent));
     }
     let mut pixmap = Pixmap::new(view.pixels, view.pixels).ok_or(RenderError::Size(view.pixels))?;
