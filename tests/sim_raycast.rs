@@ -4,15 +4,14 @@
 use glam::{DVec2, DVec3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use trajtrack::geometry::Box3;
+use trajtrack::geometry::{Box3, PointCloud, count_points_in_box};
 use trajtrack::sim::{
-    Ground, Material, Prepared, Primitive, ScanNoise, ScanPoint, Scanner, SensorPose, SensorSpec,
-    Shape, count_points_in_box,
+    Ground, Material, Prepared, Primitive, ScanNoise, Scanner, SensorPose, SensorSpec, Shape,
 };
 
 const SENSOR_HEIGHT: f64 = 1.8;
 
-fn scan(shapes: &[Shape], ground: &Ground, noise: ScanNoise, yaw: f64) -> Vec<ScanPoint> {
+fn scan(shapes: &[Shape], ground: &Ground, noise: ScanNoise, yaw: f64) -> Vec<[f32; 4]> {
     let prims: Vec<Prepared> = shapes
         .iter()
         .map(|s| Prepared::new(Primitive::fixed(*s, Material::Concrete)))
@@ -22,17 +21,23 @@ fn scan(shapes: &[Shape], ground: &Ground, noise: ScanNoise, yaw: f64) -> Vec<Sc
         origin: DVec3::new(0.0, 0.0, SENSOR_HEIGHT),
         yaw,
     };
-    scanner.scan(
-        pose,
-        ground,
-        &prims,
-        noise,
-        &mut ChaCha8Rng::seed_from_u64(7),
-    )
+    scanner
+        .scan(
+            pose,
+            ground,
+            &prims,
+            noise,
+            &mut ChaCha8Rng::seed_from_u64(7),
+        )
+        .into_points()
 }
 
-fn xyz(p: &ScanPoint) -> DVec3 {
-    DVec3::new(p.xyz[0] as f64, p.xyz[1] as f64, p.xyz[2] as f64)
+fn xyz(p: &[f32; 4]) -> DVec3 {
+    DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64)
+}
+
+fn count(b: &Box3, points: &[[f32; 4]]) -> usize {
+    count_points_in_box(b, &PointCloud::from_points(points.to_vec()), 1.0)
 }
 
 #[test]
@@ -146,9 +151,9 @@ fn a_near_box_occludes_a_far_one() {
         0.0,
     );
     let alone = scan(&[Shape::Cuboid(far)], &ground, ScanNoise::EXACT, 0.0);
-    assert!(count_points_in_box(&to_sensor(&near), &both) > 50);
-    assert_eq!(count_points_in_box(&to_sensor(&far), &both), 0);
-    assert!(count_points_in_box(&to_sensor(&far), &alone) > 20);
+    assert!(count(&to_sensor(&near), &both) > 50);
+    assert_eq!(count(&to_sensor(&far), &both), 0);
+    assert!(count(&to_sensor(&far), &alone) > 20);
 }
 
 #[test]
@@ -220,13 +225,15 @@ fn bumpy_ground_points_lie_on_the_height_field() {
     let origin = DVec3::new(0.0, 0.0, ground.height(DVec2::ZERO) + SENSOR_HEIGHT);
     let mut scanner = Scanner::new(SensorSpec::nuscenes());
     let pose = SensorPose { origin, yaw: 0.0 };
-    let pts = scanner.scan(
-        pose,
-        &ground,
-        &[],
-        ScanNoise::EXACT,
-        &mut ChaCha8Rng::seed_from_u64(1),
-    );
+    let pts = scanner
+        .scan(
+            pose,
+            &ground,
+            &[],
+            ScanNoise::EXACT,
+            &mut ChaCha8Rng::seed_from_u64(1),
+        )
+        .into_points();
     assert!(pts.len() > 15_000, "{} ground points", pts.len());
     for p in pts.iter().map(|p| xyz(p) + origin) {
         let dz = p.z - ground.height(DVec2::new(p.x, p.y));

@@ -4,6 +4,7 @@ use glam::DVec3;
 use parry2d_f64::math::{Isometry, Vector};
 use parry2d_f64::shape::Cuboid;
 use std::collections::BTreeMap;
+use trajtrack::data::{NUSCENES_VALUES_PER_POINT, encode_point_bin};
 use trajtrack::geometry::Box3;
 use trajtrack::sim::{AgentKind, Difficulty, SensorPreset, SimConfig, SimScene, generate_scene};
 
@@ -29,11 +30,7 @@ fn config(preset: SensorPreset, frames: usize, seed: u64) -> SimConfig {
 fn point_bytes(scene: &SimScene) -> Vec<u8> {
     let mut out = Vec::new();
     for f in &scene.frames {
-        for p in &f.points {
-            for v in [p.xyz[0], p.xyz[1], p.xyz[2], p.intensity, p.ring as f32] {
-                out.extend_from_slice(&v.to_le_bytes());
-            }
-        }
+        out.extend(encode_point_bin(&f.points, NUSCENES_VALUES_PER_POINT));
     }
     out
 }
@@ -65,15 +62,10 @@ fn recount(scene: &SimScene, f: usize, b: &Box3) -> u32 {
     let j = corner(1.0, -1.0, 1.0) - p1;
     let k = corner(1.0, 1.0, -1.0) - p1;
     let tol = 1e-6;
-    scene.frames[f]
-        .points
-        .iter()
-        .filter(|p| {
-            let v = to_global.apply(DVec3::new(
-                p.xyz[0] as f64,
-                p.xyz[1] as f64,
-                p.xyz[2] as f64,
-            )) - p1;
+    let points = &scene.frames[f].points;
+    (0..points.len())
+        .filter(|&n| {
+            let v = to_global.apply(points.xyz(n)) - p1;
             [i, j, k].iter().all(|e| {
                 let d = e.dot(v);
                 d >= -tol && d <= e.dot(*e) + tol

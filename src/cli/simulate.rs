@@ -1,12 +1,263 @@
-//! `trajtrack simulate` (owned by the simulator work; not built yet).
+//! `trajtrack simulate`: generates a simulated LiDAR dataset on disk.
+//!
+//! Splits: the first `scenes − val_scenes` scenes are the training split, the rest the
+//! validation split. nuScenes output names them after the official `train_track` and `val`
+//! scene lists, so the nuScenes reader's `train_track` / `val` splits find them; KITTI output
+//! numbers training scenes 0000… (split `train`) and validation scenes 0019, 0020 (split
+//! `test`, the one the SOT protocol evaluates; with a single validation scene, `test_tiny`).
+//! A `trajtrack-sim.json` manifest records the settings, which scene went where and which
+//! reader split finds them.
 
 use super::CliResult;
+use indicatif::{ProgressBar, ProgressStyle};
+use std::path::{Path, PathBuf};
+use trajtrack::data::{kitti, nuscenes};
+use trajtrack::sim::{self, Difficulty, OutputFormat, SensorPreset, SimConfig};
+
+/// Sensor preset on the command line.
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+pub enum PresetArg {
+    /// 32-beam HDL-32E, 2 Hz key frames.
+    Nuscenes,
+    /// 64-beam HDL-64E, 10 Hz.
+    Kitti,
+}
+
+/// Output format on the command line.
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+pub enum FormatArg {
+    /// nuScenes v1.0 (`v1.0-trainval/` tables, `samples/LIDAR_TOP/`).
+    Nuscenes,
+    /// KITTI tracking (`training/velodyne`, `label_02`, `calib`).
+    Kitti,
+}
+
+/// Difficulty on the command line.
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+pub enum DifficultyArg {
+    /// Light traffic, close annotations, few lost returns.
+    Easy,
+    /// nuScenes-like sparsity.
+    Standard,
+    /// Dense traffic, far annotations, many lost returns.
+    Hard,
+}
 
 /// Arguments of `trajtrack simulate`.
 #[derive(clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// Sensor preset.
+    #[arg(long, value_enum, default_value = "nuscenes")]
+    preset: PresetArg,
+    /// Output format (defaults to the preset's own).
+    #[arg(long, value_enum)]
+    format: Option<FormatArg>,
+    /// Number of scenes in all (training + validation).
+    #[arg(long, default_value_t = 10)]
+    scenes: usize,
+    /// How many of them form the validation split (default: a fifth, at least one).
+    #[arg(long)]
+    val_scenes: Option<usize>,
+    /// Frames (key frames) per scene.
+    #[arg(long, default_value_t = 40)]
+    frames: usize,
+    /// Random seed; the same seed gives the same bytes.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Difficulty preset.
+    #[arg(long, value_enum, default_value = "standard")]
+    difficulty: DifficultyArg,
+    /// Keep only points within this many metres of an annotated box (default: keep all).
+    #[arg(long)]
+    crop: Option<f64>,
+    /// Output directory (the nuScenes dataroot, or the KITTI tracking root holding `training/`).
+    #[arg(long)]
+    out: PathBuf,
+}
 
 /// Runs `trajtrack simulate`.
-pub fn run(_args: Args) -> CliResult {
-    Err("`trajtrack simulate` is not built yet".into())
+pub fn run(args: Args) -> CliResult {
+    if args.scenes == 0 || args.frames == 0 {
+        return Err("--scenes and --frames must be at least 1".into());
+    }
+    if args.crop.is_some_and(|c| !(c.is_finite() && c >= 0.0)) {
+        return Err("--crop must be a non-negative number of metres".into());
+    }
+    let n_val = args
+        .val_scenes
+        .unwrap_or((args.scenes / 5).max(1))
+        .min(args.scenes);
+    let n_train = args.scenes - n_val;
+    let preset = match args.preset {
+        PresetArg::Nuscenes => SensorPreset::Nuscenes,
+        PresetArg::Kitti => SensorPreset::Kitti,
+    };
+    let format = match args.format.unwrap_or(match args.preset {
+        PresetArg::Nuscenes => FormatArg::Nuscenes,
+        PresetArg::Kitti => FormatArg::Kitti,
+    }) {
+        FormatArg::Nuscenes => OutputFormat::Nuscenes,
+        FormatArg::Kitti => OutputFormat::Kitti,
+    };
+    let difficulty = match args.difficulty {
+        DifficultyArg::Easy => Difficulty::Easy,
+        DifficultyArg::Standard => Difficulty::Standard,
+        DifficultyArg::Hard => Difficulty::Hard,
+    };
+    let config = SimConfig {
+        preset,
+        difficulty,
+        frames: args.frames,
+        seed: args.seed,
+    };
+    let names = scene_names(format, n_train, n_val)?;
+    std::fs::create_dir_all(&args.out)
+        .map_err(|e| format!("creating {}: {e}", args.out.display()))?;
+
+    let bar = ProgressBar::new(args.scenes as u64);
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} scenes {msg}",
+        )
+        .map_err(|e| e.to_string())?,
+    );
+    let mut pending = Vec::new();
+    for (i, name) in names.iter().enumerate() {
+        bar.set_message(name.clone());
+        let scene = sim::generate_scene(&config, i as u64);
+        let input = sim::scene_input(&scene, name.clone(), format, args.crop);
+        match format {
+            OutputFormat::Nuscenes => pending.push(input),
+            OutputFormat::Kitti => {
+                let options = kitti::KittiWriteOptions {
+                    first_sequence: kitti_sequence(i, n_train),
+                    ..Default::default()
+                };
+                kitti::write_dataset(
+                    &args.out.join("training"),
+                    std::slice::from_ref(&input),
+                    &options,
+                )?;
+            }
+        }
+        bar.inc(1);
+    }
+    if format == OutputFormat::Nuscenes {
+        bar.set_message("writing tables and clouds");
+        nuscenes::write_dataset(&args.out, "v1.0-trainval", &pending)?;
+    }
+    bar.finish_with_message("done");
+    write_manifest(&args, &config, format, &names, n_train)?;
+    log::info!(
+        "wrote {} scenes ({} train, {} val) of {} frames to {} ({:.1} MB on disk)",
+        args.scenes,
+        n_train,
+        n_val,
+        args.frames,
+        args.out.display(),
+        dir_size(&args.out) as f64 / 1e6
+    );
+    Ok(())
+}
+
+/// Names of the scenes: training first, then validation.
+fn scene_names(
+    format: OutputFormat,
+    n_train: usize,
+    n_val: usize,
+) -> Result<Vec<String>, Box<dyn std::error::Error>> {
+    match format {
+        OutputFormat::Nuscenes => {
+            let train = nuscenes::split_scenes("train_track")?;
+            let val = nuscenes::split_scenes("val")?;
+            if n_train > train.len() || n_val > val.len() {
+                return Err(format!(
+                    "nuScenes names allow at most {} training and {} validation scenes",
+                    train.len(),
+                    val.len()
+                )
+                .into());
+            }
+            Ok(train[..n_train]
+                .iter()
+                .chain(&val[..n_val])
+                .map(|s| s.to_string())
+                .collect())
+        }
+        OutputFormat::Kitti => {
+            if n_train > 17 || n_val > 2 {
+                return Err("KITTI sequences allow at most 17 training (0000–0016) and 2 validation (0019–0020) scenes".into());
+            }
+            Ok((0..n_train + n_val)
+                .map(|i| format!("{:04}", kitti_sequence(i, n_train)))
+                .collect())
+        }
+    }
+}
+
+/// KITTI sequence number of scene `i`: training scenes from 0, validation scenes from 19.
+fn kitti_sequence(i: usize, n_train: usize) -> u32 {
+    if i < n_train {
+        i as u32
+    } else {
+        19 + (i - n_train) as u32
+    }
+}
+
+fn write_manifest(
+    args: &Args,
+    config: &SimConfig,
+    format: OutputFormat,
+    names: &[String],
+    n_train: usize,
+) -> CliResult {
+    let n_val = names.len() - n_train;
+    // The KITTI reader's splits name fixed sequence sets (train 0–16, test 19–20, and their
+    // TINY variants 0 and 19); other counts are read sequence by sequence.
+    let (train_split, val_split) = match format {
+        OutputFormat::Nuscenes => (Some("train_track"), Some("val")),
+        OutputFormat::Kitti => (
+            match n_train {
+                17 => Some("train"),
+                1 => Some("train_tiny"),
+                _ => None,
+            },
+            match n_val {
+                2 => Some("test"),
+                1 => Some("test_tiny"),
+                _ => None,
+            },
+        ),
+    };
+    let manifest = serde_json::json!({
+        "generator": "trajtrack simulate",
+        "preset": format!("{:?}", config.preset),
+        "format": format!("{format:?}"),
+        "difficulty": format!("{:?}", config.difficulty),
+        "frames_per_scene": config.frames,
+        "seed": config.seed,
+        "crop_m": args.crop,
+        "splits": {
+            "train": { "reader_split": train_split, "scenes": names[..n_train] },
+            "val": { "reader_split": val_split, "scenes": names[n_train..] },
+        },
+    });
+    let path = args.out.join("trajtrack-sim.json");
+    let text = serde_json::to_string_pretty(&manifest)?;
+    std::fs::write(&path, text).map_err(|e| format!("writing {}: {e}", path.display()))?;
+    Ok(())
+}
+
+/// Total size of the files under `dir`, bytes (0 for what cannot be read).
+fn dir_size(dir: &Path) -> u64 {
+    std::fs::read_dir(dir).map_or(0, |entries| {
+        entries
+            .flatten()
+            .map(|e| match e.metadata() {
+                Ok(m) if m.is_dir() => dir_size(&e.path()),
+                Ok(m) => m.len(),
+                Err(_) => 0,
+            })
+            .sum()
+    })
 }

@@ -3,7 +3,7 @@
 use super::agents::AgentKind;
 use super::scene::SimScene;
 use crate::render::{BevBox, BevContent, BevTrack, category_colour};
-use glam::{DVec2, DVec3};
+use glam::DVec2;
 use std::collections::BTreeMap;
 
 /// Display name of a kind, used to pick its colour.
@@ -23,16 +23,8 @@ fn kind_name(kind: AgentKind) -> &'static str {
 pub fn frame_bev(scene: &SimScene, f: usize) -> BevContent {
     let to_global = scene.sensor_to_global(f);
     let frame = &scene.frames[f];
-    let points = frame
-        .points
-        .iter()
-        .map(|p| {
-            to_global.apply(DVec3::new(
-                p.xyz[0] as f64,
-                p.xyz[1] as f64,
-                p.xyz[2] as f64,
-            ))
-        })
+    let points = (0..frame.points.len())
+        .map(|i| to_global.apply(frame.points.xyz(i)))
         .collect();
     let boxes = frame
         .objects

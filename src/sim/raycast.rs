@@ -7,20 +7,10 @@ use super::ground::Ground;
 use super::material::Material;
 use super::sensor::SensorSpec;
 use super::shapes::{Hit, Prepared};
+use crate::geometry::PointCloud;
 use glam::DVec3;
 use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};
-
-/// One LiDAR return in the sensor frame.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct ScanPoint {
-    /// Position in the sensor frame, metres.
-    pub xyz: [f32; 3],
-    /// Intensity (nuScenes 0–255, KITTI 0–1).
-    pub intensity: f32,
-    /// Beam index (ring), 0 = lowest beam.
-    pub ring: u8,
-}
 
 /// Noise applied on top of the geometric returns.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -87,7 +77,8 @@ impl Scanner {
         &self.sensor
     }
 
-    /// Casts one full sweep from `pose` against `ground` and `primitives`.
+    /// Casts one full sweep from `pose` against `ground` and `primitives`; the returns are
+    /// (x, y, z, intensity) in the sensor frame, in azimuth-major, beam-minor order.
     pub fn scan(
         &mut self,
         pose: SensorPose,
@@ -95,7 +86,7 @@ impl Scanner {
         primitives: &[Prepared],
         noise: ScanNoise,
         rng: &mut impl Rng,
-    ) -> Vec<ScanPoint> {
+    ) -> PointCloud {
         self.bin(pose, primitives);
         let (sy, cy) = pose.yaw.sin_cos();
         let n_beams = self.beam_trig.len();
@@ -126,7 +117,7 @@ impl Scanner {
                 }
             }
         }
-        points
+        PointCloud::from_points(points)
     }
 
     /// Fills the azimuth bins for this pose.
@@ -187,7 +178,7 @@ impl Scanner {
         primitives: &[Prepared],
         noise: ScanNoise,
         rng: &mut impl Rng,
-    ) -> Option<ScanPoint> {
+    ) -> Option<[f32; 4]> {
         let max_range = self.sensor.max_range;
         let mut t_min = 0.0;
         for _ in 0..MAX_PASS_THROUGH {
@@ -220,7 +211,7 @@ impl Scanner {
                 t_min = hit.t + 0.05;
                 continue;
             }
-            return self.to_return(hit, material, dir, local, beam, noise, rng);
+            return self.to_return(hit, material, dir, local, noise, rng);
         }
         None
     }
@@ -234,10 +225,9 @@ impl Scanner {
         material: Material,
         dir: DVec3,
         local: DVec3,
-        beam: usize,
         noise: ScanNoise,
         rng: &mut impl Rng,
-    ) -> Option<ScanPoint> {
+    ) -> Option<[f32; 4]> {
         let s = &self.sensor;
         let gauss: f64 = StandardNormal.sample(rng);
         let range = hit.t + noise.range_sigma * gauss;
@@ -256,10 +246,6 @@ impl Scanner {
         let value = (reflect * jitter).clamp(0.0, 1.0) * s.intensity_scale;
         let intensity = (value / s.intensity_step).round() * s.intensity_step;
         let xyz = local * range;
-        Some(ScanPoint {
-            xyz: [xyz.x as f32, xyz.y as f32, xyz.z as f32],
-            intensity: intensity as f32,
-            ring: beam as u8,
-        })
+        Some([xyz.x as f32, xyz.y as f32, xyz.z as f32, intensity as f32])
     }
 }

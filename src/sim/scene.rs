@@ -5,11 +5,11 @@ use super::difficulty::Difficulty;
 use super::ground::Ground;
 use super::layout::{self, Street};
 use super::motion::{self, AgentState, SIM_DT};
-use super::raycast::{ScanNoise, ScanPoint, Scanner, SensorPose};
+use super::raycast::{ScanNoise, Scanner, SensorPose};
 use super::sensor::{SensorPreset, SensorSpec};
 use super::shapes::Prepared;
 use super::traffic;
-use crate::geometry::Box3;
+use crate::geometry::{Box3, PointCloud, Pose, count_points_in_box};
 use glam::{DVec2, DVec3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -25,46 +25,6 @@ pub struct SimConfig {
     pub frames: usize,
     /// Base seed; scene `i` of a run uses a stream derived from it.
     pub seed: u64,
-}
-
-/// A rigid motion made of a yaw about +z and a translation: p ↦ R(yaw)·p + translation.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct YawPose {
-    /// Translation.
-    pub translation: DVec3,
-    /// Rotation about +z, radians.
-    pub yaw: f64,
-}
-
-impl YawPose {
-    /// Applies the motion to a point.
-    pub fn apply(&self, p: DVec3) -> DVec3 {
-        let (s, c) = self.yaw.sin_cos();
-        DVec3::new(c * p.x - s * p.y, s * p.x + c * p.y, p.z) + self.translation
-    }
-
-    /// The inverse motion.
-    pub fn inverse(&self) -> YawPose {
-        let (s, c) = self.yaw.sin_cos();
-        let t = self.translation;
-        YawPose {
-            translation: -DVec3::new(c * t.x + s * t.y, -s * t.x + c * t.y, t.z),
-            yaw: -self.yaw,
-        }
-    }
-
-    /// `self ∘ other`: first `other`, then `self`.
-    pub fn compose(&self, other: &YawPose) -> YawPose {
-        YawPose {
-            translation: self.apply(other.translation),
-            yaw: self.yaw + other.yaw,
-        }
-    }
-
-    /// Moves a box by this motion.
-    pub fn apply_box(&self, b: &Box3) -> Box3 {
-        Box3::new(self.apply(b.center), b.size, motion::wrap(b.yaw + self.yaw))
-    }
 }
 
 /// One annotated object in one frame.
@@ -86,9 +46,9 @@ pub struct SimFrame {
     /// Seconds since the scene start.
     pub time_s: f64,
     /// Ego pose: ego frame → global.
-    pub ego_pose: YawPose,
+    pub ego_pose: Pose,
     /// Points in the sensor frame.
-    pub points: Vec<ScanPoint>,
+    pub points: PointCloud,
     /// Annotated objects within the annotation range.
     pub objects: Vec<SimObject>,
 }
@@ -99,14 +59,14 @@ pub struct SimScene {
     /// The sensor model used.
     pub sensor: SensorSpec,
     /// Sensor calibration: sensor frame → ego frame.
-    pub sensor_to_ego: YawPose,
+    pub sensor_to_ego: Pose,
     /// Frames in time order.
     pub frames: Vec<SimFrame>,
 }
 
 impl SimScene {
     /// Sensor frame → global frame for frame `f`.
-    pub fn sensor_to_global(&self, f: usize) -> YawPose {
+    pub fn sensor_to_global(&self, f: usize) -> Pose {
         self.frames[f].ego_pose.compose(&self.sensor_to_ego)
     }
 }
@@ -120,22 +80,6 @@ pub fn derive_seed(seed: u64, index: u64) -> u64 {
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
     z ^ (z >> 31)
-}
-
-/// Counts the points inside `b` (inclusive bounds, all in one frame).
-pub fn count_points_in_box(b: &Box3, points: &[ScanPoint]) -> u32 {
-    let half = DVec3::new(0.5 * b.size.y, 0.5 * b.size.x, 0.5 * b.size.z);
-    points
-        .iter()
-        .filter(|p| {
-            let l = b.to_local(DVec3::new(
-                p.xyz[0] as f64,
-                p.xyz[1] as f64,
-                p.xyz[2] as f64,
-            ));
-            l.x.abs() <= half.x && l.y.abs() <= half.y && l.z.abs() <= half.z
-        })
-        .count() as u32
 }
 
 /// Generates scene number `index` of the run described by `config`, entirely in memory.
@@ -173,18 +117,15 @@ pub fn generate_scene(config: &SimConfig, index: u64) -> SimScene {
             cargo: !tows,
         })
         .collect();
-    let street_to_global = YawPose {
-        translation: DVec3::new(
+    let street_to_global = Pose::from_yaw(
+        DVec3::new(
             rng.random_range(300.0..2000.0),
             rng.random_range(300.0..2000.0),
             0.0,
         ),
-        yaw: rng.random_range(-std::f64::consts::PI..std::f64::consts::PI),
-    };
-    let sensor_to_ego = YawPose {
-        translation: sensor.mount,
-        yaw: sensor.mount_yaw,
-    };
+        rng.random_range(-std::f64::consts::PI..std::f64::consts::PI),
+    );
+    let sensor_to_ego = Pose::from_yaw(sensor.mount, sensor.mount_yaw);
     let noise = ScanNoise {
         dropout: 1.0 - (1.0 - sensor.dropout) * (1.0 - params.extra_dropout),
         range_sigma: sensor.range_noise_sigma,
@@ -222,8 +163,8 @@ struct FrameMaker<'a> {
     history: &'a [Vec<AgentState>],
     kept: &'a [bool],
     looks: &'a [Appearance],
-    street_to_global: YawPose,
-    sensor_to_ego: YawPose,
+    street_to_global: Pose,
+    sensor_to_ego: Pose,
     noise: ScanNoise,
     annotation_range: f64,
     steps_per_frame: usize,
@@ -265,11 +206,9 @@ impl FrameMaker<'_> {
     fn frame(&self, f: usize, scanner: &mut Scanner) -> SimFrame {
         let step = f * self.steps_per_frame;
         let ego = self.history[0][step];
-        let ego_street = YawPose {
-            translation: on_ground(self.ground, ego.pos),
-            yaw: ego.yaw,
-        };
+        let ego_street = Pose::from_yaw(on_ground(self.ground, ego.pos), ego.yaw);
         let sensor_street = ego_street.compose(&self.sensor_to_ego);
+        let sensor_yaw = ego.yaw + self.sensor.mount_yaw;
         let mut prims = self.statics.to_vec();
         let mut boxes = Vec::new();
         let reach = self.sensor.max_range.max(self.annotation_range) + 20.0;
@@ -289,7 +228,7 @@ impl FrameMaker<'_> {
         let mut rng = ChaCha8Rng::seed_from_u64(derive_seed(self.frame_seed, f as u64 + 1));
         let pose = SensorPose {
             origin: sensor_street.translation,
-            yaw: sensor_street.yaw,
+            yaw: sensor_yaw,
         };
         let points = scanner.scan(pose, self.ground, &prims, self.noise, &mut rng);
         let to_sensor = sensor_street.inverse();
@@ -298,8 +237,8 @@ impl FrameMaker<'_> {
             .map(|(i, kind, b)| SimObject {
                 instance: i as u32,
                 kind,
-                global_box: self.street_to_global.apply_box(&b),
-                num_lidar_pts: count_points_in_box(&to_sensor.apply_box(&b), &points),
+                global_box: upright(&self.street_to_global, &b),
+                num_lidar_pts: count_points_in_box(&upright(&to_sensor, &b), &points, 1.0) as u32,
             })
             .collect();
         SimFrame {
@@ -309,6 +248,12 @@ impl FrameMaker<'_> {
             objects,
         }
     }
+}
+
+/// Moves an upright box by a yaw-only pose (which always keeps it upright).
+fn upright(pose: &Pose, b: &Box3) -> Box3 {
+    pose.apply_box(b)
+        .unwrap_or_else(|e| unreachable!("yaw-only pose tilted a box: {e}"))
 }
 
 fn on_ground(ground: &Ground, p: DVec2) -> DVec3 {
