@@ -11,7 +11,8 @@
 use super::CliResult;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
-use trajtrack::data::{kitti, nuscenes};
+use trajtrack::data::{Category, kitti, nuscenes};
+use trajtrack::geometry::count_points_in_box;
 use trajtrack::sim::{self, Difficulty, OutputFormat, SensorPreset, SimConfig};
 
 /// Sensor preset on the command line.
@@ -73,6 +74,10 @@ pub struct Args {
     /// Output directory (the nuScenes dataroot, or the KITTI tracking root holding `training/`).
     #[arg(long)]
     out: PathBuf,
+    /// After writing, read the validation split back and log, per category, its tracklets'
+    /// first-frame point counts as a histogram.
+    #[arg(long)]
+    report: bool,
 }
 
 /// Runs `trajtrack simulate`.
@@ -157,6 +162,9 @@ pub fn run(args: Args) -> CliResult {
         args.out.display(),
         dir_size(&args.out) as f64 / 1e6
     );
+    if args.report {
+        report_val(&args.out, format, n_train, n_val)?;
+    }
     Ok(())
 }
 
@@ -245,6 +253,73 @@ fn write_manifest(
     let path = args.out.join("trajtrack-sim.json");
     let text = serde_json::to_string_pretty(&manifest)?;
     std::fs::write(&path, text).map_err(|e| format!("writing {}: {e}", path.display()))?;
+    Ok(())
+}
+
+/// Histogram bin edges of first-frame point counts.
+const EDGES: [u32; 9] = [1, 5, 10, 15, 20, 50, 100, 200, 500];
+
+/// Reads the validation split back and logs first-frame point-count histograms.
+fn report_val(out: &Path, format: OutputFormat, n_train: usize, n_val: usize) -> CliResult {
+    let classes = [
+        Category::Car,
+        Category::Pedestrian,
+        Category::Truck,
+        Category::Bus,
+        Category::Trailer,
+    ];
+    for category in classes {
+        let counts: Vec<u32> = match format {
+            OutputFormat::Nuscenes => {
+                let ds = nuscenes::NuScenes::open(out, "v1.0-trainval")?;
+                let min_points = nuscenes::trajtrack_min_points("val");
+                ds.tracklets("val", category, min_points, None)?
+                    .iter()
+                    .map(|t| t.frames[0].meta.num_lidar_pts.unwrap_or(0).max(0) as u32)
+                    .collect()
+            }
+            OutputFormat::Kitti => {
+                if category.kitti_type().is_none() {
+                    continue;
+                }
+                let ds = kitti::KittiTracking::new(out.join("training"));
+                let mut counts = Vec::new();
+                for i in n_train..n_train + n_val {
+                    for t in ds.sequence_tracklets(kitti_sequence(i, n_train), &[category], None)? {
+                        let first = &t.frames[0];
+                        counts.push(count_points_in_box(&first.gt, first.cloud()?, 1.0) as u32);
+                    }
+                }
+                counts
+            }
+        };
+        if counts.is_empty() {
+            continue;
+        }
+        let below = counts.iter().filter(|&&c| c < 15).count();
+        let mut bins = String::new();
+        for (k, lo) in EDGES.iter().enumerate() {
+            let hi = EDGES.get(k + 1).copied().unwrap_or(u32::MAX);
+            let n = counts.iter().filter(|&&c| c >= *lo && c < hi).count();
+            let hi = if hi == u32::MAX {
+                "inf".to_string()
+            } else {
+                hi.to_string()
+            };
+            bins += &format!(" [{lo},{hi}):{n}");
+        }
+        let zero = counts.iter().filter(|&&c| c == 0).count();
+        log::info!(
+            "val {category}: {} tracklets, {:.0}% start with < 15 points;{bins}{}",
+            counts.len(),
+            100.0 * below as f64 / counts.len() as f64,
+            if zero > 0 {
+                format!(" (0 points: {zero})")
+            } else {
+                String::new()
+            }
+        );
+    }
     Ok(())
 }
 

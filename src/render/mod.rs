@@ -120,7 +120,7 @@ pub fn render_bev(content: &BevContent, view: &BevView) -> Result<Pixmap, Render
         .collect();
     zs.sort_by(f64::total_cmp);
     let z_lo = zs.get(zs.len() / 20).copied().unwrap_or(0.0);
-    let dot = (view.scale() * 0.12).clamp(1.0, 3.0) as i64;
+    let dot = (view.scale() * 0.15).round().clamp(1.0, 3.0) as i64;
     let n = view.pixels as i64;
     let data = pixmap.data_mut();
     for p in &content.points {
