@@ -50,7 +50,7 @@ fn expected(
 fn assert_same_boxes(what: &str, got: &[Box3], want: &[Box3], tol: f64) {
     assert_eq!(got.len(), want.len(), "{what}: frame count");
     for (k, (g, w)) in got.iter().zip(want).enumerate() {
-        let yaw = trajtrack_wrap(g.yaw - w.yaw).abs();
+        let yaw = trajtrack::sim::wrap_angle(g.yaw - w.yaw).abs();
         assert!(
             (g.center - w.center).abs().max_element() < tol
                 && (g.size - w.size).abs().max_element() < tol
@@ -58,12 +58,6 @@ fn assert_same_boxes(what: &str, got: &[Box3], want: &[Box3], tol: f64) {
             "{what} frame {k}: read {g:?}, wrote {w:?}"
         );
     }
-}
-
-fn trajtrack_wrap(a: f64) -> f64 {
-    let t = std::f64::consts::TAU;
-    let r = a.rem_euclid(t);
-    if r > std::f64::consts::PI { r - t } else { r }
 }
 
 #[test]

@@ -135,7 +135,7 @@ fn motion_has_no_jumps_beyond_physics() {
                 "instance {id} ({:?}) moved at {v} m/s",
                 track[0].1
             );
-            let yaw_rate = trajtrack_wrap(b.yaw - a.yaw).abs() / t;
+            let yaw_rate = trajtrack::sim::wrap_angle(b.yaw - a.yaw).abs() / t;
             assert!(
                 yaw_rate <= w_max,
                 "instance {id} ({:?}) turned at {yaw_rate} rad/s",
@@ -159,12 +159,6 @@ fn motion_has_no_jumps_beyond_physics() {
         }
     }
     assert!(checked > 100, "only {checked} steps checked");
-}
-
-fn trajtrack_wrap(a: f64) -> f64 {
-    let t = std::f64::consts::TAU;
-    let r = a.rem_euclid(t);
-    if r > std::f64::consts::PI { r - t } else { r }
 }
 
 #[test]

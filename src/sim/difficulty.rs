@@ -37,7 +37,7 @@ impl Difficulty {
             Difficulty::Easy => DifficultyParams {
                 traffic_gap: 70.0,
                 parked_fill: 0.25,
-                pedestrians_per_100m: 2.0,
+                pedestrians_per_100m: 4.0,
                 cyclists_per_100m: 0.3,
                 tree_fill: 0.2,
                 annotation_range_scale: 0.6,
@@ -46,7 +46,7 @@ impl Difficulty {
             Difficulty::Standard => DifficultyParams {
                 traffic_gap: 35.0,
                 parked_fill: 0.6,
-                pedestrians_per_100m: 5.0,
+                pedestrians_per_100m: 8.0,
                 cyclists_per_100m: 0.5,
                 tree_fill: 0.5,
                 annotation_range_scale: 1.0,
@@ -54,12 +54,12 @@ impl Difficulty {
             },
             Difficulty::Hard => DifficultyParams {
                 traffic_gap: 18.0,
-                parked_fill: 0.85,
-                pedestrians_per_100m: 9.0,
+                parked_fill: 0.9,
+                pedestrians_per_100m: 12.0,
                 cyclists_per_100m: 0.8,
                 tree_fill: 0.8,
-                annotation_range_scale: 1.2,
-                extra_dropout: 0.3,
+                annotation_range_scale: 1.1,
+                extra_dropout: 0.35,
             },
         }
     }

@@ -30,7 +30,7 @@ pub use difficulty::{Difficulty, DifficultyParams};
 pub use export::{OutputFormat, category, scene_input};
 pub use ground::Ground;
 pub use material::Material;
-pub use motion::{MAX_ACCEL, MAX_BRAKE, MAX_WALK_ACCEL, SIM_DT};
+pub use motion::{MAX_ACCEL, MAX_BRAKE, MAX_WALK_ACCEL, SIM_DT, wrap as wrap_angle};
 pub use raycast::{ScanNoise, Scanner, SensorPose};
 pub use scene::{SimConfig, SimFrame, SimObject, SimScene, derive_seed, generate_scene};
 pub use sensor::{SensorPreset, SensorSpec};

@@ -419,16 +419,27 @@ fn walk_step(
     let yaw = wrap(me.yaw + turn * SIM_DT);
     let dv = (desired_speed - me.speed).clamp(-MAX_WALK_ACCEL * SIM_DT, MAX_WALK_ACCEL * SIM_DT);
     let speed = me.speed + dv;
-    let mut pos = me.pos + DVec2::from_angle(yaw) * (speed * SIM_DT);
-    pos.x = pos.x.clamp(w.x_range.0, w.x_range.1);
-    pos.y = pos.y.clamp(w.y_range.0, w.y_range.1);
-    let step = pos.distance(me.pos);
+    // Near the band's edges the velocity component towards the edge is capped so that the
+    // pedestrian could still stop in time at `MAX_WALK_ACCEL`: no bouncing off the edge.
+    let mut v = DVec2::from_angle(yaw) * speed;
+    v.x = cap_towards_edge(v.x, me.pos.x, w.x_range);
+    v.y = cap_towards_edge(v.y, me.pos.y, w.y_range);
+    let pos = me.pos + v * SIM_DT;
+    let speed = v.length();
     AgentState {
         pos,
-        yaw,
-        speed: step / SIM_DT,
-        gait: me.gait + step / 0.7 * std::f64::consts::PI,
+        yaw: if speed > 0.05 { v.to_angle() } else { yaw },
+        speed,
+        gait: me.gait + speed * SIM_DT / 0.7 * std::f64::consts::PI,
     }
+}
+
+/// Limits a velocity component `v` at position `x` inside `range` to √(2·a·d), d being the
+/// distance left to the edge it heads for.
+fn cap_towards_edge(v: f64, x: f64, range: (f64, f64)) -> f64 {
+    let room = if v > 0.0 { range.1 - x } else { x - range.0 };
+    let cap = (2.0 * MAX_WALK_ACCEL * room.max(0.0)).sqrt();
+    v.clamp(-cap, cap)
 }
 
 /// Indices of the agents kept: each agent (with its trailer, if any) is kept only if at no
