@@ -114,3 +114,49 @@ impl Route {
         best.1 as f64 * self.spacing
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn straight_route_is_parameterised_by_arc_length() {
+        let r = Route::straight(DVec2::new(0.0, 1.0), DVec2::new(10.0, 1.0));
+        assert!((r.length() - 10.0).abs() < 1e-9);
+        assert!(r.point(3.25).distance(DVec2::new(3.25, 1.0)) < 1e-9);
+        // Past the end the route continues straight.
+        assert!(r.point(12.0).distance(DVec2::new(12.0, 1.0)) < 1e-9);
+        assert!((r.project(DVec2::new(4.1, 1.3), 0.0) - 4.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn fillet_is_a_tangent_circular_arc() {
+        // A left turn from +x to +y at (20, 0) with radius 8: the arc's center is (12, 8).
+        let r = Route::filleted(
+            &[DVec2::ZERO, DVec2::new(20.0, 0.0), DVec2::new(20.0, 20.0)],
+            8.0,
+        );
+        let center = DVec2::new(12.0, 8.0);
+        let mut on_arc = 0;
+        let mut s = 0.0;
+        while s < r.length() {
+            let p = r.point(s);
+            if p.x > 12.0 + 1e-6 && p.y < 8.0 - 1e-6 {
+                // Inside the arc's quadrant every point is 8 m from the center, up to the sag
+                // of 0.5 m chords on an 8 m circle (4 mm), twice (arc samples, resampling).
+                assert!((p.distance(center) - 8.0).abs() < 1e-2, "{p:?}");
+                on_arc += 1;
+            }
+            s += 0.25;
+        }
+        assert!(on_arc > 40);
+        // Straight legs before and after the arc; total length 12 + 4π + 12, to the spacing.
+        let len = r.length();
+        assert!(
+            (len - (24.0 + 4.0 * std::f64::consts::PI)).abs() < 0.5,
+            "length {len}"
+        );
+        assert!(r.tangent(1.0).distance(DVec2::X) < 1e-9);
+        assert!(r.tangent(r.length() - 1.0).distance(DVec2::Y) < 1e-6);
+    }
+}
