@@ -241,3 +241,28 @@ fn bumpy_ground_points_lie_on_the_height_field() {
         assert!(dz.abs() < 2e-3, "point {p:?} is {dz} m off the ground");
     }
 }
+
+#[test]
+fn intensity_follows_reflectance_and_incidence() {
+    // Concrete (reflectance 0.25) scaled to nuScenes' 0–255: I ≈ 255 · 0.25 · cos θ.
+    let wall = Shape::Cuboid(Box3::new(
+        DVec3::new(10.5, 0.0, 7.5),
+        DVec3::new(100.0, 1.0, 25.0),
+        0.0,
+    ));
+    let pts = scan(&[wall], &Ground::flat(), ScanNoise::EXACT, 0.0);
+    let mut checked = 0;
+    for p in pts.iter().filter(|p| (p[0] - 10.0).abs() < 1e-3) {
+        let v = xyz(p);
+        let cos = v.x / v.length();
+        let expected = 255.0 * 0.25 * cos;
+        // 5 % intensity jitter (σ) and rounding to integers: allow 5σ + 1.
+        assert!(
+            (p[3] as f64 - expected).abs() <= 0.25 * expected + 1.0,
+            "I = {} at cos θ = {cos}",
+            p[3]
+        );
+        checked += 1;
+    }
+    assert!(checked > 3000);
+}
