@@ -92,7 +92,7 @@ impl Box3 {
     /// Rotates a local vector into the parent frame: R·v.
     pub fn rotate(&self, v: DVec3) -> DVec3 {
         let (s, c) = self.yaw.sin_cos();
-        DVec3::new(c * v.x - s * v.y, s * v.x + c * v.y, v.z)
+        rotate_z(s, c, v)
     }
 
     /// Moves a parent-frame point into this box's local frame: Rᵀ(p − c).
@@ -116,9 +116,10 @@ impl Box3 {
     /// The corners of this box with its size multiplied by `factor`.
     pub fn scaled_corners(&self, factor: f64) -> [DVec3; 8] {
         let half = self.size * (0.5 * factor);
+        let (s, c) = self.yaw.sin_cos();
         std::array::from_fn(|k| {
             let local = DVec3::new(SIGN_X[k] * half.y, SIGN_Y[k] * half.x, SIGN_Z[k] * half.z);
-            self.to_parent(local)
+            rotate_z(s, c, local) + self.center
         })
     }
 
@@ -153,6 +154,11 @@ impl Box3 {
         let angle = wrap_pi(2.0 * z.abs().atan2(w));
         angle * z.signum()
     }
+}
+
+/// R_z·v for a rotation with the given sine and cosine.
+fn rotate_z(s: f64, c: f64, v: DVec3) -> DVec3 {
+    DVec3::new(c * v.x - s * v.y, s * v.x + c * v.y, v.z)
 }
 
 /// Wraps an angle into [−π, π).

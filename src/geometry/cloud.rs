@@ -17,10 +17,11 @@ pub struct PointCloud {
 impl PointCloud {
     /// A cloud from rows of (x, y, z, intensity); non-finite rows are dropped
     /// and counted.
-    pub fn from_points(points: Vec<[f32; 4]>) -> Self {
+    pub fn from_points(mut points: Vec<[f32; 4]>) -> Self {
         let total = points.len();
-        let mut points = points;
-        points.retain(|p| p.iter().all(|v| v.is_finite()));
+        if !points.iter().all(|p| p.iter().all(|v| v.is_finite())) {
+            points.retain(|p| p.iter().all(|v| v.is_finite()));
+        }
         let dropped = total - points.len();
         Self { points, dropped }
     }
@@ -30,20 +31,20 @@ impl PointCloud {
     /// (checked by the caller; a trailing partial record is ignored here).
     pub(crate) fn from_le_records(bytes: &[u8], stride: usize) -> Self {
         let record = 4 * stride;
-        let mut points = Vec::with_capacity(bytes.len() / record);
-        let mut dropped = 0;
-        for rec in bytes.chunks_exact(record) {
-            let p: [f32; 4] = std::array::from_fn(|i| {
-                let b = [rec[4 * i], rec[4 * i + 1], rec[4 * i + 2], rec[4 * i + 3]];
-                f32::from_le_bytes(b)
-            });
-            if p.iter().all(|v| v.is_finite()) {
-                points.push(p);
-            } else {
-                dropped += 1;
-            }
-        }
-        Self { points, dropped }
+        let points: Vec<[f32; 4]> = if stride == 4 && cfg!(target_endian = "little") {
+            // Same layout as the file: one copy.
+            bytemuck::pod_collect_to_vec(&bytes[..bytes.len() / record * record])
+        } else {
+            bytes
+                .chunks_exact(record)
+                .map(|rec| {
+                    let head: &[u8; 16] = rec[..16].try_into().expect("record ≥ 16 bytes");
+                    let v: [[u8; 4]; 4] = bytemuck::cast(*head);
+                    v.map(f32::from_le_bytes)
+                })
+                .collect()
+        };
+        Self::from_points(points)
     }
 
     /// The single point (0, 0, 0, 0), which stands for an empty or missing cloud.
