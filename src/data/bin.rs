@@ -1,6 +1,7 @@
 //! Little-endian f32 point files: KITTI `.bin` (4 values a point) and
 //! nuScenes `.pcd.bin` (5 values a point, the 5th — ring index — dropped).
 
+use std::io::Read;
 use std::path::Path;
 
 use super::DataError;
@@ -30,10 +31,27 @@ pub fn parse_point_bin(
     Ok(PointCloud::from_le_records(bytes, values_per_point))
 }
 
-/// Reads a point file (see [`parse_point_bin`]).
+/// Reads a point file (see [`parse_point_bin`]). A KITTI file is read
+/// straight into the point buffer, with no intermediate byte copy.
 pub fn read_point_bin(path: &Path, values_per_point: usize) -> Result<PointCloud, DataError> {
-    let bytes = std::fs::read(path).map_err(|e| DataError::io(path, e))?;
-    parse_point_bin(&bytes, values_per_point, path)
+    if values_per_point != KITTI_VALUES_PER_POINT || cfg!(target_endian = "big") {
+        let bytes = std::fs::read(path).map_err(|e| DataError::io(path, e))?;
+        return parse_point_bin(&bytes, values_per_point, path);
+    }
+    let mut file = std::fs::File::open(path).map_err(|e| DataError::io(path, e))?;
+    let len = file.metadata().map_err(|e| DataError::io(path, e))?.len() as usize;
+    let record = 4 * KITTI_VALUES_PER_POINT;
+    if !len.is_multiple_of(record) {
+        return Err(DataError::BinSize {
+            path: path.to_path_buf(),
+            len,
+            record,
+        });
+    }
+    let mut points = vec![[0f32; 4]; len / record];
+    file.read_exact(bytemuck::cast_slice_mut(&mut points))
+        .map_err(|e| DataError::io(path, e))?;
+    Ok(PointCloud::from_points(points))
 }
 
 /// Encodes a cloud as `values_per_point` (≥ 4) little-endian f32 values a
