@@ -5,8 +5,8 @@ use super::{check_len, groups, params};
 use crate::gpu::{Dispatch, GpuError, ProgramBuilder, TensorId};
 use crate::shader;
 
-/// Output pixels per workgroup, along x (the accumulators of conv2d.wgsl).
-const TILE_X: usize = 4;
+/// Output pixels per workgroup, along x: `TILE` of scripts/gen_conv2d_wgsl.py.
+const TILE_X: usize = 8;
 /// Most lanes per workgroup; each lane owns 4 output channels.
 const MAX_LANES: usize = 64;
 
