@@ -6,97 +6,15 @@
 //! largest |golden − origin| (the trajectory's extent), so the large global
 //! coordinates do not hide errors.
 
-use std::path::PathBuf;
+mod imm_common;
 
-use trajtrack::model::imm::{
-    ImmConfig, ImmError, ImmReference, ImmTarget, ImmVariant, Latent, Trajectories, sample_eps,
-};
-use trajtrack::model::weights::{TensorSelection, TensorSpec, WeightFile};
+use imm_common::{load, relative_error};
+use trajtrack::model::imm::{ImmConfig, ImmError, ImmVariant, Latent, sample_eps};
 
-/// Targets in each fixture.
-const FIXTURE_TARGETS: usize = 3;
 /// The PyTorch float32 run differs from f64 by rounding only.
 const F32_TOLERANCE: f64 = 1e-4;
 /// The PyTorch float64 run of the same f32 weights and inputs.
 const F64_TOLERANCE: f64 = 1e-9;
-
-struct Fixture {
-    model: ImmReference,
-    targets: Vec<ImmTarget>,
-    eps: Vec<f64>,
-    expected_f32: Vec<f64>,
-    expected_f64: Vec<f64>,
-    expected_mean_f64: Vec<f64>,
-}
-
-fn fixture_path(name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/fixtures/imm")
-        .join(name)
-}
-
-fn load(variant: &str) -> Fixture {
-    let model = ImmReference::from_file(fixture_path(&format!("{variant}_small.safetensors")))
-        .unwrap_or_else(|e| panic!("{e}"));
-    let c = model.config().clone();
-    let (b, h, k, t) = (FIXTURE_TARGETS, c.history_len, c.num_samples, c.horizon);
-    let io = WeightFile::open(fixture_path(&format!("{variant}_small_io.safetensors"))).unwrap();
-    let specs = [
-        TensorSpec::new("history_m", &[b, h, 2]),
-        TensorSpec::new("heading", &[b]),
-        TensorSpec::new("eps", &[b, k, c.nz]),
-        TensorSpec::new("expected_f32", &[b, k, t, 2]),
-        TensorSpec::new("expected_f64", &[b, k, t, 2]),
-        TensorSpec::new("expected_mean_f64", &[b, 1, t, 2]),
-    ];
-    let set = io
-        .check(&specs, &TensorSelection::default())
-        .unwrap_or_else(|e| panic!("{e}"));
-    let get = |name: &str| set.get(name).unwrap().to_f64();
-    let history = get("history_m");
-    let targets = get("heading")
-        .iter()
-        .enumerate()
-        .map(|(i, &heading)| ImmTarget {
-            history: history[i * h * 2..(i + 1) * h * 2]
-                .chunks_exact(2)
-                .map(|p| [p[0], p[1]])
-                .collect(),
-            heading,
-            stream: i as u64,
-        })
-        .collect();
-    Fixture {
-        model,
-        targets,
-        eps: get("eps"),
-        expected_f32: get("expected_f32"),
-        expected_f64: get("expected_f64"),
-        expected_mean_f64: get("expected_mean_f64"),
-    }
-}
-
-/// Relative error of `got` against the flat golden `[B, K, T, 2]` metres.
-fn relative_error(got: &[Trajectories], expected: &[f64]) -> f64 {
-    let mut max_diff: f64 = 0.0;
-    let mut extent: f64 = 0.0;
-    let mut golden = expected.chunks_exact(2);
-    for traj in got {
-        for k in 0..traj.samples {
-            for step in 0..traj.horizon {
-                let p = traj.position(k, step).unwrap();
-                let g = golden.next().expect("golden too short");
-                for c in 0..2 {
-                    max_diff = max_diff.max((p[c] - g[c]).abs());
-                    extent = extent.max((g[c] - traj.origin[c]).abs());
-                }
-            }
-        }
-    }
-    assert!(golden.next().is_none(), "golden too long");
-    assert!(extent > 0.1, "degenerate golden trajectories");
-    max_diff / extent
-}
 
 fn check_golden(variant: &str, expected_variant: ImmVariant) {
     let f = load(variant);

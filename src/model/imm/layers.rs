@@ -38,10 +38,10 @@ impl ParamSource for &TensorSet {
 
 /// `Linear(inp → out)`: y = x·Wᵀ + b, W of shape `[out, inp]`.
 pub(crate) struct Linear {
-    weight: Vec<f64>,
-    bias: Vec<f64>,
-    inp: usize,
-    out: usize,
+    pub(crate) weight: Vec<f64>,
+    pub(crate) bias: Vec<f64>,
+    pub(crate) inp: usize,
+    pub(crate) out: usize,
 }
 
 impl Linear {
@@ -94,8 +94,8 @@ pub(crate) fn mean_rows(x: &[f64], width: usize) -> Vec<f64> {
 
 /// LayerNorm over the last axis with affine weight and bias.
 pub(crate) struct LayerNorm {
-    weight: Vec<f64>,
-    bias: Vec<f64>,
+    pub(crate) weight: Vec<f64>,
+    pub(crate) bias: Vec<f64>,
 }
 
 impl LayerNorm {
@@ -122,11 +122,11 @@ impl LayerNorm {
 
 /// Standard multi-head attention without any mask (spec §3.1).
 pub(crate) struct Attention {
-    query: Linear,
-    key: Linear,
-    value: Linear,
-    out: Linear,
-    heads: usize,
+    pub(crate) query: Linear,
+    pub(crate) key: Linear,
+    pub(crate) value: Linear,
+    pub(crate) out: Linear,
+    pub(crate) heads: usize,
 }
 
 impl Attention {
@@ -182,9 +182,9 @@ impl Attention {
 }
 
 /// The ReLU feed-forward block linear2(ReLU(linear1(x))).
-struct FeedForward {
-    linear1: Linear,
-    linear2: Linear,
+pub(crate) struct FeedForward {
+    pub(crate) linear1: Linear,
+    pub(crate) linear2: Linear,
 }
 
 impl FeedForward {
@@ -211,13 +211,13 @@ impl FeedForward {
 /// (spec §3.2) without cross-attention, the decoder layer (spec §3.3) with
 /// it. No attention is masked.
 pub(crate) struct TransformerLayer {
-    self_attn: Attention,
+    pub(crate) self_attn: Attention,
     /// `multihead_attn` over the memory, decoder layers only.
-    cross_attn: Option<Attention>,
-    ffn: FeedForward,
+    pub(crate) cross_attn: Option<Attention>,
+    pub(crate) ffn: FeedForward,
     /// norm1 after self-attention, norm2 after cross-attention (decoder),
     /// the last one after the feed-forward block.
-    norms: Vec<LayerNorm>,
+    pub(crate) norms: Vec<LayerNorm>,
 }
 
 impl TransformerLayer {
@@ -269,9 +269,9 @@ impl TransformerLayer {
 /// Concatenated sinusoidal encoding followed by `fc` (spec §3.5). The `pe`
 /// buffer is loaded from the file, not recomputed.
 pub(crate) struct PositionalEncoding {
-    pe: Vec<f64>,
-    fc: Linear,
-    d: usize,
+    pub(crate) pe: Vec<f64>,
+    pub(crate) fc: Linear,
+    pub(crate) d: usize,
 }
 
 impl PositionalEncoding {
@@ -303,8 +303,8 @@ impl PositionalEncoding {
 /// `out_mlp` (Linear + ReLU for every hidden width, the last included)
 /// followed by `out_fc` (spec §3.6).
 pub(crate) struct OutputHead {
-    mlp: Vec<Linear>,
-    out_fc: Linear,
+    pub(crate) mlp: Vec<Linear>,
+    pub(crate) out_fc: Linear,
 }
 
 impl OutputHead {

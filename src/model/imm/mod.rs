@@ -7,14 +7,17 @@
 //! - [`tensor_specs`] / [`tensor_selection`]: the official `imm.*` weight
 //!   table checked by [`crate::model::weights`].
 //! - [`ImmReference`]: the f64 CPU reference forward.
+//! - [`record_imm`] / [`ImmGpu`]: the same forward as WGSL passes.
 
 mod config;
+mod gpu;
 mod latent;
 mod layers;
 mod network;
 mod reference;
 
 pub use config::{HistoryAlignment, HistoryWindow, ImmConfig, ImmConfigError, ImmVariant};
+pub use gpu::{ImmGpu, ImmGpuTensors, record_imm};
 pub use latent::{Latent, sample_eps};
 pub use network::IMM_SCOPE;
 pub use reference::{

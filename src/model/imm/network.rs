@@ -60,7 +60,7 @@ pub(crate) fn module_names(variant: ImmVariant) -> ModuleNames {
 }
 
 /// What turns the encoded tokens into decoder features.
-enum Body {
+pub(crate) enum Body {
     /// Transformer encoder over the past, transformer decoder over the future.
     Trajformer {
         encoder: Vec<TransformerLayer>,
@@ -72,13 +72,13 @@ enum Body {
 
 /// The inference path of the IMM.
 pub(crate) struct ImmNetwork {
-    past_input_fc: Linear,
-    past_pos: PositionalEncoding,
-    dec_input_fc: Linear,
-    dec_pos: PositionalEncoding,
-    head: OutputHead,
-    p_z_net: Linear,
-    body: Body,
+    pub(crate) past_input_fc: Linear,
+    pub(crate) past_pos: PositionalEncoding,
+    pub(crate) dec_input_fc: Linear,
+    pub(crate) dec_pos: PositionalEncoding,
+    pub(crate) head: OutputHead,
+    pub(crate) p_z_net: Linear,
+    pub(crate) body: Body,
     d: usize,
 }
 

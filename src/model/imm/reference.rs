@@ -84,6 +84,9 @@ pub enum ImmError {
         /// Index of the target in the batch.
         target: usize,
     },
+    /// The GPU failed, or a batch does not fit the GPU program.
+    #[error(transparent)]
+    Gpu(#[from] crate::gpu::GpuError),
     /// Injected ε has the wrong size or is non-finite.
     #[error(
         "injected epsilon: {found} values, expected {expected} (targets × samples × nz), all finite"
@@ -154,38 +157,22 @@ impl ImmReference {
         latent: &Latent,
     ) -> Result<Vec<Trajectories>, ImmError> {
         let k = latent.sample_count(&self.config);
-        let nz = self.config.nz;
-        if let Latent::Injected { eps, .. } = latent {
-            let expected = targets.len() * k * nz;
-            if eps.len() != expected || eps.iter().any(|e| !e.is_finite()) {
-                return Err(ImmError::Epsilon {
-                    expected,
-                    found: eps.len(),
-                });
-            }
-        }
-        targets
+        prepare_batch(&self.config, targets, latent)?
             .iter()
-            .enumerate()
-            .map(|(index, target)| {
-                let inputs = PreparedTarget::new(&self.config, index, target)?;
-                let eps = match latent {
-                    Latent::PriorMean => vec![0.0; nz],
-                    Latent::Sampled => sample_eps(&self.config, target.stream),
-                    Latent::Injected { eps, .. } => {
-                        eps[index * k * nz..(index + 1) * k * nz].to_vec()
-                    }
-                };
-                Ok(self.predict_one(&inputs, &eps, k))
-            })
+            .map(|(inputs, eps)| Ok(self.predict_one(inputs, eps, k)))
             .collect()
+    }
+
+    /// The loaded network, for the GPU builder.
+    pub(crate) fn network(&self) -> &ImmNetwork {
+        &self.network
     }
 
     fn predict_one(&self, target: &PreparedTarget, eps: &[f64], samples: usize) -> Trajectories {
         let context = self.network.encode(&target.features);
         let prior = self.network.prior(&context);
         let (mu, logvar) = prior.split_at(self.config.nz);
-        let mut offsets = Vec::with_capacity(samples * self.config.horizon);
+        let mut scene_norm = Vec::with_capacity(samples * self.config.horizon * 2);
         for eps_k in eps.chunks_exact(self.config.nz) {
             let z: Vec<f64> = mu
                 .iter()
@@ -193,18 +180,9 @@ impl ImmReference {
                 .zip(eps_k)
                 .map(|((m, lv), e)| m + (0.5 * lv).exp() * e)
                 .collect();
-            let seq = self.decode(&context, &z, target.heading_vec);
-            offsets.extend(
-                seq.chunks_exact(2)
-                    .map(|y| [y[0] * METRES_PER_IMM_UNIT, y[1] * METRES_PER_IMM_UNIT]),
-            );
+            scene_norm.extend(self.decode(&context, &z, target.heading_vec));
         }
-        Trajectories {
-            samples,
-            horizon: self.config.horizon,
-            origin: target.origin.map(|o| o * METRES_PER_IMM_UNIT),
-            offsets,
-        }
+        target.trajectories(samples, self.config.horizon, &scene_norm)
     }
 
     /// The autoregressive loop of spec §6 for one sample: returns the
@@ -229,18 +207,70 @@ impl ImmReference {
     }
 }
 
+/// Checks a batch and prepares each target with its ε `[samples, nz]`
+/// (zeros for [`Latent::PriorMean`]).
+pub(crate) fn prepare_batch(
+    config: &ImmConfig,
+    targets: &[ImmTarget],
+    latent: &Latent,
+) -> Result<Vec<(PreparedTarget, Vec<f64>)>, ImmError> {
+    let k = latent.sample_count(config);
+    let nz = config.nz;
+    if let Latent::Injected { eps, .. } = latent {
+        let expected = targets.len() * k * nz;
+        if eps.len() != expected || eps.iter().any(|e| !e.is_finite()) {
+            return Err(ImmError::Epsilon {
+                expected,
+                found: eps.len(),
+            });
+        }
+    }
+    targets
+        .iter()
+        .enumerate()
+        .map(|(index, target)| {
+            let inputs = PreparedTarget::new(config, index, target)?;
+            let eps = match latent {
+                Latent::PriorMean => vec![0.0; nz],
+                Latent::Sampled => sample_eps(config, target.stream),
+                Latent::Injected { eps, .. } => eps[index * k * nz..(index + 1) * k * nz].to_vec(),
+            };
+            Ok((inputs, eps))
+        })
+        .collect()
+}
+
 /// A target's model inputs (spec §2): positions in IMM units rounded to f32,
 /// differences taken in f32 as the reference does, everything later in f64.
-struct PreparedTarget {
+pub(crate) struct PreparedTarget {
     /// Past feature rows `[history_len, 6]`: s_t, v̄_t, h.
-    features: Vec<f64>,
+    pub(crate) features: Vec<f64>,
     /// (cos ψ, sin ψ) of the f32-rounded yaw.
-    heading_vec: [f64; 2],
+    pub(crate) heading_vec: [f64; 2],
     /// Newest history position in IMM units.
     origin: [f64; 2],
 }
 
 impl PreparedTarget {
+    /// The trajectories from scene-normalised outputs `[samples, horizon, 2]`
+    /// in IMM units.
+    pub(crate) fn trajectories(
+        &self,
+        samples: usize,
+        horizon: usize,
+        scene_norm: &[f64],
+    ) -> Trajectories {
+        Trajectories {
+            samples,
+            horizon,
+            origin: self.origin.map(|o| o * METRES_PER_IMM_UNIT),
+            offsets: scene_norm
+                .chunks_exact(2)
+                .map(|y| [y[0] * METRES_PER_IMM_UNIT, y[1] * METRES_PER_IMM_UNIT])
+                .collect(),
+        }
+    }
+
     fn new(config: &ImmConfig, index: usize, target: &ImmTarget) -> Result<Self, ImmError> {
         if target.history.len() != config.history_len {
             return Err(ImmError::HistoryLength {

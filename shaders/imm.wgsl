@@ -1,0 +1,108 @@
+// Glue kernels of the IMM (TrajFormer CVAE) that the generic op families do
+// not cover: a time mean, the latent z = μ + σ·ε, appending the fed-back
+// token of the autoregressive decoder, and a row-broadcast add. Every entry
+// point uses its own bindings (uniform at 0, storage buffers from 1).
+
+struct Params {
+    a: u32,
+    b: u32,
+    c: u32,
+    d: u32,
+}
+
+// mean_rows: y[g, c] = mean over t < len of x[(g·len + t)·width + c].
+// a = groups, b = len, c = width.
+@group(0) @binding(0) var<uniform> pm: Params;
+@group(0) @binding(1) var<storage, read> mean_x: array<f32>;
+@group(0) @binding(2) var<storage, read_write> mean_y: array<f32>;
+
+@compute @workgroup_size(64)
+fn mean_rows(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let i = gid.x;
+    if i >= pm.a * pm.c {
+        return;
+    }
+    let g = i / pm.c;
+    let c = i % pm.c;
+    var s = 0.0;
+    for (var t = 0u; t < pm.b; t++) {
+        s += mean_x[(g * pm.b + t) * pm.c + c];
+    }
+    mean_y[i] = s / f32(pm.b);
+}
+
+// latent: zh[r] = [μ + exp(0.5·logvar)·ε (nz), heading (2)] with
+// prior[r] = [μ (nz), logvar (nz)]. a = rows, b = nz.
+@group(0) @binding(0) var<uniform> pl: Params;
+@group(0) @binding(1) var<storage, read> lat_prior: array<f32>;
+@group(0) @binding(2) var<storage, read> lat_eps: array<f32>;
+@group(0) @binding(3) var<storage, read> lat_heading: array<f32>;
+@group(0) @binding(4) var<storage, read_write> lat_zh: array<f32>;
+
+@compute @workgroup_size(64)
+fn latent(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let nz = pl.b;
+    let i = gid.x;
+    if i >= pl.a * (nz + 2u) {
+        return;
+    }
+    let r = i / (nz + 2u);
+    let c = i % (nz + 2u);
+    if c < nz {
+        let mu = lat_prior[r * 2u * nz + c];
+        let sigma = exp(0.5 * lat_prior[r * 2u * nz + nz + c]);
+        lat_zh[i] = mu + lat_eps[r * nz + c] * sigma;
+    } else {
+        lat_zh[i] = lat_heading[r * 2u + c - nz];
+    }
+}
+
+// append_token: tok[r, j] (len rows of `width` per r) copies prev[r, j]
+// for j < len − 1; row len − 1 is [y[r, len − 2] (2), zh[r] (width − 2)],
+// with position (0, 0) when len = 1. a = rows, b = len, c = width.
+@group(0) @binding(0) var<uniform> pa: Params;
+@group(0) @binding(1) var<storage, read> app_prev: array<f32>;
+@group(0) @binding(2) var<storage, read> app_y: array<f32>;
+@group(0) @binding(3) var<storage, read> app_zh: array<f32>;
+@group(0) @binding(4) var<storage, read_write> app_tok: array<f32>;
+
+@compute @workgroup_size(64)
+fn append_token(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let len = pa.b;
+    let width = pa.c;
+    let i = gid.x;
+    if i >= pa.a * len * width {
+        return;
+    }
+    let c = i % width;
+    let j = (i / width) % len;
+    let r = i / (width * len);
+    let prev_len = len - 1u;
+    if j < prev_len {
+        app_tok[i] = app_prev[(r * prev_len + j) * width + c];
+    } else if c >= 2u {
+        app_tok[i] = app_zh[r * (width - 2u) + c - 2u];
+    } else if len == 1u {
+        app_tok[i] = 0.0;
+    } else {
+        app_tok[i] = app_y[(r * prev_len + prev_len - 1u) * 2u + c];
+    }
+}
+
+// add_rows: y[row, c] = x[row, c] + t[((row / group) % period)·width + c].
+// a = rows, b = width, c = group, d = period.
+@group(0) @binding(0) var<uniform> pr: Params;
+@group(0) @binding(1) var<storage, read> add_x: array<f32>;
+@group(0) @binding(2) var<storage, read> add_t: array<f32>;
+@group(0) @binding(3) var<storage, read_write> add_y: array<f32>;
+
+@compute @workgroup_size(64)
+fn add_rows(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let i = gid.x;
+    if i >= pr.a * pr.b {
+        return;
+    }
+    let row = i / pr.b;
+    let c = i % pr.b;
+    add_y[i] = add_x[i] + add_t[((row / pr.c) % pr.d) * pr.b + c];
+}

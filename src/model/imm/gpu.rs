@@ -1,0 +1,618 @@
+//! The IMM on the GPU: every step of one call appended to a
+//! [`ProgramBuilder`], so it records into the same compute pass as Stage 1
+//! with no host round trip between the 12 autoregressive passes.
+//!
+//! Rows are (target, sample) pairs, `targets × samples` of them; the past
+//! encoder runs on each row (the released code also repeats the context and
+//! the prior K times). The schedule is the literal one of spec §6: each pass
+//! recomputes every position through both decoder layers, since the
+//! self-attention has no causal mask. Exact shortcuts used: the
+//! cross-attention K/V of the context are computed once per call; the
+//! positional-encoding half of `pos_encoder.fc` (fc[:, d:]·pe[t]) is a
+//! per-position table computed once when the program is built.
+
+use super::config::ImmConfig;
+use super::latent::Latent;
+use super::layers::{Attention, LayerNorm, Linear, PositionalEncoding, TransformerLayer};
+use super::network::{Body, PAST_FEATURES};
+use super::reference::{ImmError, ImmReference, ImmTarget, Trajectories, prepare_batch};
+use crate::gpu::{Dispatch, Gpu, GpuError, Profile, Program, ProgramBuilder, TensorId};
+use crate::ops::attention::{AttentionShape, View, attention};
+use crate::ops::elementwise::add;
+use crate::ops::layer_norm::layer_norm;
+use crate::ops::linear::{LinearShape, linear};
+use crate::ops::{groups, params};
+use crate::shader;
+
+/// PyTorch's default LayerNorm epsilon.
+const LAYER_NORM_EPS: f32 = 1e-5;
+
+/// The host-written inputs and the output of one IMM call on the GPU.
+#[derive(Debug, Clone, Copy)]
+pub struct ImmGpuTensors {
+    /// Past feature rows `[rows, history_len, 6]` (see [`ImmGpu`]).
+    pub features: TensorId,
+    /// Heading vectors `[rows, 2]`.
+    pub heading: TensorId,
+    /// ε `[rows, nz]`.
+    pub eps: TensorId,
+    /// Scene-normalised trajectories `[rows, horizon, 2]`, IMM units.
+    pub output: TensorId,
+}
+
+fn f32s(v: &[f64]) -> Vec<f32> {
+    v.iter().map(|&x| x as f32).collect()
+}
+
+/// A linear layer's weights on the GPU.
+struct GpuLinear {
+    w: TensorId,
+    b: TensorId,
+    inp: usize,
+    out: usize,
+}
+
+impl GpuLinear {
+    fn new(b: &mut ProgramBuilder, name: &str, weight: &[f64], bias: &[f64], inp: usize) -> Self {
+        Self {
+            w: b.constant(format!("{name}.weight"), &f32s(weight)),
+            b: b.constant(format!("{name}.bias"), &f32s(bias)),
+            inp,
+            out: bias.len(),
+        }
+    }
+
+    fn of(b: &mut ProgramBuilder, name: &str, l: &Linear) -> Self {
+        Self::new(b, name, &l.weight, &l.bias, l.inp)
+    }
+
+    /// Columns `cols` of the weight, with `bias` (zeros when `None`).
+    fn columns(
+        b: &mut ProgramBuilder,
+        name: &str,
+        l: &Linear,
+        cols: std::ops::Range<usize>,
+        with_bias: bool,
+    ) -> Self {
+        let w: Vec<f64> = l
+            .weight
+            .chunks_exact(l.inp)
+            .flat_map(|row| row[cols.clone()].iter().copied())
+            .collect();
+        let bias = if with_bias {
+            l.bias.clone()
+        } else {
+            vec![0.0; l.out]
+        };
+        Self::new(b, name, &w, &bias, cols.len())
+    }
+
+    /// Rows of several layers stacked into one (a fused projection).
+    fn stacked(b: &mut ProgramBuilder, name: &str, layers: &[&Linear]) -> Self {
+        let w: Vec<f64> = layers
+            .iter()
+            .flat_map(|l| l.weight.iter().copied())
+            .collect();
+        let bias: Vec<f64> = layers.iter().flat_map(|l| l.bias.iter().copied()).collect();
+        Self::new(b, name, &w, &bias, layers[0].inp)
+    }
+}
+
+struct GpuNorm {
+    w: TensorId,
+    b: TensorId,
+}
+
+impl GpuNorm {
+    fn of(b: &mut ProgramBuilder, name: &str, n: &LayerNorm) -> Self {
+        Self {
+            w: b.constant(format!("{name}.weight"), &f32s(&n.weight)),
+            b: b.constant(format!("{name}.bias"), &f32s(&n.bias)),
+        }
+    }
+}
+
+/// Attention weights: Q/K/V fused for self-attention, Q alone plus K/V fused
+/// for cross-attention.
+struct GpuAttention {
+    q_or_qkv: GpuLinear,
+    kv: Option<GpuLinear>,
+    out: GpuLinear,
+    heads: usize,
+}
+
+impl GpuAttention {
+    fn of(b: &mut ProgramBuilder, name: &str, a: &Attention, cross: bool) -> Self {
+        let (q_or_qkv, kv) = if cross {
+            (
+                GpuLinear::of(b, &format!("{name}.q"), &a.query),
+                Some(GpuLinear::stacked(
+                    b,
+                    &format!("{name}.kv"),
+                    &[&a.key, &a.value],
+                )),
+            )
+        } else {
+            let qkv = GpuLinear::stacked(b, &format!("{name}.qkv"), &[&a.query, &a.key, &a.value]);
+            (qkv, None)
+        };
+        Self {
+            q_or_qkv,
+            kv,
+            out: GpuLinear::of(b, &format!("{name}.out"), &a.out),
+            heads: a.heads,
+        }
+    }
+}
+
+struct GpuLayer {
+    self_attn: GpuAttention,
+    cross_attn: Option<GpuAttention>,
+    linear1: GpuLinear,
+    linear2: GpuLinear,
+    norms: Vec<GpuNorm>,
+}
+
+impl GpuLayer {
+    fn of(b: &mut ProgramBuilder, name: &str, l: &TransformerLayer) -> Self {
+        Self {
+            self_attn: GpuAttention::of(b, &format!("{name}.self"), &l.self_attn, false),
+            cross_attn: l
+                .cross_attn
+                .as_ref()
+                .map(|a| GpuAttention::of(b, &format!("{name}.cross"), a, true)),
+            linear1: GpuLinear::of(b, &format!("{name}.linear1"), &l.ffn.linear1),
+            linear2: GpuLinear::of(b, &format!("{name}.linear2"), &l.ffn.linear2),
+            norms: l
+                .norms
+                .iter()
+                .enumerate()
+                .map(|(i, n)| GpuNorm::of(b, &format!("{name}.norm{}", i + 1), n))
+                .collect(),
+        }
+    }
+}
+
+/// `pos_encoder`: fc[:, :d] with bias on the features, plus the table
+/// fc[:, d:]·pe[t] (f64 on the host, then f32).
+struct GpuPosEncoding {
+    fc: GpuLinear,
+    table: TensorId,
+}
+
+impl GpuPosEncoding {
+    fn of(b: &mut ProgramBuilder, name: &str, p: &PositionalEncoding, rows: usize) -> Self {
+        let d = p.d;
+        let fc = GpuLinear::columns(b, &format!("{name}.fc_x"), &p.fc, 0..d, true);
+        let pe_half = Linear {
+            weight: p
+                .fc
+                .weight
+                .chunks_exact(2 * d)
+                .flat_map(|r| r[d..].iter().copied())
+                .collect(),
+            bias: vec![0.0; d],
+            inp: d,
+            out: d,
+        };
+        let table = pe_half.apply(&p.pe[..rows * d]);
+        Self {
+            fc,
+            table: b.constant(format!("{name}.pe_table"), &f32s(&table)),
+        }
+    }
+}
+
+/// What turns decoder tokens into features, on the GPU.
+enum GpuBody {
+    Trajformer {
+        encoder: Vec<GpuLayer>,
+        decoder: Vec<GpuLayer>,
+    },
+    Mlp {
+        fuse_tokens: GpuLinear,
+        fuse_context: GpuLinear,
+    },
+}
+
+/// Appends steps, allocating one scratch tensor per role at the largest
+/// size any pass needs.
+struct Recorder<'b, 'g> {
+    b: &'b mut ProgramBuilder<'g>,
+    /// (target, sample) rows.
+    rows: usize,
+    /// Longest sequence (history or horizon).
+    max_len: usize,
+    scratch: Vec<(String, TensorId)>,
+}
+
+impl Recorder<'_, '_> {
+    fn scratch(&mut self, role: &str, width: usize) -> TensorId {
+        if let Some((_, t)) = self.scratch.iter().find(|(r, _)| r == role) {
+            return *t;
+        }
+        let t = self
+            .b
+            .tensor(format!("imm.{role}"), self.rows * self.max_len * width);
+        self.scratch.push((role.to_string(), t));
+        t
+    }
+
+    fn linear(
+        &mut self,
+        l: &GpuLinear,
+        x: TensorId,
+        rows: usize,
+        relu: bool,
+        role: &str,
+    ) -> Result<TensorId, GpuError> {
+        let y = self.scratch(role, l.out);
+        let shape = LinearShape {
+            rows,
+            inp: l.inp,
+            out: l.out,
+            relu,
+        };
+        linear(self.b, &shape, x, l.w, l.b, y)?;
+        Ok(y)
+    }
+
+    fn glue(
+        &mut self,
+        entry: &str,
+        words: [u32; 4],
+        bindings: &[TensorId],
+        n: usize,
+    ) -> Result<(), GpuError> {
+        let k = self.b.gpu().kernel(&shader!("imm.wgsl"), entry, &[])?;
+        let grid = Dispatch::Direct([groups(n, 64), 1, 1]);
+        self.b.step("imm_glue", k, &params(&words), bindings, grid);
+        Ok(())
+    }
+
+    /// y[row] = x[row] + t[(row / group) % period].
+    fn add_rows(
+        &mut self,
+        x: TensorId,
+        t: TensorId,
+        rows: usize,
+        width: usize,
+        (group, period): (usize, usize),
+        role: &str,
+    ) -> Result<TensorId, GpuError> {
+        let y = self.scratch(role, width);
+        let u = |v: usize| v as u32;
+        self.glue(
+            "add_rows",
+            [u(rows), u(width), u(group), u(period)],
+            &[x, t, y],
+            rows * width,
+        )?;
+        Ok(y)
+    }
+
+    /// x ← norm(x + y), through the `res` scratch tensor.
+    fn residual_norm(
+        &mut self,
+        x: TensorId,
+        y: TensorId,
+        n: &GpuNorm,
+        rows: usize,
+        d: usize,
+    ) -> Result<(), GpuError> {
+        let res = self.scratch("res", d);
+        add(self.b, rows * d, false, x, y, res)?;
+        layer_norm(self.b, rows, d, LAYER_NORM_EPS, res, n.w, n.b, x)
+    }
+
+    /// One transformer layer on `x` (`seqs` sequences of `len` rows) in place;
+    /// `memory` is the cross-attention K/V `[seqs, mem_len, 2d]`.
+    fn layer(
+        &mut self,
+        l: &GpuLayer,
+        x: TensorId,
+        seqs: usize,
+        len: usize,
+        memory: Option<(TensorId, usize)>,
+    ) -> Result<(), GpuError> {
+        let d = l.self_attn.out.out;
+        let rows = seqs * len;
+        let heads = l.self_attn.heads;
+        let qkv = self.linear(&l.self_attn.q_or_qkv, x, rows, false, "qkv")?;
+        let att = self.scratch("att", d);
+        let view = |stride, offset| View { stride, offset };
+        let mut s = AttentionShape::dense(seqs, len, len, heads, d / heads);
+        (s.q, s.k, s.v) = (view(3 * d, 0), view(3 * d, d), view(3 * d, 2 * d));
+        attention(self.b, &s, qkv, qkv, qkv, att)?;
+        let proj = self.linear(&l.self_attn.out, att, rows, false, "proj")?;
+        self.residual_norm(x, proj, &l.norms[0], rows, d)?;
+        if let (Some(cross), Some((kv, mem_len))) = (&l.cross_attn, memory) {
+            let q = self.linear(&cross.q_or_qkv, x, rows, false, "q")?;
+            let mut s = AttentionShape::dense(seqs, len, mem_len, heads, d / heads);
+            (s.k, s.v) = (view(2 * d, 0), view(2 * d, d));
+            attention(self.b, &s, q, kv, kv, att)?;
+            let proj = self.linear(&cross.out, att, rows, false, "proj")?;
+            self.residual_norm(x, proj, &l.norms[1], rows, d)?;
+        }
+        let hidden = self.linear(&l.linear1, x, rows, true, "ffn")?;
+        let proj = self.linear(&l.linear2, hidden, rows, false, "proj")?;
+        let last = l.norms.len() - 1;
+        self.residual_norm(x, proj, &l.norms[last], rows, d)
+    }
+}
+
+/// Appends one IMM call for `targets × samples` rows to `b` and returns
+/// its tensors. The host writes `features`, `heading` and `eps` before the
+/// run; `output` holds the scene-normalised trajectories after it.
+pub fn record_imm(
+    b: &mut ProgramBuilder,
+    model: &ImmReference,
+    targets: usize,
+    samples: usize,
+) -> Result<ImmGpuTensors, GpuError> {
+    let c = model.config();
+    let net = model.network();
+    let (d, h, t, nz) = (c.model_dim, c.history_len, c.horizon, c.nz);
+    let rows = targets.max(1) * samples.max(1);
+    b.scope(Some("imm.encoder"));
+    let features = b.tensor("imm.features", rows * h * PAST_FEATURES);
+    let heading = b.tensor("imm.heading", rows * 2);
+    let eps = b.tensor("imm.eps", rows * nz);
+
+    let past_input_fc = GpuLinear::of(b, "imm.past.input_fc", &net.past_input_fc);
+    let past_pos = GpuPosEncoding::of(b, "imm.past.pos", &net.past_pos, h);
+    let dec_input_fc = GpuLinear::of(b, "imm.dec.input_fc", &net.dec_input_fc);
+    let dec_pos = GpuPosEncoding::of(b, "imm.dec.pos", &net.dec_pos, t);
+    let head: Vec<GpuLinear> = net
+        .head
+        .mlp
+        .iter()
+        .enumerate()
+        .map(|(i, l)| GpuLinear::of(b, &format!("imm.dec.out_mlp.{i}"), l))
+        .collect();
+    let out_fc = GpuLinear::of(b, "imm.dec.out_fc", &net.head.out_fc);
+    let p_z_net = GpuLinear::of(b, "imm.dec.p_z_net", &net.p_z_net);
+    let body = match &net.body {
+        Body::Trajformer { encoder, decoder } => GpuBody::Trajformer {
+            encoder: encoder
+                .iter()
+                .enumerate()
+                .map(|(i, l)| GpuLayer::of(b, &format!("imm.enc.{i}"), l))
+                .collect(),
+            decoder: decoder
+                .iter()
+                .enumerate()
+                .map(|(i, l)| GpuLayer::of(b, &format!("imm.dec.{i}"), l))
+                .collect(),
+        },
+        Body::Mlp { fuse } => GpuBody::Mlp {
+            fuse_tokens: GpuLinear::columns(b, "imm.dec.fuse_x", fuse, 0..d, true),
+            fuse_context: GpuLinear::columns(b, "imm.dec.fuse_c", fuse, d..2 * d, false),
+        },
+    };
+
+    let mut r = Recorder {
+        b,
+        rows,
+        max_len: h.max(t),
+        scratch: Vec::new(),
+    };
+    // Past encoder (spec §4 / §12) on rows × h tokens, then c̄.
+    let e = r.linear(&past_input_fc, features, rows * h, false, "embed")?;
+    let p = r.linear(&past_pos.fc, e, rows * h, false, "pos")?;
+    let x = r.add_rows(p, past_pos.table, rows * h, d, (1, h), "x")?;
+    if let GpuBody::Trajformer { encoder, .. } = &body {
+        for layer in encoder {
+            r.layer(layer, x, rows, h, None)?;
+        }
+    }
+    let context_mean = r.b.tensor("imm.context_mean", rows * d);
+    r.glue(
+        "mean_rows",
+        [rows as u32, h as u32, d as u32, 0],
+        &[x, context_mean],
+        rows * d,
+    )?;
+    // Cross-attention K/V of the context, once per call.
+    let memory: Vec<TensorId> = match &body {
+        GpuBody::Trajformer { decoder, .. } => decoder
+            .iter()
+            .enumerate()
+            .map(|(i, layer)| {
+                let kv = layer
+                    .cross_attn
+                    .as_ref()
+                    .and_then(|a| a.kv.as_ref())
+                    .expect("decoder layers have cross-attention");
+                let y = r.b.tensor(format!("imm.memory.{i}"), rows * h * kv.out);
+                let shape = LinearShape {
+                    rows: rows * h,
+                    inp: kv.inp,
+                    out: kv.out,
+                    relu: false,
+                };
+                linear(r.b, &shape, x, kv.w, kv.b, y).map(|()| y)
+            })
+            .collect::<Result<_, _>>()?,
+        GpuBody::Mlp { .. } => Vec::new(),
+    };
+    let fused_context = match &body {
+        GpuBody::Mlp { fuse_context, .. } => {
+            let y = r.b.tensor("imm.fused_context", rows * d);
+            let shape = LinearShape {
+                rows,
+                inp: d,
+                out: d,
+                relu: false,
+            };
+            linear(r.b, &shape, context_mean, fuse_context.w, fuse_context.b, y)?;
+            Some(y)
+        }
+        GpuBody::Trajformer { .. } => None,
+    };
+    // Prior and z (spec §5).
+    r.b.scope(Some("imm.prior"));
+    let prior = r.b.tensor("imm.prior", rows * 2 * nz);
+    let shape = LinearShape {
+        rows,
+        inp: d,
+        out: 2 * nz,
+        relu: false,
+    };
+    linear(r.b, &shape, context_mean, p_z_net.w, p_z_net.b, prior)?;
+    let zh = r.b.tensor("imm.zh", rows * (nz + 2));
+    r.glue(
+        "latent",
+        [rows as u32, nz as u32, 0, 0],
+        &[prior, eps, heading, zh],
+        rows * (nz + 2),
+    )?;
+
+    // The autoregressive decoder (spec §6).
+    r.b.scope(Some("imm.decoder"));
+    let width = c.decoder_input_dim();
+    let tokens = [
+        r.b.tensor("imm.tokens.0", rows * t * width),
+        r.b.tensor("imm.tokens.1", rows * t * width),
+    ];
+    let output = r.b.tensor("imm.output", rows * t * 2);
+    for pass in 0..t {
+        let len = pass + 1;
+        let n = rows * len;
+        let (prev, tok) = (tokens[(pass + 1) % 2], tokens[pass % 2]);
+        let (prev, y_prev) = if pass == 0 { (zh, zh) } else { (prev, output) };
+        r.glue(
+            "append_token",
+            [rows as u32, len as u32, width as u32, 0],
+            &[prev, y_prev, zh, tok],
+            n * width,
+        )?;
+        let e = r.linear(&dec_input_fc, tok, n, false, "embed")?;
+        let p = r.linear(&dec_pos.fc, e, n, false, "pos")?;
+        let x = r.add_rows(p, dec_pos.table, n, d, (1, len), "x")?;
+        let features = match &body {
+            GpuBody::Trajformer { decoder, .. } => {
+                for (layer, &kv) in decoder.iter().zip(&memory) {
+                    r.layer(layer, x, rows, len, Some((kv, h)))?;
+                }
+                x
+            }
+            GpuBody::Mlp { fuse_tokens, .. } => {
+                let f = r.linear(fuse_tokens, x, n, false, "fuse")?;
+                let ctx = fused_context.expect("built with the MLP body");
+                r.add_rows(f, ctx, n, d, (len, rows), "fused")?
+            }
+        };
+        let mut y = features;
+        for (i, l) in head.iter().enumerate() {
+            y = r.linear(l, y, n, true, if i % 2 == 0 { "head.a" } else { "head.b" })?;
+        }
+        let shape = LinearShape {
+            rows: n,
+            inp: out_fc.inp,
+            out: 2,
+            relu: false,
+        };
+        linear(r.b, &shape, y, out_fc.w, out_fc.b, output)?;
+    }
+    r.b.scope(None);
+    r.b.read_back(output);
+    Ok(ImmGpuTensors {
+        features,
+        heading,
+        eps,
+        output,
+    })
+}
+
+/// A stand-alone GPU program running the IMM for up to `targets` targets
+/// with `samples` samples each.
+pub struct ImmGpu<'g> {
+    program: Program<'g>,
+    tensors: ImmGpuTensors,
+    config: ImmConfig,
+    targets: usize,
+    samples: usize,
+}
+
+impl<'g> ImmGpu<'g> {
+    /// Builds the program for `model`.
+    pub fn new(
+        gpu: &'g Gpu,
+        model: &ImmReference,
+        targets: usize,
+        samples: usize,
+    ) -> Result<Self, ImmError> {
+        let mut b = ProgramBuilder::new(gpu);
+        let tensors = record_imm(&mut b, model, targets, samples)?;
+        Ok(Self {
+            program: b.build()?,
+            tensors,
+            config: model.config().clone(),
+            targets: targets.max(1),
+            samples: samples.max(1),
+        })
+    }
+
+    /// Predicts like [`ImmReference::predict`]; `latent` must give the
+    /// program's sample count and at most its target count.
+    pub fn predict(
+        &mut self,
+        targets: &[ImmTarget],
+        latent: &Latent,
+    ) -> Result<Vec<Trajectories>, ImmError> {
+        let k = latent.sample_count(&self.config);
+        if k != self.samples || targets.len() > self.targets {
+            return Err(ImmError::Gpu(GpuError::Shape {
+                tensor: "imm.features".into(),
+                message: format!(
+                    "built for {} targets × {} samples, asked for {} × {k}",
+                    self.targets,
+                    self.samples,
+                    targets.len()
+                ),
+            }));
+        }
+        let prepared = prepare_batch(&self.config, targets, latent)?;
+        let Some(last) = prepared.last() else {
+            return Ok(Vec::new());
+        };
+        let (mut features, mut heading, mut eps) = (Vec::new(), Vec::new(), Vec::new());
+        // Unused rows repeat the last target.
+        for i in 0..self.targets {
+            let (inputs, e) = prepared.get(i).unwrap_or(last);
+            for eps_k in e.chunks_exact(self.config.nz) {
+                features.extend(f32s(&inputs.features));
+                heading.extend(f32s(&inputs.heading_vec));
+                eps.extend(f32s(eps_k));
+            }
+        }
+        self.program.write(self.tensors.features, &features)?;
+        self.program.write(self.tensors.heading, &heading)?;
+        self.program.write(self.tensors.eps, &eps)?;
+        self.program.run()?;
+        let out: &[f32] = self.program.read(self.tensors.output);
+        let per_target = k * self.config.horizon * 2;
+        Ok(prepared
+            .iter()
+            .enumerate()
+            .map(|(i, (inputs, _))| {
+                let seq: Vec<f64> = out[i * per_target..(i + 1) * per_target]
+                    .iter()
+                    .map(|&v| f64::from(v))
+                    .collect();
+                inputs.trajectories(k, self.config.horizon, &seq)
+            })
+            .collect())
+    }
+
+    /// Dispatches one call records.
+    pub fn dispatch_count(&self) -> usize {
+        self.program.dispatch_count()
+    }
+
+    /// GPU time per pass of the last call, where the adapter has timestamps.
+    pub fn profile(&self) -> Option<&Profile> {
+        self.program.profile()
+    }
+}
