@@ -7,8 +7,8 @@ mod common;
 mod imm_common;
 
 use common::{gpu, rng};
-use imm_common::{flatten, load, random_model, relative_error, synthetic_targets};
-use trajtrack::model::imm::{ImmConfig, ImmError, ImmGpu, ImmVariant, Latent};
+use imm_common::{flatten, load, relative_error, synthetic_targets};
+use trajtrack::model::imm::{ImmConfig, ImmError, ImmGpu, ImmReference, ImmVariant, Latent};
 
 /// f32 GPU against the f64 reference.
 const TOLERANCE: f64 = 1e-4;
@@ -105,7 +105,11 @@ fn gpu_matches_reference_at_full_widths() {
             variant,
             ..ImmConfig::released()
         };
-        let model = random_model(&config, &mut rng(&format!("full widths {variant:?}")));
+        let model = ImmReference::random(
+            config.clone(),
+            &mut rng(&format!("full widths {variant:?}")),
+        )
+        .unwrap();
         let targets = synthetic_targets(2, config.history_len);
         let mut imm = ImmGpu::new(gpu(), &model, targets.len(), config.num_samples).unwrap();
         let out = imm.predict(&targets, &Latent::Sampled).unwrap();

@@ -4,13 +4,7 @@
 
 use std::path::PathBuf;
 
-use std::collections::HashMap;
-
-use rand::Rng;
-use rand_chacha::ChaCha8Rng;
-use safetensors::Dtype;
-use safetensors::tensor::TensorView;
-use trajtrack::model::imm::{ImmConfig, ImmReference, ImmTarget, Trajectories, tensor_specs};
+use trajtrack::model::imm::{ImmReference, ImmTarget, Trajectories};
 use trajtrack::model::weights::{TensorSelection, TensorSpec, WeightFile};
 
 /// Targets in each fixture.
@@ -107,50 +101,6 @@ pub fn flatten(trajs: &[Trajectories]) -> Vec<f64> {
                 .flat_map(move |k| (0..t.horizon).flat_map(move |j| t.position(k, j).unwrap()))
         })
         .collect()
-}
-
-/// An IMM with random unit-scale weights for `config`, drawn from `rng`.
-pub fn random_model(config: &ImmConfig, rng: &mut ChaCha8Rng) -> ImmReference {
-    let tensors: Vec<(String, Vec<usize>, Vec<u8>)> = tensor_specs(config)
-        .into_iter()
-        .map(|spec| {
-            let n = spec.numel();
-            let values: Vec<f32> = if spec.name.ends_with(".pe") {
-                let d = spec.shape[2];
-                (0..n)
-                    .map(|i| {
-                        let (t, c) = ((i / d) as f32, i % d);
-                        let w = (-((c - c % 2) as f32) * 10000f32.ln() / d as f32).exp();
-                        if c % 2 == 0 {
-                            (t * w).sin()
-                        } else {
-                            (t * w).cos()
-                        }
-                    })
-                    .collect()
-            } else if spec.name.contains(".norm") && spec.name.ends_with("weight") {
-                (0..n).map(|_| 1.0 + rng.random_range(-0.2..0.2)).collect()
-            } else if spec.shape.len() == 2 {
-                let bound = (3.0 / spec.shape[1] as f32).sqrt();
-                (0..n).map(|_| rng.random_range(-bound..bound)).collect()
-            } else {
-                (0..n).map(|_| rng.random_range(-0.2..0.2)).collect()
-            };
-            let bytes = values.iter().flat_map(|v| v.to_le_bytes()).collect();
-            (spec.name, spec.shape, bytes)
-        })
-        .collect();
-    let views = tensors.iter().map(|(name, shape, bytes)| {
-        (
-            name.clone(),
-            TensorView::new(Dtype::F32, shape.clone(), bytes).unwrap(),
-        )
-    });
-    let config_json = serde_json::json!({ "imm": config }).to_string();
-    let metadata = HashMap::from([("config".to_string(), config_json)]);
-    let bytes = safetensors::serialize(views, Some(metadata)).unwrap();
-    let file = WeightFile::from_bytes("random weights", &bytes).unwrap();
-    ImmReference::from_weights(&file).unwrap_or_else(|e| panic!("{e}"))
 }
 
 /// A few plausible targets: moving and turning boxes in global metres.

@@ -30,6 +30,39 @@ impl ParamSource for SpecCollector {
     }
 }
 
+/// Random unit-scale parameters, for timing and tests: matrices
+/// U(±√(3/fan_in)), LayerNorm weights 1 ± 0.2, other vectors U(±0.2), and
+/// the sinusoidal `pe` buffers as the released code computes them.
+pub(crate) struct RandomSource<'r, R: rand::Rng>(pub &'r mut R);
+
+impl<R: rand::Rng> ParamSource for RandomSource<'_, R> {
+    fn take(&mut self, name: &str, shape: &[usize]) -> Result<Vec<f64>, WeightsError> {
+        let n: usize = shape.iter().product();
+        let rng = &mut *self.0;
+        Ok(if name.ends_with(".pe") {
+            let d = shape[shape.len() - 1];
+            (0..n)
+                .map(|i| {
+                    let (t, c) = ((i / d) as f64, i % d);
+                    let w = (-((c - c % 2) as f64) * 10000f64.ln() / d as f64).exp();
+                    if c % 2 == 0 {
+                        (t * w).sin()
+                    } else {
+                        (t * w).cos()
+                    }
+                })
+                .collect()
+        } else if shape.len() == 2 {
+            let bound = (3.0 / shape[1] as f64).sqrt();
+            (0..n).map(|_| rng.random_range(-bound..bound)).collect()
+        } else if name.contains(".norm") && name.ends_with(".weight") {
+            (0..n).map(|_| 1.0 + rng.random_range(-0.2..0.2)).collect()
+        } else {
+            (0..n).map(|_| rng.random_range(-0.2..0.2)).collect()
+        })
+    }
+}
+
 impl ParamSource for &TensorSet {
     fn take(&mut self, name: &str, _shape: &[usize]) -> Result<Vec<f64>, WeightsError> {
         Ok(self.get(name)?.to_f64())

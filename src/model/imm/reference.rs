@@ -6,7 +6,7 @@ use std::path::Path;
 
 use super::config::{ImmConfig, ImmConfigError};
 use super::latent::{Latent, sample_eps};
-use super::layers::SpecCollector;
+use super::layers::{RandomSource, SpecCollector};
 use super::network::{Context, IMM_SCOPE, ImmNetwork, PAST_FEATURES, module_names};
 use crate::model::weights::{TensorSelection, TensorSpec, WeightFile, WeightsError};
 
@@ -142,6 +142,18 @@ impl ImmReference {
         })?;
         let tensors = file.check(&tensor_specs(&config), &tensor_selection(&config))?;
         let network = ImmNetwork::load(&mut &tensors, &config)?;
+        Ok(Self { config, network })
+    }
+
+    /// An IMM with random unit-scale weights, for timing and for tests at
+    /// full widths: matrices U(±√(3/fan_in)), LayerNorm weights 1 ± 0.2,
+    /// other vectors U(±0.2), and the sinusoidal `pe` buffers.
+    pub fn random(config: ImmConfig, rng: &mut impl rand::Rng) -> Result<Self, ImmError> {
+        config.validate().map_err(|source| ImmError::Config {
+            path: "random weights".into(),
+            source,
+        })?;
+        let network = ImmNetwork::load(&mut RandomSource(rng), &config)?;
         Ok(Self { config, network })
     }
 

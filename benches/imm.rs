@@ -1,0 +1,69 @@
+//! One IMM call (K = 5 samples, one target, full widths, random weights):
+//! the WGSL passes on the adapter in use (TRAJTRACK_ADAPTER; lavapipe on a
+//! headless box) with their dispatch count and per-pass GPU time, and the
+//! f64 CPU reference on the same machine.
+//!
+//! Run: `cargo bench --bench imm`. PyTorch on the same CPU:
+//! `python train/bench_imm.py`.
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use rand::SeedableRng;
+use trajtrack::gpu::Gpu;
+use trajtrack::model::imm::{ImmConfig, ImmGpu, ImmReference, ImmTarget, ImmVariant, Latent};
+
+fn target() -> Vec<ImmTarget> {
+    vec![ImmTarget {
+        history: vec![
+            [412.3, -187.9],
+            [414.4, -186.6],
+            [416.6, -185.4],
+            [418.7, -184.1],
+        ],
+        heading: 0.54,
+        stream: 1,
+    }]
+}
+
+fn bench_imm(c: &mut Criterion) {
+    let gpu = Gpu::from_env().expect("GPU adapter");
+    let mut g = c.benchmark_group("imm");
+    g.sample_size(10);
+    for variant in [ImmVariant::Trajformer, ImmVariant::Mlp] {
+        let config = ImmConfig {
+            variant,
+            ..ImmConfig::released()
+        };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let model = ImmReference::random(config.clone(), &mut rng).expect("random model");
+        let targets = target();
+        let mut imm = ImmGpu::new(&gpu, &model, 1, config.num_samples).expect("program");
+        imm.predict(&targets, &Latent::Sampled).expect("warm-up"); // lavapipe JIT
+        imm.predict(&targets, &Latent::Sampled).expect("run");
+        let passes = imm
+            .profile()
+            .map(|p| {
+                p.passes
+                    .iter()
+                    .map(|(n, us)| format!("{n} {us:.0} µs"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            })
+            .unwrap_or_else(|| "no timestamps".into());
+        println!(
+            "{variant:?}: {} dispatches on {}; GPU time {passes}",
+            imm.dispatch_count(),
+            gpu.info.name
+        );
+        let name = format!("{variant:?}").to_lowercase();
+        g.bench_function(format!("{name}_gpu_k5"), |b| {
+            b.iter(|| imm.predict(&targets, &Latent::Sampled).expect("run"))
+        });
+        g.bench_function(format!("{name}_cpu_f64_k5"), |b| {
+            b.iter(|| model.predict(&targets, &Latent::Sampled).expect("run"))
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, bench_imm);
+criterion_main!(benches);
