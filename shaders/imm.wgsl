@@ -1,6 +1,7 @@
 // Glue kernels of the IMM (TrajFormer CVAE) that the generic op families do
 // not cover: a time mean, the latent z = μ + σ·ε, appending the fed-back
-// token of the autoregressive decoder, and a row-broadcast add. Every entry
+// token of the autoregressive decoder, a row-broadcast add, and a fused
+// residual add + layer-norm with a strided residual input. Every entry
 // point uses its own bindings (uniform at 0, storage buffers from 1).
 
 struct Params {
@@ -58,8 +59,9 @@ fn latent(@builtin(global_invocation_id) gid: vec3<u32>) {
 }
 
 // append_token: tok[r, j] (len rows of `width` per r) copies prev[r, j]
-// for j < len − 1; row len − 1 is [y[r, len − 2] (2), zh[r] (width − 2)],
-// with position (0, 0) when len = 1. a = rows, b = len, c = width.
+// for j < len − 1; row len − 1 is [y[r, y_len − 1] (2), zh[r] (width − 2)],
+// with position (0, 0) when len = 1; y holds y_len rows per r.
+// a = rows, b = len, c = width, d = y_len.
 @group(0) @binding(0) var<uniform> pa: Params;
 @group(0) @binding(1) var<storage, read> app_prev: array<f32>;
 @group(0) @binding(2) var<storage, read> app_y: array<f32>;
@@ -85,7 +87,7 @@ fn append_token(@builtin(global_invocation_id) gid: vec3<u32>) {
     } else if len == 1u {
         app_tok[i] = 0.0;
     } else {
-        app_tok[i] = app_y[(r * prev_len + prev_len - 1u) * 2u + c];
+        app_tok[i] = app_y[(r * pa.d + pa.d - 1u) * 2u + c];
     }
 }
 
@@ -105,4 +107,41 @@ fn add_rows(@builtin(global_invocation_id) gid: vec3<u32>) {
     let row = i / pr.b;
     let c = i % pr.b;
     add_y[i] = add_x[i] + add_t[((row / pr.c) % pr.d) * pr.b + c];
+}
+
+// add_layer_norm: y[r] = LayerNorm(x[r·x_stride + x_offset] + u[r]) with
+// affine gamma/beta, eps 1e-5 (PyTorch's default): a residual connection
+// and its post-norm in one pass; x_stride/x_offset (in rows) pick e.g. the
+// last position of each sequence. a = rows, b = d, c = x_stride, d = x_offset.
+const LN_EPS: f32 = 1e-5;
+@group(0) @binding(0) var<uniform> pn: Params;
+@group(0) @binding(1) var<storage, read> ln_x: array<f32>;
+@group(0) @binding(2) var<storage, read> ln_u: array<f32>;
+@group(0) @binding(3) var<storage, read> ln_gamma: array<f32>;
+@group(0) @binding(4) var<storage, read> ln_beta: array<f32>;
+@group(0) @binding(5) var<storage, read_write> ln_y: array<f32>;
+
+@compute @workgroup_size(64)
+fn add_layer_norm(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let r = gid.x;
+    if r >= pn.a {
+        return;
+    }
+    let d = pn.b;
+    let xb = (r * pn.c + pn.d) * d;
+    let ub = r * d;
+    var mean = 0.0;
+    for (var k = 0u; k < d; k++) {
+        mean += ln_x[xb + k] + ln_u[ub + k];
+    }
+    mean /= f32(d);
+    var var_ = 0.0;
+    for (var k = 0u; k < d; k++) {
+        let c = ln_x[xb + k] + ln_u[ub + k] - mean;
+        var_ += c * c;
+    }
+    let inv = inverseSqrt(var_ / f32(d) + LN_EPS);
+    for (var k = 0u; k < d; k++) {
+        ln_y[ub + k] = (ln_x[xb + k] + ln_u[ub + k] - mean) * inv * ln_gamma[k] + ln_beta[k];
+    }
 }

@@ -4,12 +4,15 @@
 //!
 //! Rows are (target, sample) pairs, `targets × samples` of them; the past
 //! encoder runs on each row (the released code also repeats the context and
-//! the prior K times). The schedule is the literal one of spec §6: each pass
-//! recomputes every position through both decoder layers, since the
-//! self-attention has no causal mask. Exact shortcuts used: the
-//! cross-attention K/V of the context are computed once per call; the
-//! positional-encoding half of `pos_encoder.fc` (fc[:, d:]·pe[t]) is a
-//! per-position table computed once when the program is built.
+//! the prior K times). Every pass recomputes every position through the
+//! first decoder layer, since the self-attention has no causal mask (spec
+//! §6). Only exact shortcuts are used:
+//! - the cross-attention K/V of the context are computed once per call;
+//! - before the last pass, the last decoder layer and the head run for the
+//!   newest position only (its self-attention still sees every position);
+//! - `input_fc` and `pos_encoder.fc` are one affine map composed on the host
+//!   in f64, the positional half fc[:, d:]·pe[t] a per-position table;
+//! - residual add and post-norm are one kernel (`shaders/imm.wgsl`).
 
 use super::config::ImmConfig;
 use super::latent::Latent;
@@ -18,14 +21,9 @@ use super::network::{Body, PAST_FEATURES};
 use super::reference::{ImmError, ImmReference, ImmTarget, Trajectories, prepare_batch};
 use crate::gpu::{Dispatch, Gpu, GpuError, Profile, Program, ProgramBuilder, TensorId};
 use crate::ops::attention::{AttentionShape, View, attention};
-use crate::ops::elementwise::add;
-use crate::ops::layer_norm::layer_norm;
 use crate::ops::linear::{LinearShape, linear};
 use crate::ops::{groups, params};
 use crate::shader;
-
-/// PyTorch's default LayerNorm epsilon.
-const LAYER_NORM_EPS: f32 = 1e-5;
 
 /// The host-written inputs and the output of one IMM call on the GPU.
 #[derive(Debug, Clone, Copy)]
@@ -173,31 +171,59 @@ impl GpuLayer {
     }
 }
 
-/// `pos_encoder`: fc[:, :d] with bias on the features, plus the table
-/// fc[:, d:]·pe[t] (f64 on the host, then f32).
-struct GpuPosEncoding {
+/// `input_fc` then `pos_encoder`, as one linear layer
+/// fc[:, :d]·input_fc (composed in f64 on the host) plus the per-position
+/// table fc[:, d:]·pe[t]: the same affine map as the reference.
+struct GpuEmbedding {
     fc: GpuLinear,
     table: TensorId,
 }
 
-impl GpuPosEncoding {
-    fn of(b: &mut ProgramBuilder, name: &str, p: &PositionalEncoding, rows: usize) -> Self {
+impl GpuEmbedding {
+    fn of(
+        b: &mut ProgramBuilder,
+        name: &str,
+        input_fc: &Linear,
+        p: &PositionalEncoding,
+        rows: usize,
+    ) -> Self {
         let d = p.d;
-        let fc = GpuLinear::columns(b, &format!("{name}.fc_x"), &p.fc, 0..d, true);
-        let pe_half = Linear {
+        let half = |cols: std::ops::Range<usize>| Linear {
             weight: p
                 .fc
                 .weight
                 .chunks_exact(2 * d)
-                .flat_map(|r| r[d..].iter().copied())
+                .flat_map(|r| r[cols.clone()].iter().copied())
                 .collect(),
             bias: vec![0.0; d],
             inp: d,
             out: d,
         };
-        let table = pe_half.apply(&p.pe[..rows * d]);
+        let (on_x, on_pe) = (half(0..d), half(d..2 * d));
+        // Column k of the composition is on_x applied to column k of input_fc.
+        let columns: Vec<f64> = (0..input_fc.inp)
+            .flat_map(|k| {
+                input_fc
+                    .weight
+                    .iter()
+                    .skip(k)
+                    .step_by(input_fc.inp)
+                    .copied()
+            })
+            .collect();
+        let composed_t = on_x.apply(&columns); // [inp, d]
+        let weight: Vec<f64> = (0..d)
+            .flat_map(|o| composed_t.iter().skip(o).step_by(d).copied())
+            .collect();
+        let bias: Vec<f64> = on_x
+            .apply(&input_fc.bias)
+            .iter()
+            .zip(&p.fc.bias)
+            .map(|(a, b)| a + b)
+            .collect();
+        let table = on_pe.apply(&p.pe[..rows * d]);
         Self {
-            fc,
+            fc: GpuLinear::new(b, &format!("{name}.fc"), &weight, &bias, input_fc.inp),
             table: b.constant(format!("{name}.pe_table"), &f32s(&table)),
         }
     }
@@ -221,6 +247,8 @@ struct Recorder<'b, 'g> {
     b: &'b mut ProgramBuilder<'g>,
     /// (target, sample) rows.
     rows: usize,
+    /// Model width.
+    d: usize,
     /// Longest sequence (history or horizon).
     max_len: usize,
     scratch: Vec<(String, TensorId)>,
@@ -291,53 +319,67 @@ impl Recorder<'_, '_> {
         Ok(y)
     }
 
-    /// x ← norm(x + y), through the `res` scratch tensor.
-    fn residual_norm(
+    /// LayerNorm(x[r·stride + offset] + u[r]) for `rows` rows of width d.
+    fn add_norm(
         &mut self,
         x: TensorId,
-        y: TensorId,
+        (stride, offset): (usize, usize),
+        u: TensorId,
         n: &GpuNorm,
         rows: usize,
-        d: usize,
-    ) -> Result<(), GpuError> {
-        let res = self.scratch("res", d);
-        add(self.b, rows * d, false, x, y, res)?;
-        layer_norm(self.b, rows, d, LAYER_NORM_EPS, res, n.w, n.b, x)
+        role: &str,
+    ) -> Result<TensorId, GpuError> {
+        let d = self.d;
+        let y = self.scratch(role, d);
+        let u32s = |v: usize| v as u32;
+        let words = [u32s(rows), u32s(d), u32s(stride), u32s(offset)];
+        self.glue("add_layer_norm", words, &[x, u, n.w, n.b, y], rows)?;
+        Ok(y)
     }
 
-    /// One transformer layer on `x` (`seqs` sequences of `len` rows) in place;
-    /// `memory` is the cross-attention K/V `[seqs, mem_len, 2d]`.
+    /// One transformer layer over `seqs` sequences of `len` rows of `x`;
+    /// `memory` is the cross-attention K/V `[seqs, mem_len, 2d]`. With
+    /// `last_only`, only each sequence's last position is computed (its
+    /// self-attention still attends over all positions). Returns the output
+    /// `[seqs · (1 or len), d]`.
     fn layer(
         &mut self,
         l: &GpuLayer,
         x: TensorId,
-        seqs: usize,
-        len: usize,
+        (seqs, len): (usize, usize),
         memory: Option<(TensorId, usize)>,
-    ) -> Result<(), GpuError> {
-        let d = l.self_attn.out.out;
-        let rows = seqs * len;
+        last_only: bool,
+    ) -> Result<TensorId, GpuError> {
+        let d = self.d;
         let heads = l.self_attn.heads;
-        let qkv = self.linear(&l.self_attn.q_or_qkv, x, rows, false, "qkv")?;
-        let att = self.scratch("att", d);
+        let q_len = if last_only { 1 } else { len };
+        let rows = seqs * q_len;
         let view = |stride, offset| View { stride, offset };
-        let mut s = AttentionShape::dense(seqs, len, len, heads, d / heads);
-        (s.q, s.k, s.v) = (view(3 * d, 0), view(3 * d, d), view(3 * d, 2 * d));
+        let qkv = self.linear(&l.self_attn.q_or_qkv, x, seqs * len, false, "qkv")?;
+        let att = self.scratch("att", d);
+        let mut s = AttentionShape::dense(seqs, q_len, len, heads, d / heads);
+        s.q = if last_only {
+            view(len * 3 * d, (len - 1) * 3 * d)
+        } else {
+            view(3 * d, 0)
+        };
+        (s.k, s.v) = (view(3 * d, d), view(3 * d, 2 * d));
         attention(self.b, &s, qkv, qkv, qkv, att)?;
         let proj = self.linear(&l.self_attn.out, att, rows, false, "proj")?;
-        self.residual_norm(x, proj, &l.norms[0], rows, d)?;
+        let pick = if last_only { (len, len - 1) } else { (1, 0) };
+        let mut h = self.add_norm(x, pick, proj, &l.norms[0], rows, "h1")?;
         if let (Some(cross), Some((kv, mem_len))) = (&l.cross_attn, memory) {
-            let q = self.linear(&cross.q_or_qkv, x, rows, false, "q")?;
-            let mut s = AttentionShape::dense(seqs, len, mem_len, heads, d / heads);
+            let q = self.linear(&cross.q_or_qkv, h, rows, false, "q")?;
+            let mut s = AttentionShape::dense(seqs, q_len, mem_len, heads, d / heads);
             (s.k, s.v) = (view(2 * d, 0), view(2 * d, d));
             attention(self.b, &s, q, kv, kv, att)?;
             let proj = self.linear(&cross.out, att, rows, false, "proj")?;
-            self.residual_norm(x, proj, &l.norms[1], rows, d)?;
+            h = self.add_norm(h, (1, 0), proj, &l.norms[1], rows, "h2")?;
         }
-        let hidden = self.linear(&l.linear1, x, rows, true, "ffn")?;
+        let hidden = self.linear(&l.linear1, h, rows, true, "ffn")?;
         let proj = self.linear(&l.linear2, hidden, rows, false, "proj")?;
         let last = l.norms.len() - 1;
-        self.residual_norm(x, proj, &l.norms[last], rows, d)
+        self.add_norm(h, (1, 0), proj, &l.norms[last], rows, "out")
     }
 }
 
@@ -359,10 +401,8 @@ pub fn record_imm(
     let heading = b.tensor("imm.heading", rows * 2);
     let eps = b.tensor("imm.eps", rows * nz);
 
-    let past_input_fc = GpuLinear::of(b, "imm.past.input_fc", &net.past_input_fc);
-    let past_pos = GpuPosEncoding::of(b, "imm.past.pos", &net.past_pos, h);
-    let dec_input_fc = GpuLinear::of(b, "imm.dec.input_fc", &net.dec_input_fc);
-    let dec_pos = GpuPosEncoding::of(b, "imm.dec.pos", &net.dec_pos, t);
+    let past_embed = GpuEmbedding::of(b, "imm.past", &net.past_input_fc, &net.past_pos, h);
+    let dec_embed = GpuEmbedding::of(b, "imm.dec", &net.dec_input_fc, &net.dec_pos, t);
     let head: Vec<GpuLinear> = net
         .head
         .mlp
@@ -394,16 +434,16 @@ pub fn record_imm(
     let mut r = Recorder {
         b,
         rows,
+        d,
         max_len: h.max(t),
         scratch: Vec::new(),
     };
     // Past encoder (spec §4 / §12) on rows × h tokens, then c̄.
-    let e = r.linear(&past_input_fc, features, rows * h, false, "embed")?;
-    let p = r.linear(&past_pos.fc, e, rows * h, false, "pos")?;
-    let x = r.add_rows(p, past_pos.table, rows * h, d, (1, h), "x")?;
+    let p = r.linear(&past_embed.fc, features, rows * h, false, "pos")?;
+    let mut x = r.add_rows(p, past_embed.table, rows * h, d, (1, h), "x")?;
     if let GpuBody::Trajformer { encoder, .. } = &body {
         for layer in encoder {
-            r.layer(layer, x, rows, h, None)?;
+            x = r.layer(layer, x, (rows, h), None, false)?;
         }
     }
     let context_mean = r.b.tensor("imm.context_mean", rows * d);
@@ -476,44 +516,48 @@ pub fn record_imm(
         r.b.tensor("imm.tokens.1", rows * t * width),
     ];
     let output = r.b.tensor("imm.output", rows * t * 2);
+    // Rows per sequence that the previous pass left in `output`.
+    let mut y_len = 0;
     for pass in 0..t {
         let len = pass + 1;
         let n = rows * len;
         let (prev, tok) = (tokens[(pass + 1) % 2], tokens[pass % 2]);
         let (prev, y_prev) = if pass == 0 { (zh, zh) } else { (prev, output) };
-        r.glue(
-            "append_token",
-            [rows as u32, len as u32, width as u32, 0],
-            &[prev, y_prev, zh, tok],
-            n * width,
-        )?;
-        let e = r.linear(&dec_input_fc, tok, n, false, "embed")?;
-        let p = r.linear(&dec_pos.fc, e, n, false, "pos")?;
-        let x = r.add_rows(p, dec_pos.table, n, d, (1, len), "x")?;
-        let features = match &body {
+        let words = [rows as u32, len as u32, width as u32, y_len as u32];
+        r.glue("append_token", words, &[prev, y_prev, zh, tok], n * width)?;
+        let p = r.linear(&dec_embed.fc, tok, n, false, "pos")?;
+        let x = r.add_rows(p, dec_embed.table, n, d, (1, len), "x")?;
+        // Before the last pass only the newest position is fed back, so the
+        // last layer and the head run for it alone (spec §6 shortcuts).
+        let last_only = pass + 1 < t;
+        let (features, out_rows) = match &body {
             GpuBody::Trajformer { decoder, .. } => {
-                for (layer, &kv) in decoder.iter().zip(&memory) {
-                    r.layer(layer, x, rows, len, Some((kv, h)))?;
+                let mut x = x;
+                for (i, (layer, &kv)) in decoder.iter().zip(&memory).enumerate() {
+                    let only = last_only && i + 1 == decoder.len();
+                    x = r.layer(layer, x, (rows, len), Some((kv, h)), only)?;
                 }
-                x
+                (x, if last_only { rows } else { n })
             }
             GpuBody::Mlp { fuse_tokens, .. } => {
                 let f = r.linear(fuse_tokens, x, n, false, "fuse")?;
                 let ctx = fused_context.expect("built with the MLP body");
-                r.add_rows(f, ctx, n, d, (len, rows), "fused")?
+                (r.add_rows(f, ctx, n, d, (len, rows), "fused")?, n)
             }
         };
         let mut y = features;
         for (i, l) in head.iter().enumerate() {
-            y = r.linear(l, y, n, true, if i % 2 == 0 { "head.a" } else { "head.b" })?;
+            let role = if i % 2 == 0 { "head.a" } else { "head.b" };
+            y = r.linear(l, y, out_rows, true, role)?;
         }
         let shape = LinearShape {
-            rows: n,
+            rows: out_rows,
             inp: out_fc.inp,
             out: 2,
             relu: false,
         };
         linear(r.b, &shape, y, out_fc.w, out_fc.b, output)?;
+        y_len = out_rows / rows;
     }
     r.b.scope(None);
     r.b.read_back(output);
