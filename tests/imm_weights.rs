@@ -8,7 +8,8 @@ use safetensors::Dtype;
 use safetensors::tensor::TensorView;
 use trajtrack::model::imm::{ImmError, ImmReference};
 use trajtrack::model::weights::{
-    ShapeMismatch, TensorSelection, TensorSpec, TensorValues, WeightFile, WeightsError,
+    DtypeMismatch, ElementKind, ShapeMismatch, TensorSelection, TensorSpec, TensorValues,
+    WeightFile, WeightsError,
 };
 
 /// A tensor to serialize: name, dtype, shape, raw little-endian bytes.
@@ -47,6 +48,13 @@ fn reports_every_problem_at_once() {
         f32_tensor("m.reshaped", &[3, 2], &[0.0; 6]),
         f32_tensor("m.nan", &[2], &[1.0, f32::NAN]),
         ("m.ints".to_string(), Dtype::I32, vec![2], vec![0; 8]),
+        (
+            "m.count".to_string(),
+            Dtype::I64,
+            vec![],
+            7i64.to_le_bytes().to_vec(),
+        ),
+        f32_tensor("m.float_count", &[], &[1.0]),
         f32_tensor("m.stray", &[1], &[0.0]),
         f32_tensor("m.train_only.x", &[1], &[0.0]),
         f32_tensor("other.part", &[1], &[0.0]),
@@ -58,6 +66,8 @@ fn reports_every_problem_at_once() {
         TensorSpec::new("m.nan", &[2]),
         TensorSpec::new("m.ints", &[2]),
         TensorSpec::new("m.absent", &[4]),
+        TensorSpec::int64("m.count", &[]),
+        TensorSpec::int64("m.float_count", &[]),
     ];
     let err = file
         .check(&expected, &selection("m.", &["m.train_only."]))
@@ -76,9 +86,17 @@ fn reports_every_problem_at_once() {
             found: vec![3, 2],
         }]
     );
+    let wrong = |name: &str, expected, found: &str| DtypeMismatch {
+        name: name.into(),
+        expected,
+        found: found.into(),
+    };
     assert_eq!(
-        report.unsupported_dtype,
-        vec![("m.ints".to_string(), "I32".to_string())]
+        report.wrong_dtype,
+        vec![
+            wrong("m.ints", ElementKind::Float, "I32"),
+            wrong("m.float_count", ElementKind::Int64, "F32"),
+        ]
     );
     assert_eq!(report.non_finite, vec!["m.nan".to_string()]);
     let message = err.to_string();
@@ -107,11 +125,22 @@ fn checked_tensors_keep_their_values() {
             vec![1],
             0.1f64.to_le_bytes().to_vec(),
         ),
+        (
+            "n".to_string(),
+            Dtype::I64,
+            vec![],
+            (-3i64).to_le_bytes().to_vec(),
+        ),
     ];
     let file = WeightFile::from_bytes("x", &serialize(&tensors, None)).unwrap();
-    let specs = [TensorSpec::new("a", &[2, 2]), TensorSpec::new("b", &[1])];
+    let specs = [
+        TensorSpec::new("a", &[2, 2]),
+        TensorSpec::new("b", &[1]),
+        TensorSpec::int64("n", &[]),
+    ];
     let set = file.check(&specs, &TensorSelection::default()).unwrap();
-    assert_eq!(set.len(), 2);
+    assert_eq!(set.len(), 3);
+    assert_eq!(set.get("n").unwrap().values(), &TensorValues::I64(vec![-3]));
     let a = set.get("a").unwrap();
     assert_eq!(a.shape(), &[2, 2]);
     assert_eq!(a.values(), &TensorValues::F32(vec![1.0, -2.0, 3.5, 4.0]));

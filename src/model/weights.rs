@@ -5,7 +5,7 @@
 //! (for example `"imm"` or `"stage1"`). A model asks for the tensors it
 //! expects with [`WeightFile::check`]: every expected name and shape is
 //! compared at once, and all problems (missing, unexpected, wrong shape,
-//! unsupported dtype, non-finite values) are reported together in one
+//! wrong dtype, non-finite values) are reported together in one
 //! [`WeightsError::Tensors`] that names the file and every tensor.
 
 use std::collections::{BTreeMap, BTreeSet};
@@ -18,21 +18,41 @@ use serde::de::DeserializeOwned;
 /// Metadata key of the JSON configuration inside a weight file.
 pub const CONFIG_METADATA_KEY: &str = "config";
 
-/// A tensor a model expects: its full name and shape.
+/// The element types a model can ask for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ElementKind {
+    /// F32 or F64.
+    Float,
+    /// I64 (e.g. BatchNorm's `num_batches_tracked`).
+    Int64,
+}
+
+/// A tensor a model expects: its full name, shape and element type.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct TensorSpec {
     /// Full tensor name, e.g. `imm.past_encoder.input_fc.weight`.
     pub name: String,
     /// Expected shape, outermost dimension first.
     pub shape: Vec<usize>,
+    /// Expected element type.
+    pub kind: ElementKind,
 }
 
 impl TensorSpec {
-    /// Builds a spec from a name and a shape.
+    /// A floating-point tensor (F32 or F64 in the file).
     pub fn new(name: impl Into<String>, shape: &[usize]) -> Self {
         Self {
             name: name.into(),
             shape: shape.to_vec(),
+            kind: ElementKind::Float,
+        }
+    }
+
+    /// An I64 tensor.
+    pub fn int64(name: impl Into<String>, shape: &[usize]) -> Self {
+        Self {
+            kind: ElementKind::Int64,
+            ..Self::new(name, shape)
         }
     }
 
@@ -67,16 +87,27 @@ impl TensorSelection {
     }
 }
 
-/// Floating-point tensor values as stored in the file.
+/// Tensor values as stored in the file.
 #[derive(Debug, Clone, PartialEq)]
 pub enum TensorValues {
     /// 32-bit floats.
     F32(Vec<f32>),
     /// 64-bit floats.
     F64(Vec<f64>),
+    /// 64-bit signed integers.
+    I64(Vec<i64>),
 }
 
-/// One floating-point tensor read from a weight file.
+impl TensorValues {
+    fn kind(&self) -> ElementKind {
+        match self {
+            TensorValues::F32(_) | TensorValues::F64(_) => ElementKind::Float,
+            TensorValues::I64(_) => ElementKind::Int64,
+        }
+    }
+}
+
+/// One tensor read from a weight file.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Tensor {
     shape: Vec<usize>,
@@ -94,11 +125,12 @@ impl Tensor {
         &self.values
     }
 
-    /// The values widened (or kept) as f64, row-major.
+    /// The values as f64, row-major (integers converted).
     pub fn to_f64(&self) -> Vec<f64> {
         match &self.values {
             TensorValues::F32(v) => v.iter().map(|&x| f64::from(x)).collect(),
             TensorValues::F64(v) => v.clone(),
+            TensorValues::I64(v) => v.iter().map(|&x| x as f64).collect(),
         }
     }
 
@@ -107,6 +139,15 @@ impl Tensor {
         match &self.values {
             TensorValues::F32(v) => v.clone(),
             TensorValues::F64(v) => v.iter().map(|&x| x as f32).collect(),
+            TensorValues::I64(v) => v.iter().map(|&x| x as f32).collect(),
+        }
+    }
+
+    fn dtype_name(&self) -> &'static str {
+        match &self.values {
+            TensorValues::F32(_) => "F32",
+            TensorValues::F64(_) => "F64",
+            TensorValues::I64(_) => "I64",
         }
     }
 
@@ -114,6 +155,7 @@ impl Tensor {
         match &self.values {
             TensorValues::F32(v) => v.iter().all(|x| x.is_finite()),
             TensorValues::F64(v) => v.iter().all(|x| x.is_finite()),
+            TensorValues::I64(_) => true,
         }
     }
 }
@@ -129,6 +171,17 @@ pub struct ShapeMismatch {
     pub found: Vec<usize>,
 }
 
+/// A tensor whose element type differs from the expected one.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct DtypeMismatch {
+    /// Tensor name.
+    pub name: String,
+    /// Element type the model expects.
+    pub expected: ElementKind,
+    /// Dtype found in the file, e.g. `I32`.
+    pub found: String,
+}
+
 /// Every problem found when checking a file's tensors against a model.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct TensorReport {
@@ -138,8 +191,8 @@ pub struct TensorReport {
     pub unexpected: Vec<String>,
     /// Expected tensors with another shape.
     pub mismatched: Vec<ShapeMismatch>,
-    /// Expected tensors stored in a dtype other than F32 or F64: (name, dtype).
-    pub unsupported_dtype: Vec<(String, String)>,
+    /// Expected tensors stored with another element type.
+    pub wrong_dtype: Vec<DtypeMismatch>,
     /// Expected tensors holding NaN or infinite values.
     pub non_finite: Vec<String>,
 }
@@ -150,7 +203,7 @@ impl TensorReport {
         self.missing.is_empty()
             && self.unexpected.is_empty()
             && self.mismatched.is_empty()
-            && self.unsupported_dtype.is_empty()
+            && self.wrong_dtype.is_empty()
             && self.non_finite.is_empty()
     }
 }
@@ -170,10 +223,11 @@ impl fmt::Display for TensorReport {
                 m.name, m.expected, m.found
             )?;
         }
-        for (name, dtype) in &self.unsupported_dtype {
+        for m in &self.wrong_dtype {
             writeln!(
                 f,
-                "  unsupported dtype: {name} is {dtype} (need F32 or F64)"
+                "  wrong dtype: {} expected {:?}, found {}",
+                m.name, m.expected, m.found
             )?;
         }
         for name in &self.non_finite {
@@ -253,7 +307,7 @@ pub enum WeightsError {
 }
 
 enum Entry {
-    Float(Tensor),
+    Supported(Tensor),
     Unsupported { dtype: Dtype, shape: Vec<usize> },
 }
 
@@ -365,16 +419,25 @@ impl WeightFile {
                     if shape != &spec.shape {
                         report.mismatched.push(mismatch(spec, shape));
                     }
-                    report
-                        .unsupported_dtype
-                        .push((spec.name.clone(), format!("{dtype:?}")));
+                    report.wrong_dtype.push(DtypeMismatch {
+                        name: spec.name.clone(),
+                        expected: spec.kind,
+                        found: format!("{dtype:?}"),
+                    });
                 }
-                Some(Entry::Float(tensor)) => {
+                Some(Entry::Supported(tensor)) => {
                     if tensor.shape != spec.shape {
                         report.mismatched.push(mismatch(spec, &tensor.shape));
+                    }
+                    if tensor.values.kind() != spec.kind {
+                        report.wrong_dtype.push(DtypeMismatch {
+                            name: spec.name.clone(),
+                            expected: spec.kind,
+                            found: tensor.dtype_name().to_string(),
+                        });
                     } else if !tensor.is_finite() {
                         report.non_finite.push(spec.name.clone());
-                    } else {
+                    } else if tensor.shape == spec.shape {
                         tensors.insert(spec.name.clone(), tensor.clone());
                     }
                 }
@@ -408,6 +471,10 @@ fn mismatch(spec: &TensorSpec, found: &[usize]) -> ShapeMismatch {
     }
 }
 
+fn eight(c: &[u8]) -> [u8; 8] {
+    [c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]
+}
+
 fn read_entry(dtype: Dtype, shape: &[usize], data: &[u8]) -> Entry {
     let values = match dtype {
         Dtype::F32 => TensorValues::F32(
@@ -417,7 +484,12 @@ fn read_entry(dtype: Dtype, shape: &[usize], data: &[u8]) -> Entry {
         ),
         Dtype::F64 => TensorValues::F64(
             data.chunks_exact(8)
-                .map(|c| f64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]))
+                .map(|c| f64::from_le_bytes(eight(c)))
+                .collect(),
+        ),
+        Dtype::I64 => TensorValues::I64(
+            data.chunks_exact(8)
+                .map(|c| i64::from_le_bytes(eight(c)))
                 .collect(),
         ),
         other => {
@@ -427,7 +499,7 @@ fn read_entry(dtype: Dtype, shape: &[usize], data: &[u8]) -> Entry {
             };
         }
     };
-    Entry::Float(Tensor {
+    Entry::Supported(Tensor {
         shape: shape.to_vec(),
         values,
     })
