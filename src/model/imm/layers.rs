@@ -30,6 +30,39 @@ impl ParamSource for SpecCollector {
     }
 }
 
+/// Random unit-scale parameters, for timing and tests: matrices
+/// U(±√(3/fan_in)), LayerNorm weights 1 ± 0.2, other vectors U(±0.2), and
+/// the sinusoidal `pe` buffers as the released code computes them.
+pub(crate) struct RandomSource<'r, R: rand::Rng>(pub &'r mut R);
+
+impl<R: rand::Rng> ParamSource for RandomSource<'_, R> {
+    fn take(&mut self, name: &str, shape: &[usize]) -> Result<Vec<f64>, WeightsError> {
+        let n: usize = shape.iter().product();
+        let rng = &mut *self.0;
+        Ok(if name.ends_with(".pe") {
+            let d = shape[shape.len() - 1];
+            (0..n)
+                .map(|i| {
+                    let (t, c) = ((i / d) as f64, i % d);
+                    let w = (-((c - c % 2) as f64) * 10000f64.ln() / d as f64).exp();
+                    if c % 2 == 0 {
+                        (t * w).sin()
+                    } else {
+                        (t * w).cos()
+                    }
+                })
+                .collect()
+        } else if shape.len() == 2 {
+            let bound = (3.0 / shape[1] as f64).sqrt();
+            (0..n).map(|_| rng.random_range(-bound..bound)).collect()
+        } else if name.contains(".norm") && name.ends_with(".weight") {
+            (0..n).map(|_| 1.0 + rng.random_range(-0.2..0.2)).collect()
+        } else {
+            (0..n).map(|_| rng.random_range(-0.2..0.2)).collect()
+        })
+    }
+}
+
 impl ParamSource for &TensorSet {
     fn take(&mut self, name: &str, _shape: &[usize]) -> Result<Vec<f64>, WeightsError> {
         Ok(self.get(name)?.to_f64())
@@ -38,10 +71,10 @@ impl ParamSource for &TensorSet {
 
 /// `Linear(inp → out)`: y = x·Wᵀ + b, W of shape `[out, inp]`.
 pub(crate) struct Linear {
-    weight: Vec<f64>,
-    bias: Vec<f64>,
-    inp: usize,
-    out: usize,
+    pub(crate) weight: Vec<f64>,
+    pub(crate) bias: Vec<f64>,
+    pub(crate) inp: usize,
+    pub(crate) out: usize,
 }
 
 impl Linear {
@@ -94,8 +127,8 @@ pub(crate) fn mean_rows(x: &[f64], width: usize) -> Vec<f64> {
 
 /// LayerNorm over the last axis with affine weight and bias.
 pub(crate) struct LayerNorm {
-    weight: Vec<f64>,
-    bias: Vec<f64>,
+    pub(crate) weight: Vec<f64>,
+    pub(crate) bias: Vec<f64>,
 }
 
 impl LayerNorm {
@@ -122,11 +155,11 @@ impl LayerNorm {
 
 /// Standard multi-head attention without any mask (spec §3.1).
 pub(crate) struct Attention {
-    query: Linear,
-    key: Linear,
-    value: Linear,
-    out: Linear,
-    heads: usize,
+    pub(crate) query: Linear,
+    pub(crate) key: Linear,
+    pub(crate) value: Linear,
+    pub(crate) out: Linear,
+    pub(crate) heads: usize,
 }
 
 impl Attention {
@@ -182,9 +215,9 @@ impl Attention {
 }
 
 /// The ReLU feed-forward block linear2(ReLU(linear1(x))).
-struct FeedForward {
-    linear1: Linear,
-    linear2: Linear,
+pub(crate) struct FeedForward {
+    pub(crate) linear1: Linear,
+    pub(crate) linear2: Linear,
 }
 
 impl FeedForward {
@@ -211,13 +244,13 @@ impl FeedForward {
 /// (spec §3.2) without cross-attention, the decoder layer (spec §3.3) with
 /// it. No attention is masked.
 pub(crate) struct TransformerLayer {
-    self_attn: Attention,
+    pub(crate) self_attn: Attention,
     /// `multihead_attn` over the memory, decoder layers only.
-    cross_attn: Option<Attention>,
-    ffn: FeedForward,
+    pub(crate) cross_attn: Option<Attention>,
+    pub(crate) ffn: FeedForward,
     /// norm1 after self-attention, norm2 after cross-attention (decoder),
     /// the last one after the feed-forward block.
-    norms: Vec<LayerNorm>,
+    pub(crate) norms: Vec<LayerNorm>,
 }
 
 impl TransformerLayer {
@@ -269,9 +302,9 @@ impl TransformerLayer {
 /// Concatenated sinusoidal encoding followed by `fc` (spec §3.5). The `pe`
 /// buffer is loaded from the file, not recomputed.
 pub(crate) struct PositionalEncoding {
-    pe: Vec<f64>,
-    fc: Linear,
-    d: usize,
+    pub(crate) pe: Vec<f64>,
+    pub(crate) fc: Linear,
+    pub(crate) d: usize,
 }
 
 impl PositionalEncoding {
@@ -303,8 +336,8 @@ impl PositionalEncoding {
 /// `out_mlp` (Linear + ReLU for every hidden width, the last included)
 /// followed by `out_fc` (spec §3.6).
 pub(crate) struct OutputHead {
-    mlp: Vec<Linear>,
-    out_fc: Linear,
+    pub(crate) mlp: Vec<Linear>,
+    pub(crate) out_fc: Linear,
 }
 
 impl OutputHead {
