@@ -52,6 +52,28 @@ fn write(name: &str) -> std::path::PathBuf {
 #[test]
 fn writer_reader_round_trip_in_global_frame() {
     let dir = write("nusc_round_trip");
+    // All 13 devkit tables and the map mask the devkit checks for exist.
+    for table in [
+        "attribute",
+        "calibrated_sensor",
+        "category",
+        "ego_pose",
+        "instance",
+        "log",
+        "map",
+        "sample",
+        "sample_annotation",
+        "sample_data",
+        "scene",
+        "sensor",
+        "visibility",
+    ] {
+        assert!(
+            dir.join(VERSION).join(format!("{table}.json")).is_file(),
+            "{table}"
+        );
+    }
+    assert!(dir.join("maps/trajtrack.png").is_file());
     let data = NuScenes::open(&dir, VERSION).unwrap();
     // Tables are parsed once at open: deleting them does not matter later.
     std::fs::remove_dir_all(dir.join(VERSION)).unwrap();

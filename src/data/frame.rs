@@ -71,7 +71,7 @@ pub struct FrameMeta {
 /// One frame of a tracklet: the ground-truth box of the tracked object (in
 /// the protocol's frame: global for nuScenes, velodyne for KITTI) and its
 /// cloud, loaded on first use.
-#[derive(Debug)]
+#[derive(Clone, Debug)]
 pub struct Frame {
     /// Ground-truth box of the tracked object.
     pub gt: Box3,
@@ -126,7 +126,7 @@ impl Frame {
 }
 
 /// The frames of one object, in time order.
-#[derive(Debug)]
+#[derive(Clone, Debug)]
 pub struct Tracklet {
     /// nuScenes instance token, or "SSSS/track_id" for KITTI.
     pub id: String,

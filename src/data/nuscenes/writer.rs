@@ -217,9 +217,15 @@ pub fn write_dataset(root: &Path, version: &str, scenes: &[SceneInput]) -> Resul
             .map(|(i, (name, tok))| json!({"token": tok, "name": name, "description": name, "index": i}))
             .collect(),
     );
+    // The devkit checks at load time that each map's mask image exists.
+    let map_file = "maps/trajtrack.png";
+    let mask = tiny_skia::Pixmap::new(1, 1)
+        .and_then(|p| p.encode_png().ok())
+        .ok_or_else(|| DataError::InvalidInput("cannot encode the map mask".to_string()))?;
+    write_file(&root.join(map_file), &mask)?;
     t.insert(
         "map",
-        vec![json!({"token": token(Kind::Map, 0), "log_tokens": log_tokens, "category": "semantic_prior", "filename": "maps/trajtrack.png"})],
+        vec![json!({"token": token(Kind::Map, 0), "log_tokens": log_tokens, "category": "semantic_prior", "filename": map_file})],
     );
     for name in [
         "attribute",
