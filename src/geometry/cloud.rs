@@ -93,18 +93,16 @@ impl PointCloud {
         }
     }
 
-    /// Applies a rigid transform to rows 0–2 in place, the way the nuScenes
-    /// devkit does on its f32 array: rotate, round to f32, then translate and
-    /// round to f32 again. Intensity is untouched.
+    /// Applies a rigid transform to rows 0–2 in place, rounding the way the
+    /// nuScenes devkit does on its f32 array (see [`rotate_f32`] and
+    /// [`translate_f32`]): rotate first, then translate. Intensity is
+    /// untouched.
     pub fn transform(&mut self, pose: &Pose) {
         let m = glam::DMat3::from_quat(pose.rotation);
-        let t = pose.translation;
+        let t = pose.translation.as_vec3();
         for p in &mut self.points {
-            let v = DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64);
-            let r = (m * v).as_vec3();
-            p[0] = (r.x as f64 + t.x) as f32;
-            p[1] = (r.y as f64 + t.y) as f32;
-            p[2] = (r.z as f64 + t.z) as f32;
+            let r = translate_f32(rotate_f32(&m, *p), t);
+            p[..3].copy_from_slice(&r);
         }
     }
 
@@ -113,4 +111,17 @@ impl PointCloud {
         let p = self.points[i];
         DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64)
     }
+}
+
+/// `np.dot(R, pts)` on an f32 array stored back into it: the product is
+/// taken in f64 and rounded once to f32.
+pub fn rotate_f32(m: &glam::DMat3, p: [f32; 4]) -> [f32; 3] {
+    let v = DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+    (*m * v).as_vec3().to_array()
+}
+
+/// `pts[i] + t[i]` on an f32 array with an f64 translation: NumPy casts the
+/// scalar to f32 and adds in f32.
+pub fn translate_f32(p: [f32; 3], t: glam::Vec3) -> [f32; 3] {
+    [p[0] + t.x, p[1] + t.y, p[2] + t.z]
 }

@@ -1,7 +1,8 @@
 //! Point-in-box tests and the three crops of spec §1.
 
-use glam::DVec3;
+use glam::{DMat3, DVec3, Vec3};
 
+use super::cloud::{rotate_f32, translate_f32};
 use super::{Box3, PointCloud};
 
 /// The spec's search-range box `[x0, y0, z0, x1, y1, z1]` for
@@ -51,19 +52,27 @@ pub fn crop_pc_axis_aligned(cloud: &PointCloud, b: &Box3, offset: f64, scale: f6
     })
 }
 
-/// `crop_pc_in_range(pc, B, r)`: moves the points into `b`'s local frame,
-/// then keeps x0 < x < x1, y0 < y < y1, z0 < z < z1 (strict). The result is in
+/// `crop_pc_in_range(pc, B, r)`: moves the points into `b`'s local frame
+/// (translate by −c in f32, then rotate by Rᵀ in f64 rounded to f32, as the
+/// reference's f32 arrays do),
+/// then keeps x0 < x < x1, y0 < y < y1, z0 < z < z1 (strict, in f32 like
+/// NumPy's array-vs-float comparison). The result is in
 /// `b`'s local frame with intensity carried over.
 pub fn crop_pc_in_range(cloud: &PointCloud, b: &Box3, range: &CropRange) -> PointCloud {
-    let lo = DVec3::new(range[0], range[1], range[2]);
-    let hi = DVec3::new(range[3], range[4], range[5]);
+    // A Python float bound against an f32 array compares in f32.
+    let lo = Vec3::new(range[0] as f32, range[1] as f32, range[2] as f32);
+    let hi = Vec3::new(range[3] as f32, range[4] as f32, range[5] as f32);
+    let to_local = DMat3::from_rotation_z(b.yaw).transpose();
+    let shift = (-b.center).as_vec3();
     let kept = cloud
         .points()
         .iter()
         .filter_map(|p| {
-            let v = b.to_local(DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64));
+            let moved = translate_f32([p[0], p[1], p[2]], shift);
+            let [x, y, z] = rotate_f32(&to_local, [moved[0], moved[1], moved[2], 0.0]);
+            let v = Vec3::new(x, y, z);
             let inside = v.cmpgt(lo).all() && v.cmplt(hi).all();
-            inside.then(|| [v.x as f32, v.y as f32, v.z as f32, p[3]])
+            inside.then_some([x, y, z, p[3]])
         })
         .collect();
     PointCloud::from_points(kept)
