@@ -1,6 +1,9 @@
 //! Helpers shared by the data tests: a fresh temp folder and a small
 //! synthetic drive to feed the writers.
 
+// Each test crate uses only some of these helpers.
+#![allow(dead_code)]
+
 use std::path::PathBuf;
 
 use glam::DVec3;
