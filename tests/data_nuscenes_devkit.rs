@@ -16,6 +16,8 @@ const FIXTURE: &str = include_str!("data_nuscenes_devkit.txt");
 /// The drive the fixture was made from: a slightly tilted sensor, an ego at
 /// global-scale coordinates, four objects (a truck missing from frame 2, a
 /// pedestrian whose first annotation has 0 points).
+/// The sensor quaternion is deliberately a little off unit length.
+#[allow(clippy::approx_constant)]
 fn drive() -> Vec<SceneInput> {
     let sensor = Pose::from_wxyz([0.94, 0.0, 1.84], [0.7071, -0.002, 0.0015, -0.7071]).unwrap();
     ["scene-0003", "scene-0012", "scene-0004"]
