@@ -3,6 +3,9 @@
 use glam::{DVec2, DVec3};
 use rand::Rng;
 
+/// Number of bumps of a random ground (and the most any ground has).
+const BUMPS: usize = 3;
+
 /// One sinusoidal undulation `amplitude · sin(wave · p + phase)`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 struct Bump {
@@ -46,7 +49,7 @@ impl Ground {
             rng.random_range(-max_grade..=max_grade),
             rng.random_range(-max_grade..=max_grade) * 0.5,
         );
-        let bumps: Vec<Bump> = (0..3)
+        let bumps: Vec<Bump> = (0..BUMPS)
             .map(|_| {
                 let wavelength = rng.random_range(15.0..60.0);
                 let angle: f64 = rng.random_range(0.0..std::f64::consts::TAU);
@@ -87,20 +90,14 @@ impl Ground {
         DVec3::new(-grad.x, -grad.y, 1.0).normalize()
     }
 
-    /// Height of the ray point at `t` above the ground (negative below).
-    fn clearance(&self, origin: DVec3, dir: DVec3, t: f64) -> f64 {
-        let p = origin + dir * t;
-        p.z - self.height(DVec2::new(p.x, p.y))
-    }
-
     /// First intersection parameter of the ray `origin + t·dir` with the ground in
     /// `(0, t_max]`, if any. The origin must be above the ground.
     ///
-    /// The field lies within ±`envelope` of the plane, so the first crossing lies between
-    /// the ray's crossings of the two offset planes; it is bracketed by a short march and
-    /// refined by bisection to 0.1 mm.
+    /// Along the ray the clearance is f(t) = g₀ + g₁t − Σ Aᵢ sin(aᵢ + bᵢt). The field lies
+    /// within ±`envelope` of the plane, so the first crossing lies between the ray's crossings
+    /// of the two offset planes; it is bracketed by a march in 2 m steps and refined by
+    /// Newton steps kept inside the bracket (bisection where Newton would leave it), to 0.1 mm.
     pub fn intersect(&self, origin: DVec3, dir: DVec3, t_max: f64) -> Option<f64> {
-        // Ray height above the plane part: g(t) = g0 + g1·t.
         let g0 = origin.z - self.slope.dot(DVec2::new(origin.x, origin.y));
         let g1 = dir.z - self.slope.dot(DVec2::new(dir.x, dir.y));
         if g1 >= 0.0 {
@@ -114,33 +111,54 @@ impl Ground {
         if self.envelope == 0.0 {
             return (t_hi <= t_max).then_some(t_hi);
         }
+        let (o, d) = (DVec2::new(origin.x, origin.y), DVec2::new(dir.x, dir.y));
+        let mut waves = [(0.0, 0.0, 0.0); BUMPS];
+        for (w, b) in waves.iter_mut().zip(&self.bumps) {
+            *w = (b.amplitude, b.wave.dot(o) + b.phase, b.wave.dot(d));
+        }
+        let waves = &waves[..self.bumps.len()];
+        // Clearance and its derivative along the ray.
+        let f = |t: f64| {
+            let mut value = g0 + g1 * t;
+            let mut slope = g1;
+            for &(amp, a, b) in waves {
+                let (s, c) = (a + b * t).sin_cos();
+                value -= amp * s;
+                slope -= amp * b * c;
+            }
+            (value, slope)
+        };
         let t_end = t_hi.min(t_max);
-        let steps = (((t_end - t_lo) / 1.0).ceil() as usize).clamp(1, 64);
+        let steps = (((t_end - t_lo) / 2.0).ceil() as usize).clamp(1, 32);
         let mut a = t_lo;
-        let mut fa = self.clearance(origin, dir, a);
         for i in 1..=steps {
             let b = t_lo + (t_end - t_lo) * i as f64 / steps as f64;
-            let fb = self.clearance(origin, dir, b);
+            let (fb, _) = f(b);
             if fb <= 0.0 {
-                return Some(self.bisect(origin, dir, a, b, fa));
+                return Some(refine(&f, a, b));
             }
             a = b;
-            fa = fb;
         }
         None
     }
+}
 
-    fn bisect(&self, origin: DVec3, dir: DVec3, mut a: f64, mut b: f64, mut fa: f64) -> f64 {
-        while b - a > 1e-4 {
-            let m = 0.5 * (a + b);
-            let fm = self.clearance(origin, dir, m);
-            if (fm > 0.0) == (fa > 0.0) {
-                a = m;
-                fa = fm;
-            } else {
-                b = m;
-            }
+/// Safeguarded Newton on a bracket [a, b] with f(a) > 0 ≥ f(b); stops at 0.1 mm.
+fn refine(f: &impl Fn(f64) -> (f64, f64), mut a: f64, mut b: f64) -> f64 {
+    let mut t = 0.5 * (a + b);
+    for _ in 0..40 {
+        let (value, slope) = f(t);
+        if value > 0.0 {
+            a = t;
+        } else {
+            b = t;
         }
-        0.5 * (a + b)
+        let newton = t - value / slope;
+        let next = if slope < 0.0 && newton > a && newton < b { newton } else { 0.5 * (a + b) };
+        if (next - t).abs() < 1e-4 || b - a < 1e-4 {
+            return next;
+        }
+        t = next;
     }
+    t
 }
