@@ -64,7 +64,9 @@ fn standard_tracklets_mostly_start_sparse() {
         .unwrap_or(5u64);
     println!("SIM_TEST_SEED={seed}");
     for kind in [AgentKind::Car, AgentKind::Pedestrian] {
-        let counts = first_counts(Difficulty::Standard, 2, 16, seed, kind);
+        // nuScenes scenes have 40 key frames; shorter scenes over-weight the objects already
+        // close at frame 0.
+        let counts = first_counts(Difficulty::Standard, 3, 40, seed, kind);
         println!(
             "{kind:?}: {} tracklets, {}",
             counts.len(),

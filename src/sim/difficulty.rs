@@ -45,12 +45,12 @@ impl Difficulty {
             },
             Difficulty::Standard => DifficultyParams {
                 traffic_gap: 35.0,
-                parked_fill: 0.6,
+                parked_fill: 0.7,
                 pedestrians_per_100m: 8.0,
                 cyclists_per_100m: 0.5,
                 tree_fill: 0.5,
                 annotation_range_scale: 1.0,
-                extra_dropout: 0.1,
+                extra_dropout: 0.2,
             },
             Difficulty::Hard => DifficultyParams {
                 traffic_gap: 18.0,

@@ -154,7 +154,11 @@ fn refine(f: &impl Fn(f64) -> (f64, f64), mut a: f64, mut b: f64) -> f64 {
             b = t;
         }
         let newton = t - value / slope;
-        let next = if slope < 0.0 && newton > a && newton < b { newton } else { 0.5 * (a + b) };
+        let next = if slope < 0.0 && newton > a && newton < b {
+            newton
+        } else {
+            0.5 * (a + b)
+        };
         if (next - t).abs() < 1e-4 || b - a < 1e-4 {
             return next;
         }

@@ -39,6 +39,7 @@ mod ground;
 mod layout;
 mod material;
 mod motion;
+mod point_grid;
 mod raycast;
 mod route;
 mod scene;

@@ -131,6 +131,14 @@ pub fn simulate(
         controls.push(control);
     }
     let mut history: Vec<Vec<AgentState>> = states.iter().map(|s| vec![*s]).collect();
+    // Who can be a leader on the road (parked vehicles stand outside the lanes), and who
+    // walks.
+    let movers: Vec<usize> = (0..plans.len())
+        .filter(|&j| matches!(plans[j].motion, Motion::Drive(_) | Motion::Towed { .. }))
+        .collect();
+    let walkers: Vec<usize> = (0..plans.len())
+        .filter(|&j| matches!(plans[j].motion, Motion::Walk(_)))
+        .collect();
     for k in 0..steps {
         let t = k as f64 * SIM_DT;
         let prev = states.clone();
@@ -138,12 +146,26 @@ pub fn simulate(
             states[i] = match &plans[i].motion {
                 Motion::Parked { .. } => prev[i],
                 Motion::Drive(d) => {
-                    drive_step(i, d, plans, routes, &prev, &mut controls[i], t, rng)
+                    let ctx = Context {
+                        plans,
+                        prev: &prev,
+                        others: &movers,
+                        t,
+                    };
+                    drive_step(i, d, routes, &ctx, &mut controls[i], rng)
                 }
                 Motion::Towed { tractor } => {
                     tow_step(&plans[*tractor], &states[*tractor], &plans[i], &prev[i])
                 }
-                Motion::Walk(w) => walk_step(i, w, plans, &prev, &mut controls[i], t, rng),
+                Motion::Walk(w) => {
+                    let ctx = Context {
+                        plans,
+                        prev: &prev,
+                        others: &walkers,
+                        t,
+                    };
+                    walk_step(i, w, &ctx, &mut controls[i], rng)
+                }
             };
         }
         for (h, s) in history.iter_mut().zip(&states) {
@@ -234,13 +256,15 @@ pub fn wrap(a: f64) -> f64 {
 }
 
 /// Nearest agent ahead in the corridor of agent `i`: (gap, speed along i's heading).
-fn leader(i: usize, plans: &[AgentPlan], prev: &[AgentState], horizon: f64) -> Option<(f64, f64)> {
+fn leader(i: usize, ctx: &Context, horizon: f64) -> Option<(f64, f64)> {
+    let (plans, prev) = (ctx.plans, ctx.prev);
     let me = &prev[i];
     let (w, l) = (plans[i].size.x, plans[i].size.y);
     let (s, c) = me.yaw.sin_cos();
     let mut best: Option<(f64, f64)> = None;
-    for (j, other) in prev.iter().enumerate() {
-        if j == i || plans[j].kind == AgentKind::Pedestrian {
+    for &j in ctx.others {
+        let other = &prev[j];
+        if j == i {
             continue;
         }
         if matches!(plans[j].motion, Motion::Towed { tractor } if tractor == i) {
@@ -279,17 +303,26 @@ fn idm(speed: f64, cruise: f64, lead: Option<(f64, f64)>) -> f64 {
     (MAX_ACCEL * (free - interaction)).clamp(-MAX_BRAKE, MAX_ACCEL)
 }
 
-#[allow(clippy::too_many_arguments)]
+/// What one agent's step sees of the others.
+struct Context<'a> {
+    plans: &'a [AgentPlan],
+    /// Everyone's state at the previous step.
+    prev: &'a [AgentState],
+    /// The agents that may interact with this one (road users, or pedestrians).
+    others: &'a [usize],
+    /// Time of the previous step, seconds.
+    t: f64,
+}
+
 fn drive_step(
     i: usize,
     d: &Drive,
-    plans: &[AgentPlan],
     routes: &[Route],
-    prev: &[AgentState],
+    ctx: &Context,
     ctl: &mut Control,
-    t: f64,
     rng: &mut impl Rng,
 ) -> AgentState {
+    let (plans, prev, t) = (ctx.plans, ctx.prev, ctx.t);
     let me = prev[i];
     let route = &routes[d.route];
     let s = route.project(me.pos, ctl.s_hint);
@@ -301,7 +334,7 @@ fn drive_step(
     } else if !stopping {
         ctl.stop_at = None;
     }
-    let mut lead = leader(i, plans, prev, 60.0);
+    let mut lead = leader(i, ctx, 60.0);
     if let Some(stop) = ctl.stop_at {
         let gap = stop - s - 0.5 * plans[i].size.y;
         if lead.is_none_or(|(g, _)| gap < g) {
@@ -383,12 +416,11 @@ fn walk_goal(w: &Walk, from: DVec2, forward: bool, rng: &mut impl Rng) -> DVec2 
 fn walk_step(
     i: usize,
     w: &Walk,
-    plans: &[AgentPlan],
-    prev: &[AgentState],
+    ctx: &Context,
     ctl: &mut Control,
-    t: f64,
     rng: &mut impl Rng,
 ) -> AgentState {
+    let (prev, t) = (ctx.prev, ctx.t);
     let me = prev[i];
     if me.pos.distance(ctl.goal) < 1.0 {
         let forward = (ctl.goal - me.pos).x >= 0.0;
@@ -404,14 +436,14 @@ fn walk_step(
     let mut desired_yaw = (ctl.goal - me.pos).to_angle() + ctl.heading_noise;
     // Keep clear of other pedestrians ahead: slow down and sidestep to the right.
     let dir = DVec2::from_angle(me.yaw);
-    for (j, o) in prev.iter().enumerate() {
-        if j == i || plans[j].kind != AgentKind::Pedestrian {
+    for &j in ctx.others {
+        if j == i {
             continue;
         }
-        let rel = o.pos - me.pos;
+        let rel = prev[j].pos - me.pos;
         let dist = rel.length();
         if dist < 2.0 && rel.dot(dir) > 0.5 * dist {
-            desired_speed = desired_speed.min(o.speed * 0.8);
+            desired_speed = desired_speed.min(prev[j].speed * 0.8);
             desired_yaw -= 0.6;
         }
     }

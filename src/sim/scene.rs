@@ -5,11 +5,12 @@ use super::difficulty::Difficulty;
 use super::ground::Ground;
 use super::layout::{self, Street};
 use super::motion::{self, AgentState, SIM_DT};
+use super::point_grid::PointGrid;
 use super::raycast::{ScanNoise, Scanner, SensorPose};
 use super::sensor::{SensorPreset, SensorSpec};
 use super::shapes::Prepared;
 use super::traffic;
-use crate::geometry::{Box3, PointCloud, Pose, count_points_in_box};
+use crate::geometry::{Box3, PointCloud, Pose};
 use glam::{DVec2, DVec3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -232,13 +233,14 @@ impl FrameMaker<'_> {
         };
         let points = scanner.scan(pose, self.ground, &prims, self.noise, &mut rng);
         let to_sensor = sensor_street.inverse();
+        let grid = PointGrid::new(&points, self.sensor.max_range + 1.0, 2.0);
         let objects = boxes
             .into_iter()
             .map(|(i, kind, b)| SimObject {
                 instance: i as u32,
                 kind,
                 global_box: upright(&self.street_to_global, &b),
-                num_lidar_pts: count_points_in_box(&upright(&to_sensor, &b), &points, 1.0) as u32,
+                num_lidar_pts: grid.count_in_box(&points, &upright(&to_sensor, &b)) as u32,
             })
             .collect();
         SimFrame {
