@@ -32,6 +32,15 @@ fn scan(shapes: &[Shape], ground: &Ground, noise: ScanNoise, yaw: f64) -> Vec<[f
         .into_points()
 }
 
+/// A wall whose face is at x = 10 m, 1 m thick, spanning y ∈ [−50, 50], z ∈ [−5, 20].
+fn wall_at_10m() -> Shape {
+    Shape::Cuboid(Box3::new(
+        DVec3::new(10.5, 0.0, 7.5),
+        DVec3::new(100.0, 1.0, 25.0),
+        0.0,
+    ))
+}
+
 fn xyz(p: &[f32; 4]) -> DVec3 {
     DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64)
 }
@@ -42,12 +51,7 @@ fn count(b: &Box3, points: &[[f32; 4]]) -> usize {
 
 #[test]
 fn wall_at_known_distance() {
-    // Wall face at x = 10 m, 1 m thick, spanning y ∈ [−50, 50], z ∈ [−5, 20].
-    let wall = Shape::Cuboid(Box3::new(
-        DVec3::new(10.5, 0.0, 7.5),
-        DVec3::new(100.0, 1.0, 25.0),
-        0.0,
-    ));
+    let wall = wall_at_10m();
     let pts = scan(&[wall], &Ground::flat(), ScanNoise::EXACT, 0.0);
     // Every point is on the wall face (x = 10) or on the ground (z = −1.8 in the sensor
     // frame) in front of it.
@@ -67,11 +71,7 @@ fn wall_at_known_distance() {
 
 #[test]
 fn wall_range_noise_has_the_requested_spread() {
-    let wall = Shape::Cuboid(Box3::new(
-        DVec3::new(10.5, 0.0, 7.5),
-        DVec3::new(100.0, 1.0, 25.0),
-        0.0,
-    ));
+    let wall = wall_at_10m();
     let noise = ScanNoise {
         dropout: 0.0,
         range_sigma: 0.02,
@@ -159,11 +159,7 @@ fn a_near_box_occludes_a_far_one() {
 #[test]
 fn sensor_yaw_rotates_the_points() {
     // With the sensor turned by +90°, a wall ahead along world +x appears along sensor −y.
-    let wall = Shape::Cuboid(Box3::new(
-        DVec3::new(10.5, 0.0, 7.5),
-        DVec3::new(100.0, 1.0, 25.0),
-        0.0,
-    ));
+    let wall = wall_at_10m();
     let pts = scan(
         &[wall],
         &Ground::flat(),
@@ -245,11 +241,7 @@ fn bumpy_ground_points_lie_on_the_height_field() {
 #[test]
 fn intensity_follows_reflectance_and_incidence() {
     // Concrete (reflectance 0.25) scaled to nuScenes' 0–255: I ≈ 255 · 0.25 · cos θ.
-    let wall = Shape::Cuboid(Box3::new(
-        DVec3::new(10.5, 0.0, 7.5),
-        DVec3::new(100.0, 1.0, 25.0),
-        0.0,
-    ));
+    let wall = wall_at_10m();
     let pts = scan(&[wall], &Ground::flat(), ScanNoise::EXACT, 0.0);
     let mut checked = 0;
     for p in pts.iter().filter(|p| (p[0] - 10.0).abs() < 1e-3) {
