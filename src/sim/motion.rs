@@ -352,7 +352,7 @@ fn drive_step(
                 let rel = o.pos - (me.pos + shift);
                 let along = rel.dot(DVec2::from_angle(me.yaw));
                 let across = rel.perp_dot(DVec2::from_angle(me.yaw)).abs();
-                across > 2.5 || !(-20.0..30.0).contains(&along)
+                across > 2.0 || !(-20.0..30.0).contains(&along)
             }
         });
         if free {

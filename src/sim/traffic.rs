@@ -137,7 +137,7 @@ fn lane_traffic(
                     },
                     cruise,
                     stops: stops(duration, 0.25, rng),
-                    lane_change_rate: 1.0 / 40.0,
+                    lane_change_rate: 1.0 / 15.0,
                 };
                 let tractor = t.plans.len();
                 t.plans.push(AgentPlan {
@@ -269,7 +269,7 @@ fn turning(t: &mut Traffic, street: &Street, duration: f64, rng: &mut impl Rng) 
         let route = t.routes.len();
         t.routes.push(Route::filleted(&[a, corner, b], radius));
         let corner_s = a.distance(corner);
-        for _ in 0..3 {
+        for _ in 0..6 {
             let kind = if rng.random::<f64>() < 0.85 {
                 AgentKind::Car
             } else {
