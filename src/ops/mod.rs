@@ -12,6 +12,9 @@ pub mod layer_norm;
 pub mod linear;
 pub mod pool;
 pub mod softmax;
+pub mod sparse;
+pub mod sparse_conv;
+pub mod voxelize;
 
 use crate::gpu::{GpuError, ProgramBuilder, TensorId};
 

@@ -1,0 +1,189 @@
+// Sparse 3×3×3 convolution, output-stationary gather-GEMM over a neighbour
+// table (see sparse_set.wgsl), and the scatter of a sparse tensor to dense BEV.
+//
+// y[o, co] = relu?( Σ_k Σ_ci W[k, ci, co] · x[nbr[k, o], ci] + bias[co] (+ res[o, co]) )
+// with inactive neighbours (NONE) counting as zero and the sum taken in the
+// fixed order k = 0..26, ci = 0..cin−1: every output is written once by one
+// invocation, so the result is bitwise reproducible.
+//
+// Layouts: x [in_cap, cin], y and res [out_cap, cout] (row-major, row = site),
+// W [27, cin, cout] (spconv's KRSC [cout, 27, cin] repacked once at load),
+// nbr [27, out_cap] (u32), count[0] = active output sites.
+//
+// Lanes run over output channels; a workgroup owns a tile of 8 consecutive
+// output sites, so every neighbour index and activation load has a uniform
+// address and each lane's one weight load feeds 8 accumulators (the shape
+// that suits lavapipe, as in conv2d.wgsl). Offsets no site of the tile has
+// are skipped.
+
+override LANES: u32 = 64u;
+const NONE: u32 = 0xffffffffu;
+const TILE: u32 = 8u;
+
+struct Params {
+    cin: u32,
+    cout: u32,
+    out_cap: u32,
+    relu: u32,
+}
+
+@group(0) @binding(0) var<uniform> p: Params;
+@group(0) @binding(1) var<storage, read> x: array<f32>;
+@group(0) @binding(2) var<storage, read> wt: array<f32>;
+@group(0) @binding(3) var<storage, read> bias: array<f32>;
+@group(0) @binding(4) var<storage, read> nbr: array<u32>;
+@group(0) @binding(5) var<storage, read> count: array<u32>;
+@group(0) @binding(6) var<storage, read_write> y: array<f32>;
+@group(0) @binding(7) var<storage, read> res: array<f32>;
+
+// Neighbour k of tile site j, NONE past the last active site.
+fn neighbour(k: u32, o0: u32, j: u32, valid: u32) -> u32 {
+    return select(NONE, nbr[k * p.out_cap + o0 + j], j < valid);
+}
+
+// First feature of row n (row 0 for NONE; its value is masked by the caller).
+fn row(n: u32) -> u32 {
+    return select(n, 0u, n == NONE) * p.cin;
+}
+
+fn gather(base: u32, ci: u32, ok: bool) -> f32 {
+    return select(0.0, x[base + ci], ok);
+}
+
+// The 8 sums of output channel co over the tile starting at site o0.
+fn accumulate(o0: u32, co: u32, valid: u32) -> array<f32, 8> {
+    var a0 = 0.0;
+    var a1 = 0.0;
+    var a2 = 0.0;
+    var a3 = 0.0;
+    var a4 = 0.0;
+    var a5 = 0.0;
+    var a6 = 0.0;
+    var a7 = 0.0;
+    for (var k = 0u; k < 27u; k++) {
+        let n0 = neighbour(k, o0, 0u, valid);
+        let n1 = neighbour(k, o0, 1u, valid);
+        let n2 = neighbour(k, o0, 2u, valid);
+        let n3 = neighbour(k, o0, 3u, valid);
+        let n4 = neighbour(k, o0, 4u, valid);
+        let n5 = neighbour(k, o0, 5u, valid);
+        let n6 = neighbour(k, o0, 6u, valid);
+        let n7 = neighbour(k, o0, 7u, valid);
+        if (n0 & n1 & n2 & n3 & n4 & n5 & n6 & n7) == NONE {
+            continue;
+        }
+        let b0 = row(n0);
+        let b1 = row(n1);
+        let b2 = row(n2);
+        let b3 = row(n3);
+        let b4 = row(n4);
+        let b5 = row(n5);
+        let b6 = row(n6);
+        let b7 = row(n7);
+        let wbase = k * p.cin * p.cout + co;
+        for (var ci = 0u; ci < p.cin; ci++) {
+            let wv = wt[wbase + ci * p.cout];
+            a0 += wv * gather(b0, ci, n0 != NONE);
+            a1 += wv * gather(b1, ci, n1 != NONE);
+            a2 += wv * gather(b2, ci, n2 != NONE);
+            a3 += wv * gather(b3, ci, n3 != NONE);
+            a4 += wv * gather(b4, ci, n4 != NONE);
+            a5 += wv * gather(b5, ci, n5 != NONE);
+            a6 += wv * gather(b6, ci, n6 != NONE);
+            a7 += wv * gather(b7, ci, n7 != NONE);
+        }
+    }
+    return array<f32, 8>(a0, a1, a2, a3, a4, a5, a6, a7);
+}
+
+// Epilogue: bias, the optional residual `extra`, ReLU, one store.
+fn store(o: u32, co: u32, acc: f32, extra: f32) {
+    var v = acc + bias[co] + extra;
+    if p.relu != 0u {
+        v = max(v, 0.0);
+    }
+    y[o * p.cout + co] = v;
+}
+
+@compute @workgroup_size(LANES)
+fn conv(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid: vec3<u32>) {
+    let o0 = wid.x * TILE;
+    let n = count[0];
+    if o0 >= n {
+        return;
+    }
+    let valid = min(n - o0, TILE);
+    for (var c0 = 0u; c0 < p.cout; c0 += LANES) {
+        let co = c0 + lid.x;
+        let acc = accumulate(o0, min(co, p.cout - 1u), valid);
+        if co < p.cout {
+            for (var j = 0u; j < valid; j++) {
+                store(o0 + j, co, acc[j], 0.0);
+            }
+        }
+    }
+}
+
+@compute @workgroup_size(LANES)
+fn conv_residual(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid: vec3<u32>) {
+    let o0 = wid.x * TILE;
+    let n = count[0];
+    if o0 >= n {
+        return;
+    }
+    let valid = min(n - o0, TILE);
+    for (var c0 = 0u; c0 < p.cout; c0 += LANES) {
+        let co = c0 + lid.x;
+        let acc = accumulate(o0, min(co, p.cout - 1u), valid);
+        if co < p.cout {
+            for (var j = 0u; j < valid; j++) {
+                let o = o0 + j;
+                store(o, co, acc[j], res[o * p.cout + co]);
+            }
+        }
+    }
+}
+
+// ---- dense BEV: (N, C, D, H, W) viewed as (N, C·D, H, W), channel c·D + d ----
+
+struct Bev {
+    batch: u32,
+    c: u32,
+    d: u32,
+    h: u32,
+    w: u32,
+    total: u32,
+    _pad0: u32,
+    _pad1: u32,
+}
+
+@group(0) @binding(0) var<uniform> bev: Bev;
+@group(0) @binding(1) var<storage, read_write> bev_out: array<f32>;
+@group(0) @binding(1) var<storage, read> bev_feat: array<f32>;
+@group(0) @binding(2) var<storage, read> bev_keys: array<u32>;
+@group(0) @binding(3) var<storage, read> bev_count: array<u32>;
+@group(0) @binding(4) var<storage, read_write> bev_dense: array<f32>;
+
+@compute @workgroup_size(64)
+fn bev_zero(@builtin(global_invocation_id) gid: vec3<u32>) {
+    if gid.x < bev.total {
+        bev_out[gid.x] = 0.0;
+    }
+}
+
+@compute @workgroup_size(64)
+fn bev_scatter(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let o = gid.x;
+    if o >= bev_count[0] {
+        return;
+    }
+    // key = ((b·D + z)·H + y)·W + x; dense index ((b·C + c)·D + z)·H·W + y·W + x.
+    let key = bev_keys[o];
+    let plane = bev.h * bev.w;
+    let yx = key % plane;
+    let z = (key / plane) % bev.d;
+    let b = key / (plane * bev.d);
+    for (var c = 0u; c < bev.c; c++) {
+        bev_dense[((b * bev.c + c) * bev.d + z) * plane + yx] = bev_feat[o * bev.c + c];
+    }
+}

@@ -1,0 +1,216 @@
+//! Sparse 3×3×3 convolution (spconv `SubMConv3d` and `SparseConv3d` k3 s2 p1)
+//! as an output-stationary gather-GEMM over a neighbour table, with the
+//! folded-BN bias, the residual add and ReLU fused in the epilogue; and the
+//! scatter of the last stage to dense BEV.
+//!
+//! The tables come from [`super::sparse`]: [`subm_table`](super::sparse::subm_table)
+//! for submanifold convs (one per stage, shared by its layers) and
+//! [`strided_set`](super::sparse::strided_set) for the strided ones. The conv
+//! is dispatched indirectly from the output set's GPU-side count.
+
+use super::sparse::{ActiveSet, CONV_TILE, SparseGrid, SparseRef, TAPS};
+use super::{check_len, groups, params};
+use crate::gpu::{Dispatch, GpuError, ProgramBuilder, TensorId};
+use crate::shader;
+use std::collections::HashMap;
+
+/// Most lanes (output channels) of one conv workgroup.
+const MAX_LANES: usize = 128;
+
+/// Channels and epilogue of one sparse convolution.
+#[derive(Clone, Copy, Debug)]
+pub struct SparseConvShape {
+    /// Input channels.
+    pub cin: usize,
+    /// Output channels.
+    pub cout: usize,
+    /// Apply ReLU last (after bias and residual).
+    pub relu: bool,
+}
+
+impl SparseConvShape {
+    /// Multiply-accumulates for `pairs` (input, output) neighbour pairs.
+    pub fn macs(&self, pairs: usize) -> f64 {
+        (pairs * self.cin * self.cout) as f64
+    }
+}
+
+/// Repacks spconv KRSC weights `[cout, 3, 3, 3, cin]` (= `[cout, 27, cin]`)
+/// into the kernel's `[27, cin, cout]` layout (done once, at load).
+/// Returns `None` when `krsc` does not hold `cout·27·cin` values.
+pub fn pack_weights(s: &SparseConvShape, krsc: &[f32]) -> Option<Vec<f32>> {
+    if krsc.len() != s.cout * TAPS * s.cin {
+        return None;
+    }
+    let mut packed = vec![0.0; krsc.len()];
+    for co in 0..s.cout {
+        for k in 0..TAPS {
+            for ci in 0..s.cin {
+                packed[(k * s.cin + ci) * s.cout + co] = krsc[(co * TAPS + k) * s.cin + ci];
+            }
+        }
+    }
+    Some(packed)
+}
+
+/// Appends `y = relu?(conv(x) + bias (+ residual))` over the active sites of
+/// `out`: `x` is `[input cap, cin]` (rows = the input set's sites), `nbr` the
+/// table `[27, out.cap]` from `subm_table` or `strided_set`, `w` packed by
+/// [`pack_weights`], `bias` `[cout]` (zeros for bias-free convs), `residual`
+/// and `y` `[out.cap, cout]`. Rows past the GPU-side count are not written.
+#[allow(clippy::too_many_arguments)]
+pub fn sparse_conv(
+    b: &mut ProgramBuilder,
+    s: &SparseConvShape,
+    input_cap: usize,
+    out: &ActiveSet,
+    nbr: TensorId,
+    x: TensorId,
+    w: TensorId,
+    bias: TensorId,
+    residual: Option<TensorId>,
+    y: TensorId,
+) -> Result<(), GpuError> {
+    if s.cin == 0 || s.cout == 0 {
+        return Err(GpuError::Shape {
+            tensor: b.label(w).to_string(),
+            message: format!("sparse conv with no channels: {s:?}"),
+        });
+    }
+    check_len(b, x, input_cap * s.cin, "sparse conv input")?;
+    check_len(b, w, TAPS * s.cin * s.cout, "sparse conv weight")?;
+    check_len(b, bias, s.cout, "sparse conv bias")?;
+    check_len(b, nbr, TAPS * out.cap, "neighbour table")?;
+    check_len(b, y, out.cap * s.cout, "sparse conv output")?;
+    let lanes = s.cout.next_multiple_of(8).min(MAX_LANES);
+    let constants = [("LANES", lanes as f64)];
+    let sh = shader!("sparse_conv.wgsl");
+    let p = params(&[s.cin as u32, s.cout as u32, out.cap as u32, s.relu as u32]);
+    let mut bind = vec![x, w, bias, nbr, out.count, y];
+    let entry = match residual {
+        Some(r) => {
+            check_len(b, r, out.cap * s.cout, "sparse conv residual")?;
+            bind.push(r);
+            "conv_residual"
+        }
+        None => "conv",
+    };
+    let k = b.gpu().kernel(&sh, entry, &constants)?;
+    b.step("sparse_conv", k, &p, &bind, out.per_tile());
+    debug_assert_eq!(CONV_TILE, 8, "TILE in sparse_conv.wgsl");
+    Ok(())
+}
+
+/// How the output sites of a reference conv relate to its input sites.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ConvKind {
+    /// `SubMConv3d`: same sites, input p + k − 1.
+    Submanifold,
+    /// `SparseConv3d` k3 s2 p1: output sites given, input 2o + k − 1.
+    Strided,
+}
+
+/// CPU reference (f64) of a sparse conv with KRSC weights `[cout, 27, cin]`,
+/// computed from coordinates (no neighbour table): for every site o of
+/// `out_keys` (on `input.grid` for submanifold, `input.grid.strided()` for
+/// strided), Σ over active inputs i = s·o + k − 1 of W[:, k, :]·x[i], plus
+/// bias, plus `residual` at o, then ReLU if asked.
+pub fn sparse_conv_ref(
+    s: &SparseConvShape,
+    kind: ConvKind,
+    input: &SparseRef,
+    out_keys: &[u32],
+    krsc: &[f32],
+    bias: &[f32],
+    residual: Option<&SparseRef>,
+) -> SparseRef {
+    let (grid, stride) = match kind {
+        ConvKind::Submanifold => (input.grid, 1),
+        ConvKind::Strided => (input.grid.strided(), 2),
+    };
+    let ig = &input.grid;
+    let by_coord: HashMap<[usize; 4], &Vec<f64>> =
+        input.sites.iter().map(|(&k, v)| (ig.coords(k), v)).collect();
+    let mut sites = std::collections::BTreeMap::new();
+    for &key in out_keys {
+        let [bt, z, y, x] = grid.coords(key);
+        let mut acc: Vec<f64> = bias.iter().map(|&v| v as f64).collect();
+        for k in 0..TAPS {
+            let off = [k / 9, (k / 3) % 3, k % 3];
+            let i = [z, y, x]
+                .iter()
+                .zip(off)
+                .map(|(&o, d)| (o * stride + d) as isize - 1)
+                .collect::<Vec<_>>();
+            if i.iter().any(|&v| v < 0) {
+                continue;
+            }
+            let c = [bt, i[0] as usize, i[1] as usize, i[2] as usize];
+            let Some(xv) = by_coord.get(&c) else { continue };
+            for (co, a) in acc.iter_mut().enumerate() {
+                let wrow = &krsc[(co * TAPS + k) * s.cin..][..s.cin];
+                *a += wrow.iter().zip(xv.iter()).map(|(&w, &v)| w as f64 * v).sum::<f64>();
+            }
+        }
+        if let Some(r) = residual.and_then(|r| r.sites.get(&key)) {
+            acc.iter_mut().zip(r).for_each(|(a, v)| *a += v);
+        }
+        if s.relu {
+            acc.iter_mut().for_each(|a| *a = a.max(0.0));
+        }
+        sites.insert(key, acc);
+    }
+    SparseRef {
+        grid,
+        channels: s.cout,
+        sites,
+    }
+}
+
+/// Appends the scatter of `feat` (`[set.cap, channels]`) to the dense BEV
+/// tensor `dense` of shape (batch, channels·D, H, W): element
+/// `((b·C + c)·D + d)·H·W + y·W + x`, i.e. BEV channel `c·D + d` (spconv's
+/// `.dense()` followed by `.view(N, C·D, H, W)`). Inactive cells are zero.
+pub fn to_dense_bev(
+    b: &mut ProgramBuilder,
+    set: &ActiveSet,
+    channels: usize,
+    feat: TensorId,
+    dense: TensorId,
+) -> Result<(), GpuError> {
+    let g = &set.grid;
+    let total = g.keys() * channels;
+    check_len(b, feat, set.cap * channels, "BEV input features")?;
+    check_len(b, dense, total, "dense BEV")?;
+    let sh = shader!("sparse_conv.wgsl");
+    let p = params(&[
+        g.batch as u32,
+        channels as u32,
+        g.d as u32,
+        g.h as u32,
+        g.w as u32,
+        total as u32,
+        0,
+        0,
+    ]);
+    let k = b.gpu().kernel(&sh, "bev_zero", &[])?;
+    let grid = Dispatch::Direct([groups(total, 64), 1, 1]);
+    b.step("to_bev", k, &p, &[dense], grid);
+    let k = b.gpu().kernel(&sh, "bev_scatter", &[])?;
+    let bind = [feat, set.keys, set.count, dense];
+    b.step("to_bev", k, &p, &bind, set.per_site());
+    Ok(())
+}
+
+/// CPU reference of [`to_dense_bev`]: (batch, C·D, H, W) with zeros off the sites.
+pub fn to_dense_bev_ref(t: &SparseRef) -> Vec<f64> {
+    let g: &SparseGrid = &t.grid;
+    let mut dense = vec![0.0; g.keys() * t.channels];
+    for (&key, v) in &t.sites {
+        let [b, z, y, x] = g.coords(key);
+        for (c, &f) in v.iter().enumerate() {
+            dense[(((b * t.channels + c) * g.d + z) * g.h + y) * g.w + x] = f;
+        }
+    }
+    dense
+}

@@ -1,0 +1,298 @@
+//! The front of Stage 1 on the GPU: crop of each batch item's cloud into its
+//! reference box frame (spec §2.3, §2.5) and dynamic voxelization with the
+//! per-voxel mean of all 4 features (spec §3), into an [`ActiveSet`].
+//!
+//! A batch item is one (target, frame) pair; items that share a frame share
+//! its cloud in one uploaded buffer. Item b's cropped points occupy slots
+//! `[b·pcap, (b+1)·pcap)` in source order, with a keep mask, so nothing is
+//! compacted and the voxel sums run in a fixed order.
+
+use super::sparse::{ActiveSet, SITE_GROUP, SparseGrid, SparseRef};
+use super::{check_len, groups, params};
+use crate::gpu::{Dispatch, GpuError, ProgramBuilder, TensorId};
+use crate::shader;
+use bytemuck::{Pod, Zeroable};
+use std::collections::BTreeMap;
+
+/// One batch item of the crop: its reference box and its cloud's points.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct CropItem {
+    /// Box center c (global), rounded to f32 (the subtraction is f32, spec §2.3).
+    pub center: [f32; 3],
+    /// Index of the item's first point in the cloud buffer.
+    pub first: u32,
+    /// Box rotation R (box → global), row-major.
+    pub rot: [f32; 9],
+    /// Points of the item's cloud.
+    pub count: u32,
+    /// Padding to 64 bytes.
+    pub pad: [u32; 2],
+}
+
+impl CropItem {
+    /// An item for the box (center, rotation matrix R box→global) over points
+    /// `first..first + count` of the cloud buffer.
+    pub fn new(center: [f64; 3], rot: [[f64; 3]; 3], first: u32, count: u32) -> Self {
+        Self {
+            center: center.map(|v| v as f32),
+            first,
+            rot: std::array::from_fn(|i| rot[i / 3][i % 3] as f32),
+            count,
+            pad: [0; 2],
+        }
+    }
+}
+
+/// Sizes of the crop step.
+#[derive(Clone, Copy, Debug)]
+pub struct CropShape {
+    /// Batch items.
+    pub batch: usize,
+    /// Point slots per item (capacity of one frame's cloud).
+    pub pcap: usize,
+    /// Points in the uploaded cloud buffer (all frames, N×4).
+    pub cloud_points: usize,
+    /// Crop range in the box frame [xmin, ymin, zmin, xmax, ymax, zmax] (strict).
+    pub range: [f32; 6],
+}
+
+/// GPU tensors of a crop.
+#[derive(Clone, Copy, Debug)]
+pub struct Cropped {
+    /// Batch items.
+    pub batch: usize,
+    /// Point slots per item.
+    pub pcap: usize,
+    /// Box-frame points `[batch, pcap, 4]` (x, y, z, intensity), zeros where not kept.
+    pub pts: TensorId,
+    /// Keep mask `[batch, pcap]` (u32 0/1), after the empty-crop rule.
+    pub keep: TensorId,
+    /// `[batch + 1]` (u32): kept points per item **before** the empty-crop
+    /// substitution (for the `flag` decision), then an overflow flag (1 when
+    /// an item's cloud has more than `pcap` points or lies outside the buffer).
+    pub counts: TensorId,
+}
+
+/// Appends the crop: `cloud` is `[cloud_points, 4]`, `items` `[batch]` of [`CropItem`].
+pub fn crop(
+    b: &mut ProgramBuilder,
+    s: &CropShape,
+    cloud: TensorId,
+    items: TensorId,
+) -> Result<Cropped, GpuError> {
+    if s.batch == 0 || s.pcap == 0 || s.pcap.div_ceil(64) > 65_535 || s.batch > 65_535 {
+        return Err(GpuError::Shape {
+            tensor: b.label(items).to_string(),
+            message: format!("crop of {} items × {} points is empty or too big", s.batch, s.pcap),
+        });
+    }
+    check_len(b, cloud, s.cloud_points * 4, "point cloud")?;
+    check_len(b, items, s.batch * 16, "crop items")?;
+    let slots = s.batch * s.pcap;
+    let out = Cropped {
+        batch: s.batch,
+        pcap: s.pcap,
+        pts: b.tensor("crop.pts", slots * 4),
+        keep: b.tensor("crop.keep", slots),
+        counts: b.tensor("crop.counts", s.batch + 1),
+    };
+    let r = s.range.map(f32::to_bits);
+    let p = params(&[
+        s.batch as u32,
+        s.pcap as u32,
+        s.cloud_points as u32,
+        0,
+        r[0],
+        r[1],
+        r[2],
+        0,
+        r[3],
+        r[4],
+        r[5],
+        0,
+    ]);
+    let sh = shader!("voxelize.wgsl");
+    let k = b.gpu().kernel(&sh, "crop_reset", &[])?;
+    let items_grid = Dispatch::Direct([groups(s.batch + 1, 64), 1, 1]);
+    b.step("crop", k, &p, &[out.counts], items_grid);
+    let k = b.gpu().kernel(&sh, "crop", &[])?;
+    let bind = [cloud, items, out.pts, out.keep, out.counts];
+    let slots_grid = Dispatch::Direct([groups(s.pcap, 64), s.batch as u32, 1]);
+    b.step("crop", k, &p, &bind, slots_grid);
+    let k = b.gpu().kernel(&sh, "crop_empty", &[])?;
+    b.step("crop", k, &p, &[out.counts, out.pts, out.keep], items_grid);
+    Ok(out)
+}
+
+/// CPU reference of [`crop`]: per item, its kept points in source order
+/// after the empty-crop rule, and the kept count before it. The difference
+/// is f32 and the rotation f64 rounded to f32, as NumPy does (spec §2.3).
+pub fn crop_ref(s: &CropShape, cloud: &[f32], items: &[CropItem]) -> Vec<(Vec<[f32; 4]>, usize)> {
+    items
+        .iter()
+        .map(|it| {
+            let n = (it.count as usize).min(s.pcap);
+            let mut kept = Vec::new();
+            for i in 0..n {
+                let Some(p) = cloud.get((it.first as usize + i) * 4..(it.first as usize + i + 1) * 4)
+                else {
+                    break;
+                };
+                let d = [0, 1, 2].map(|a| (p[a] - it.center[a]) as f64);
+                let v = [0, 1, 2].map(|k| {
+                    (0..3).map(|j| it.rot[j * 3 + k] as f64 * d[j]).sum::<f64>() as f32
+                });
+                if (0..3).all(|a| s.range[a] < v[a] && v[a] < s.range[a + 3]) {
+                    kept.push([v[0], v[1], v[2], p[3]]);
+                }
+            }
+            let before = kept.len();
+            if kept.is_empty() {
+                kept.push([0.0; 4]);
+            }
+            (kept, before)
+        })
+        .collect()
+}
+
+/// The voxelizer's grid: origin, voxel size and cells per axis (x, y, z).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct VoxelGrid {
+    /// Range minimum (x, y, z).
+    pub lo: [f32; 3],
+    /// Voxel size (x, y, z).
+    pub size: [f32; 3],
+    /// Cells (x, y, z).
+    pub dims: [usize; 3],
+}
+
+impl VoxelGrid {
+    /// The grid of `point_cloud_range` and `voxel_size`: cells
+    /// round((max − min)/size) in f32, as mmdet3d computes them.
+    pub fn from_range(range: [f32; 6], size: [f32; 3]) -> Self {
+        Self {
+            lo: [range[0], range[1], range[2]],
+            size,
+            dims: std::array::from_fn(|a| ((range[a + 3] - range[a]) / size[a]).round() as usize),
+        }
+    }
+
+    /// Cell (x, y, z) of a point: ⌊(p − lo)/size⌋ in f32, `None` outside the grid.
+    pub fn cell(&self, p: &[f32]) -> Option<[usize; 3]> {
+        let mut c = [0; 3];
+        for a in 0..3 {
+            let f = ((p[a] - self.lo[a]) / self.size[a]).floor();
+            if !(f >= 0.0 && f < self.dims[a] as f32) {
+                return None;
+            }
+            c[a] = f as usize;
+        }
+        Some(c)
+    }
+}
+
+/// GPU tensors of the voxelization.
+#[derive(Clone, Copy, Debug)]
+pub struct Voxels {
+    /// The voxels: sites sorted by key, count and overflow flag on the GPU.
+    pub set: ActiveSet,
+    /// Mean features `[set.cap, 4]` (x, y, z, intensity), row i = site i.
+    pub feat: TensorId,
+    /// Site key of every point slot, or `NONE` (scratch).
+    pub point_keys: TensorId,
+    /// Head of each voxel's point list (scratch).
+    pub head: TensorId,
+    /// Next point of each slot's list (scratch).
+    pub next: TensorId,
+}
+
+/// Appends the dynamic voxelization of `crop` on `vg`, keyed on `grid`
+/// (spconv's spatial shape, which may be larger than the voxelizer grid),
+/// with at most `cap` voxels, and the per-voxel mean of the 4 features.
+pub fn voxelize(
+    b: &mut ProgramBuilder,
+    name: &str,
+    vg: &VoxelGrid,
+    grid: SparseGrid,
+    cap: usize,
+    crop: &Cropped,
+) -> Result<Voxels, GpuError> {
+    let [nx, ny, nz] = vg.dims;
+    if grid.batch != crop.batch || nx > grid.w || ny > grid.h || nz > grid.d {
+        return Err(GpuError::Shape {
+            tensor: name.to_string(),
+            message: format!("voxel grid {vg:?} or batch {} does not fit {grid:?}", crop.batch),
+        });
+    }
+    let set = ActiveSet::declare(b, name, grid, cap)?;
+    let slots = crop.batch * crop.pcap;
+    check_len(b, crop.pts, slots * 4, "cropped points")?;
+    check_len(b, crop.keep, slots, "keep mask")?;
+    let v = Voxels {
+        set,
+        feat: b.tensor(format!("{name}.feat"), cap * 4),
+        point_keys: b.tensor(format!("{name}.point_keys"), slots),
+        head: b.tensor(format!("{name}.head"), cap),
+        next: b.tensor(format!("{name}.next"), slots),
+    };
+    let (lo, size) = (vg.lo.map(f32::to_bits), vg.size.map(f32::to_bits));
+    let p = params(&[
+        crop.batch as u32,
+        crop.pcap as u32,
+        grid.d as u32,
+        grid.h as u32,
+        grid.w as u32,
+        nx as u32,
+        ny as u32,
+        nz as u32,
+        lo[0],
+        lo[1],
+        lo[2],
+        cap as u32,
+        size[0],
+        size[1],
+        size[2],
+        0,
+    ]);
+    let sh = shader!("voxelize.wgsl");
+    let slots_grid = Dispatch::Direct([groups(crop.pcap, 64), crop.batch as u32, 1]);
+    set.clear(b)?;
+    let k = b.gpu().kernel(&sh, "mark", &[])?;
+    let bind = [crop.pts, crop.keep, set.bits, v.point_keys];
+    b.step("voxelize", k, &p, &bind, slots_grid);
+    set.finish(b)?;
+    let k = b.gpu().kernel(&sh, "reset", &[])?;
+    b.step("voxelize", k, &p, &[set.count, v.head], set.per_site());
+    let k = b.gpu().kernel(&sh, "link", &[])?;
+    let bind = [v.point_keys, set.bits, set.prefix, v.head, v.next];
+    b.step("voxelize", k, &p, &bind, slots_grid);
+    let k = b.gpu().kernel(&sh, "mean", &[])?;
+    let bind = [crop.pts, v.head, v.next, set.count, v.feat];
+    b.step("voxelize", k, &p, &bind, set.per_site());
+    debug_assert_eq!(SITE_GROUP, 64, "workgroup size of voxelize.wgsl");
+    Ok(v)
+}
+
+/// CPU reference of [`voxelize`] (mmcv dynamic voxelization + `DynamicScatter`
+/// mean, spec §3) over per-item point lists: the mean (f64) of each voxel's
+/// 4 features, keyed on `grid`.
+pub fn voxelize_ref(vg: &VoxelGrid, grid: SparseGrid, items: &[Vec<[f32; 4]>]) -> SparseRef {
+    let mut sums: BTreeMap<u32, ([f64; 4], usize)> = BTreeMap::new();
+    for (bt, pts) in items.iter().enumerate() {
+        for p in pts {
+            let Some([x, y, z]) = vg.cell(p) else { continue };
+            let e = sums.entry(grid.key(bt, z, y, x)).or_insert(([0.0; 4], 0));
+            e.0.iter_mut().zip(p).for_each(|(s, &v)| *s += v as f64);
+            e.1 += 1;
+        }
+    }
+    SparseRef {
+        grid,
+        channels: 4,
+        sites: sums
+            .into_iter()
+            .map(|(k, (s, n))| (k, s.iter().map(|v| v / n as f64).collect()))
+            .collect(),
+    }
+}

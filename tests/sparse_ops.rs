@@ -1,0 +1,754 @@
+//! Shader-level tests of the sparse Stage-1 ops: crop, voxelization, active
+//! sets, neighbour tables, sparse convs and the BEV scatter, against CPU
+//! references of the spconv semantics and, for the convs, an independent
+//! dense-grid emulation. Random inputs (seed printed; replay with
+//! TRAJTRACK_SEED), NaN-poisoned outputs, odd sizes, batch > 1.
+//!
+//! Tolerances: features relative L2 ≤ 1e-5 (f32 sums vs f64), voxel means
+//! ≤ 1e-6, crop coordinates ≤ 1e-5 m absolute; sites and counts exact.
+
+mod common;
+
+use common::{assert_close, gpu, poison, rng, uniform};
+use rand::Rng;
+use rand::seq::SliceRandom;
+use rand_chacha::ChaCha8Rng;
+use trajtrack::gpu::{Program, ProgramBuilder, TensorId};
+use trajtrack::ops::sparse::{
+    ActiveSet, SparseGrid, SparseRef, TAPS, strided_set, strided_set_ref, strided_table_ref,
+    subm_table, subm_table_ref,
+};
+use trajtrack::ops::sparse_conv::{
+    ConvKind, SparseConvShape, pack_weights, sparse_conv, sparse_conv_ref, to_dense_bev,
+    to_dense_bev_ref,
+};
+use trajtrack::ops::voxelize::{
+    CropItem, CropShape, Cropped, VoxelGrid, Voxels, crop, crop_ref, voxelize, voxelize_ref,
+};
+
+/// Relative L2 tolerance of conv features (f32 accumulation vs f64).
+const TOL: f64 = 1e-5;
+/// Relative L2 tolerance of voxel means.
+const MEAN_TOL: f64 = 1e-6;
+
+// ---- helpers -----------------------------------------------------------------
+
+/// Cropped-point tensors written directly by the test (no crop step).
+fn points_input(b: &mut ProgramBuilder, batch: usize, pcap: usize) -> Cropped {
+    Cropped {
+        batch,
+        pcap,
+        pts: b.tensor("pts", batch * pcap * 4),
+        keep: b.tensor("keep", batch * pcap),
+        counts: b.tensor("counts", batch + 1),
+    }
+}
+
+/// Host data of `points_input`: per item its points in slots, the rest
+/// unkept and filled with garbage that must be ignored.
+fn points_data(pcap: usize, items: &[Vec<[f32; 4]>]) -> (Vec<f32>, Vec<u32>) {
+    let mut pts = vec![1e30f32; items.len() * pcap * 4];
+    let mut keep = vec![0u32; items.len() * pcap];
+    for (b, item) in items.iter().enumerate() {
+        for (i, p) in item.iter().enumerate() {
+            pts[(b * pcap + i) * 4..][..4].copy_from_slice(p);
+            keep[b * pcap + i] = 1;
+        }
+    }
+    (pts, keep)
+}
+
+/// The unit voxel grid of `grid` (cell (x, y, z) = [x, x+1) × …).
+fn unit_grid(grid: &SparseGrid) -> VoxelGrid {
+    VoxelGrid {
+        lo: [0.0; 3],
+        size: [1.0; 3],
+        dims: [grid.w, grid.h, grid.d],
+    }
+}
+
+/// Random sorted site keys, each cell active with probability `density`.
+fn random_keys(r: &mut ChaCha8Rng, grid: &SparseGrid, density: f64) -> Vec<u32> {
+    (0..grid.keys() as u32)
+        .filter(|_| r.random_bool(density))
+        .collect()
+}
+
+/// One point at the centre of every site, per batch item.
+fn centre_points(grid: &SparseGrid, keys: &[u32]) -> Vec<Vec<[f32; 4]>> {
+    let mut items = vec![Vec::new(); grid.batch];
+    for &k in keys {
+        let [b, z, y, x] = grid.coords(k);
+        items[b].push([x as f32 + 0.5, y as f32 + 0.5, z as f32 + 0.5, 0.0]);
+    }
+    items
+}
+
+/// A set on the GPU holding exactly `keys`, made by voxelizing site centres.
+struct SiteInput {
+    voxels: Voxels,
+    crop: Cropped,
+    pts: Vec<f32>,
+    keep: Vec<u32>,
+}
+
+impl SiteInput {
+    fn new(b: &mut ProgramBuilder, name: &str, grid: SparseGrid, keys: &[u32], cap: usize) -> Self {
+        let items = centre_points(&grid, keys);
+        let pcap = items.iter().map(Vec::len).max().unwrap_or(0).max(1);
+        let crop = points_input(b, grid.batch, pcap);
+        let voxels = voxelize(b, name, &unit_grid(&grid), grid, cap, &crop).unwrap();
+        let (pts, keep) = points_data(pcap, &items);
+        Self {
+            voxels,
+            crop,
+            pts,
+            keep,
+        }
+    }
+
+    fn upload(&self, p: &Program) {
+        p.write(self.crop.pts, &self.pts).unwrap();
+        p.write(self.crop.keep, &self.keep).unwrap();
+    }
+}
+
+/// Random features for sorted `keys`, as the reference tensor and the rows.
+fn random_features(
+    r: &mut ChaCha8Rng,
+    grid: SparseGrid,
+    keys: &[u32],
+    c: usize,
+) -> (SparseRef, Vec<f32>) {
+    let rows = uniform(r, keys.len() * c);
+    let sites = keys
+        .iter()
+        .enumerate()
+        .map(|(i, &k)| (k, rows[i * c..][..c].iter().map(|&v| v as f64).collect()))
+        .collect();
+    (
+        SparseRef {
+            grid,
+            channels: c,
+            sites,
+        },
+        rows,
+    )
+}
+
+/// The first `count[0]` rows of a `[cap, c]` GPU tensor, flattened.
+fn rows(p: &Program, set: &ActiveSet, t: TensorId, c: usize) -> Vec<f32> {
+    let n = p.read::<u32>(set.count)[0] as usize;
+    p.read::<f32>(t)[..n * c].to_vec()
+}
+
+fn flatten(t: &SparseRef) -> Vec<f64> {
+    t.sites.values().flatten().copied().collect()
+}
+
+/// Dense emulation of a 3×3×3 conv (stride 1 or 2, padding 1) on the full
+/// grid, zeros off the active inputs, masked to the active outputs: the
+/// independent check of the sparse semantics (spec §4.1).
+fn dense_conv(
+    s: &SparseConvShape,
+    input: &SparseRef,
+    stride: usize,
+    krsc: &[f32],
+    bias: &[f32],
+    residual: Option<&SparseRef>,
+) -> SparseRef {
+    let g = input.grid;
+    let og = if stride == 1 { g } else { g.strided() };
+    let mut dense = vec![0.0f64; g.keys() * s.cin];
+    let mut active = vec![false; g.keys()];
+    for (&k, v) in &input.sites {
+        dense[k as usize * s.cin..][..s.cin].copy_from_slice(v);
+        active[k as usize] = true;
+    }
+    let mut sites = std::collections::BTreeMap::new();
+    for b in 0..og.batch {
+        for z in 0..og.d {
+            for y in 0..og.h {
+                for x in 0..og.w {
+                    let mut acc: Vec<f64> = bias.iter().map(|&v| v as f64).collect();
+                    let mut any = false;
+                    for dz in 0..3 {
+                        for dy in 0..3 {
+                            for dx in 0..3 {
+                                let (iz, iy, ix) = (
+                                    (z * stride + dz) as isize - 1,
+                                    (y * stride + dy) as isize - 1,
+                                    (x * stride + dx) as isize - 1,
+                                );
+                                if iz < 0 || iy < 0 || ix < 0 {
+                                    continue;
+                                }
+                                let (iz, iy, ix) = (iz as usize, iy as usize, ix as usize);
+                                if iz >= g.d || iy >= g.h || ix >= g.w {
+                                    continue;
+                                }
+                                let key = g.key(b, iz, iy, ix) as usize;
+                                any |= active[key];
+                                let k = (dz * 3 + dy) * 3 + dx;
+                                for (co, a) in acc.iter_mut().enumerate() {
+                                    for ci in 0..s.cin {
+                                        *a += krsc[(co * TAPS + k) * s.cin + ci] as f64
+                                            * dense[key * s.cin + ci];
+                                    }
+                                }
+                            }
+                        }
+                    }
+                    let key = og.key(b, z, y, x);
+                    // Submanifold: active iff the input site is; strided: iff any input in the window.
+                    let on = if stride == 1 { active[key as usize] } else { any };
+                    if !on {
+                        continue;
+                    }
+                    if let Some(r) = residual.and_then(|r| r.sites.get(&key)) {
+                        acc.iter_mut().zip(r).for_each(|(a, v)| *a += v);
+                    }
+                    if s.relu {
+                        acc.iter_mut().for_each(|a| *a = a.max(0.0));
+                    }
+                    sites.insert(key, acc);
+                }
+            }
+        }
+    }
+    SparseRef {
+        grid: og,
+        channels: s.cout,
+        sites,
+    }
+}
+
+/// Reads the first `n` rows of a `[27, cap]` neighbour table as rows of 27.
+fn table_rows(p: &Program, nbr: TensorId, cap: usize, n: usize) -> Vec<[u32; TAPS]> {
+    let t = p.read::<u32>(nbr);
+    (0..n)
+        .map(|o| std::array::from_fn(|k| t[k * cap + o]))
+        .collect()
+}
+
+// ---- crop --------------------------------------------------------------------
+
+/// Rotation matrix of yaw ψ about z, then small pitch and roll (box → global).
+fn rotation(yaw: f64, pitch: f64, roll: f64) -> [[f64; 3]; 3] {
+    let (cy, sy, cp, sp, cr, sr) = (
+        yaw.cos(),
+        yaw.sin(),
+        pitch.cos(),
+        pitch.sin(),
+        roll.cos(),
+        roll.sin(),
+    );
+    [
+        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+        [-sp, cp * sr, cp * cr],
+    ]
+}
+
+/// `n` global points around a box, none within 1e-3 m of a crop bound.
+fn cloud_around(
+    r: &mut ChaCha8Rng,
+    n: usize,
+    center: [f64; 3],
+    rot: &[[f64; 3]; 3],
+    range: &[f32; 6],
+) -> Vec<f32> {
+    let mut out = Vec::new();
+    while out.len() < n * 4 {
+        let local: [f64; 3] =
+            std::array::from_fn(|a| r.random_range(1.3 * range[a] as f64..1.3 * range[a + 3] as f64));
+        let near = (0..3).any(|a| {
+            (local[a] - range[a] as f64).abs() < 1e-3 || (local[a] - range[a + 3] as f64).abs() < 1e-3
+        });
+        if near {
+            continue;
+        }
+        let g: [f64; 3] =
+            std::array::from_fn(|i| center[i] + (0..3).map(|j| rot[i][j] * local[j]).sum::<f64>());
+        out.extend([g[0] as f32, g[1] as f32, g[2] as f32, r.random_range(0.0..255.0)]);
+    }
+    out
+}
+
+#[test]
+fn crop_matches_reference() {
+    let mut r = rng("crop");
+    let range = [-2.4f32, -1.2, -0.75, 2.4, 1.2, 0.75];
+    let centers = [[812.25, -1603.5, 1.25], [-40.0, 7.5, -0.5], [3.0, 4.0, 0.0]];
+    let rots = [
+        rotation(0.7, 0.0, 0.0),
+        rotation(-2.9, 0.05, -0.03),
+        rotation(1.9, 0.0, 0.0),
+    ];
+    // Three clouds of odd sizes (the third empty); five items, one far from its cloud.
+    let sizes = [157usize, 203, 0];
+    let mut cloud = Vec::new();
+    let mut firsts = Vec::new();
+    for (i, &n) in sizes.iter().enumerate() {
+        firsts.push((cloud.len() / 4) as u32);
+        cloud.extend(cloud_around(&mut r, n, centers[i], &rots[i], &range));
+    }
+    let items = [
+        CropItem::new(centers[0], rots[0], firsts[0], sizes[0] as u32),
+        CropItem::new(centers[1], rots[1], firsts[1], sizes[1] as u32),
+        CropItem::new([900.0, 0.0, 0.0], rots[0], firsts[0], sizes[0] as u32),
+        CropItem::new(centers[2], rots[2], firsts[2], sizes[2] as u32),
+        CropItem::new(centers[0], rots[1], firsts[1], sizes[1] as u32),
+    ];
+    let s = CropShape {
+        batch: items.len(),
+        pcap: 211,
+        cloud_points: cloud.len() / 4,
+        range,
+    };
+    let mut b = ProgramBuilder::new(gpu());
+    let (tc, ti) = (b.tensor("cloud", cloud.len()), b.tensor("items", items.len() * 16));
+    let out = crop(&mut b, &s, tc, ti).unwrap();
+    for t in [out.pts, out.keep, out.counts] {
+        b.read_back(t);
+    }
+    let mut p = b.build().unwrap();
+    p.write(tc, &cloud).unwrap();
+    p.write(ti, &items).unwrap();
+    p.write(out.pts, &poison(s.batch * s.pcap * 4)).unwrap();
+    p.run().unwrap();
+    let reference = crop_ref(&s, &cloud, &items);
+    let (pts, keep, counts) = (
+        p.read::<f32>(out.pts),
+        p.read::<u32>(out.keep),
+        p.read::<u32>(out.counts),
+    );
+    assert_eq!(counts[s.batch], 0, "overflow flag");
+    for (bt, (kept, before)) in reference.iter().enumerate() {
+        assert_eq!(counts[bt] as usize, *before, "item {bt}: kept count");
+        let got: Vec<[f32; 4]> = (0..s.pcap)
+            .filter(|&i| keep[bt * s.pcap + i] == 1)
+            .map(|i| std::array::from_fn(|j| pts[(bt * s.pcap + i) * 4 + j]))
+            .collect();
+        assert_eq!(got.len(), kept.len(), "item {bt}: points after the empty rule");
+        for (g, k) in got.iter().zip(kept) {
+            for j in 0..4 {
+                assert!((g[j] - k[j]).abs() <= 1e-5, "item {bt}: {g:?} vs {k:?}");
+            }
+        }
+    }
+    assert_eq!(counts[2], 0, "far box keeps nothing");
+    assert_eq!(counts[3], 0, "empty cloud keeps nothing");
+    assert!(reference[0].1 > 10 && reference[1].1 > 10, "crops are not trivial");
+}
+
+#[test]
+fn crop_flags_clouds_larger_than_capacity() {
+    let range = [-1.0f32, -1.0, -1.0, 1.0, 1.0, 1.0];
+    let cloud = vec![0.0f32; 4 * 40];
+    let items = [
+        CropItem::new([0.0; 3], rotation(0.0, 0.0, 0.0), 0, 30),
+        CropItem::new([0.0; 3], rotation(0.0, 0.0, 0.0), 0, 40),
+    ];
+    let s = CropShape {
+        batch: 2,
+        pcap: 32,
+        cloud_points: 40,
+        range,
+    };
+    let mut b = ProgramBuilder::new(gpu());
+    let (tc, ti) = (b.tensor("cloud", cloud.len()), b.tensor("items", 32));
+    let out = crop(&mut b, &s, tc, ti).unwrap();
+    b.read_back(out.counts);
+    let mut p = b.build().unwrap();
+    p.write(tc, &cloud).unwrap();
+    p.write(ti, &items).unwrap();
+    p.run().unwrap();
+    assert_eq!(p.read::<u32>(out.counts), &[30, 32, 1]);
+}
+
+// ---- voxelization ------------------------------------------------------------
+
+/// Points clustered in random cells of `vg` (off the cell borders), plus
+/// some outside the grid, per item.
+fn clustered_points(r: &mut ChaCha8Rng, vg: &VoxelGrid, counts: &[usize]) -> Vec<Vec<[f32; 4]>> {
+    counts
+        .iter()
+        .map(|&n| {
+            let cells: Vec<[usize; 3]> = (0..n.div_ceil(3).max(1))
+                .map(|_| std::array::from_fn(|a| r.random_range(0..vg.dims[a])))
+                .collect();
+            (0..n)
+                .map(|_| {
+                    let c = cells[r.random_range(0..cells.len())];
+                    let mut p = [0f32; 4];
+                    for a in 0..3 {
+                        let t = c[a] as f32 + 0.5 + r.random_range(-0.4f32..0.4);
+                        p[a] = vg.lo[a] + t * vg.size[a];
+                    }
+                    if r.random_bool(0.1) {
+                        p[r.random_range(0..3)] += 100.0;
+                    }
+                    p[3] = r.random_range(0.0..255.0);
+                    p
+                })
+                .collect()
+        })
+        .collect()
+}
+
+/// Builds a voxelization program over `items`; returns it with its tensors.
+fn voxel_program(
+    vg: &VoxelGrid,
+    grid: SparseGrid,
+    cap: usize,
+    items: &[Vec<[f32; 4]>],
+) -> (Program<'static>, Voxels) {
+    let pcap = items.iter().map(Vec::len).max().unwrap_or(0).max(1) + 3;
+    let mut b = ProgramBuilder::new(gpu());
+    let input = points_input(&mut b, grid.batch, pcap);
+    let v = voxelize(&mut b, "vox", vg, grid, cap, &input).unwrap();
+    for t in [v.set.keys, v.set.count, v.feat] {
+        b.read_back(t);
+    }
+    let p = b.build().unwrap();
+    let (pts, keep) = points_data(pcap, items);
+    p.write(input.pts, &pts).unwrap();
+    p.write(input.keep, &keep).unwrap();
+    p.write(v.feat, &poison(cap * 4)).unwrap();
+    (p, v)
+}
+
+#[test]
+fn voxel_means_match_reference() {
+    let mut r = rng("voxelize");
+    let vg = VoxelGrid::from_range([-1.1, -0.9, -0.7, 1.3, 0.9, 0.8], [0.2, 0.15, 0.3]);
+    assert_eq!(vg.dims, [12, 12, 5]);
+    let grid = SparseGrid {
+        batch: 3,
+        d: 6,
+        h: 12,
+        w: 12,
+    };
+    let items = clustered_points(&mut r, &vg, &[97, 1, 230]);
+    let (mut p, v) = voxel_program(&vg, grid, 500, &items);
+    p.run().unwrap();
+    let reference = voxelize_ref(&vg, grid, &items);
+    let n = reference.sites.len();
+    assert_eq!(p.read::<u32>(v.set.count), &[n as u32, n as u32, 0, 0]);
+    let keys: Vec<u32> = reference.sites.keys().copied().collect();
+    assert_eq!(&p.read::<u32>(v.set.keys)[..n], &keys[..], "sorted voxel keys");
+    assert_close("voxel means", &rows(&p, &v.set, v.feat, 4), &flatten(&reference), MEAN_TOL);
+}
+
+#[test]
+fn voxelization_is_deterministic_and_order_independent() {
+    let mut r = rng("voxel determinism");
+    let vg = VoxelGrid::from_range([-4.8, -4.8, -1.5, 4.8, 4.8, 1.5], [0.075, 0.075, 0.15]);
+    let grid = SparseGrid {
+        batch: 2,
+        d: 21,
+        h: 128,
+        w: 128,
+    };
+    let mut items = clustered_points(&mut r, &vg, &[1500, 777]);
+    let (mut p, v) = voxel_program(&vg, grid, 4000, &items);
+    p.run().unwrap();
+    let (keys, feat) = (p.read::<u32>(v.set.keys).to_vec(), p.read::<f32>(v.feat).to_vec());
+    p.run().unwrap();
+    assert_eq!(p.read::<u32>(v.set.keys), &keys[..], "keys, second run");
+    let same = p.read::<f32>(v.feat).iter().zip(&feat);
+    assert!(same.clone().all(|(a, b)| a.to_bits() == b.to_bits()), "features, second run");
+    for item in &mut items {
+        item.shuffle(&mut r);
+    }
+    let (mut q, w) = voxel_program(&vg, grid, 4000, &items);
+    q.run().unwrap();
+    let n = p.read::<u32>(v.set.count)[0] as usize;
+    assert_eq!(&q.read::<u32>(w.set.keys)[..n], &keys[..n], "keys, shuffled points");
+    let f64s: Vec<f64> = feat[..n * 4].iter().map(|&v| v as f64).collect();
+    assert_close("means, shuffled points", &rows(&q, &w.set, w.feat, 4), &f64s, MEAN_TOL);
+}
+
+#[test]
+fn voxel_overflow_keeps_the_first_sites_and_sets_the_flag() {
+    let mut r = rng("voxel overflow");
+    let vg = VoxelGrid::from_range([-1.0, -1.0, -1.0, 1.0, 1.0, 1.0], [0.25, 0.25, 0.5]);
+    let grid = SparseGrid {
+        batch: 2,
+        d: 4,
+        h: 8,
+        w: 8,
+    };
+    let items = clustered_points(&mut r, &vg, &[120, 90]);
+    let reference = voxelize_ref(&vg, grid, &items);
+    let total = reference.sites.len();
+    let cap = total / 2;
+    let (mut p, v) = voxel_program(&vg, grid, cap, &items);
+    p.run().unwrap();
+    assert_eq!(p.read::<u32>(v.set.count), &[cap as u32, total as u32, 1, 0]);
+    let first: Vec<(u32, Vec<f64>)> = reference.sites.into_iter().take(cap).collect();
+    let keys: Vec<u32> = first.iter().map(|(k, _)| *k).collect();
+    assert_eq!(p.read::<u32>(v.set.keys), &keys[..], "the smallest keys are kept");
+    let means: Vec<f64> = first.into_iter().flat_map(|(_, v)| v).collect();
+    assert_close("kept voxel means", p.read::<f32>(v.feat), &means, MEAN_TOL);
+}
+
+#[test]
+fn empty_crop_becomes_the_centre_voxel() {
+    let mut r = rng("empty crop");
+    let range = [-4.8f32, -4.8, -1.5, 4.8, 4.8, 1.5];
+    let vg = VoxelGrid::from_range(range, [0.075, 0.075, 0.15]);
+    assert_eq!(vg.dims, [128, 128, 20]);
+    let grid = SparseGrid {
+        batch: 2,
+        d: 21,
+        h: 128,
+        w: 128,
+    };
+    let center = [100.0, 50.0, 1.0];
+    let rot = rotation(0.3, 0.0, 0.0);
+    let cloud = cloud_around(&mut r, 300, center, &rot, &range);
+    // Item 0 looks at an empty cloud, item 1 at the 300 points.
+    let items = [
+        CropItem::new(center, rot, 0, 0),
+        CropItem::new(center, rot, 0, 300),
+    ];
+    let s = CropShape {
+        batch: 2,
+        pcap: 300,
+        cloud_points: 300,
+        range,
+    };
+    let mut b = ProgramBuilder::new(gpu());
+    let (tc, ti) = (b.tensor("cloud", cloud.len()), b.tensor("items", 32));
+    let cr = crop(&mut b, &s, tc, ti).unwrap();
+    let v = voxelize(&mut b, "vox", &vg, grid, 1000, &cr).unwrap();
+    for t in [cr.counts, v.set.keys, v.set.count, v.feat] {
+        b.read_back(t);
+    }
+    let mut p = b.build().unwrap();
+    p.write(tc, &cloud).unwrap();
+    p.write(ti, &items).unwrap();
+    p.write(v.feat, &poison(4000)).unwrap();
+    p.run().unwrap();
+    assert_eq!(p.read::<u32>(cr.counts)[0], 0, "count before the substitution");
+    assert_eq!(p.read::<u32>(v.set.keys)[0], grid.key(0, 10, 64, 64));
+    assert_eq!(&p.read::<f32>(v.feat)[..4], &[0.0; 4]);
+    let kept = crop_ref(&s, &cloud, &items);
+    let reference = voxelize_ref(&vg, grid, &[kept[0].0.clone(), kept[1].0.clone()]);
+    let n = reference.sites.len();
+    assert_eq!(p.read::<u32>(v.set.count)[0] as usize, n);
+    let keys: Vec<u32> = reference.sites.keys().copied().collect();
+    assert_eq!(&p.read::<u32>(v.set.keys)[..n], &keys[..]);
+    assert_close("crop → voxel means", &rows(&p, &v.set, v.feat, 4), &flatten(&reference), MEAN_TOL);
+}
+
+// ---- sparse convolution -------------------------------------------------------
+
+#[test]
+fn subm_conv_matches_references() {
+    let mut r = rng("subm conv");
+    let grid = SparseGrid {
+        batch: 3,
+        d: 5,
+        h: 7,
+        w: 9,
+    };
+    let keys = random_keys(&mut r, &grid, 0.25);
+    let n = keys.len();
+    let cap = n + 5;
+    for &(cin, cout, relu, residual) in &[
+        (4, 16, true, false),
+        (5, 11, true, true),
+        (3, 130, false, false),
+    ] {
+        let s = SparseConvShape { cin, cout, relu };
+        let (input, x) = random_features(&mut r, grid, &keys, cin);
+        let (res, res_rows) = random_features(&mut r, grid, &keys, cout);
+        let w = uniform(&mut r, cout * TAPS * cin);
+        let bias = uniform(&mut r, cout);
+        let mut b = ProgramBuilder::new(gpu());
+        let si = SiteInput::new(&mut b, "s0", grid, &keys, cap);
+        let set = si.voxels.set;
+        let nbr = subm_table(&mut b, "s0", &set).unwrap();
+        let (tx, tw, tb, tr, ty) = (
+            b.tensor("x", cap * cin),
+            b.tensor("w", w.len()),
+            b.tensor("bias", cout),
+            b.tensor("res", cap * cout),
+            b.tensor("y", cap * cout),
+        );
+        let rt = residual.then_some(tr);
+        sparse_conv(&mut b, &s, cap, &set, nbr, tx, tw, tb, rt, ty).unwrap();
+        for t in [set.keys, set.count, nbr, ty] {
+            b.read_back(t);
+        }
+        let mut p = b.build().unwrap();
+        si.upload(&p);
+        p.write(tx, &x).unwrap();
+        p.write(tw, &pack_weights(&s, &w).unwrap()).unwrap();
+        p.write(tb, &bias).unwrap();
+        p.write(tr, &res_rows).unwrap();
+        p.write(ty, &poison(cap * cout)).unwrap();
+        p.run().unwrap();
+        assert_eq!(&p.read::<u32>(set.keys)[..n], &keys[..], "active set");
+        assert_eq!(table_rows(&p, nbr, cap, n), subm_table_ref(&grid, &keys), "subm table");
+        let rres = residual.then_some(&res);
+        let by_coords = sparse_conv_ref(&s, ConvKind::Submanifold, &input, &keys, &w, &bias, rres);
+        let dense = dense_conv(&s, &input, 1, &w, &bias, rres);
+        assert_eq!(by_coords.sites.keys().collect::<Vec<_>>(), dense.sites.keys().collect::<Vec<_>>());
+        let out = rows(&p, &set, ty, cout);
+        assert_close(&format!("subm {s:?} vs reference"), &out, &flatten(&by_coords), TOL);
+        assert_close(&format!("subm {s:?} vs dense"), &out, &flatten(&dense), TOL);
+        let first = out.clone();
+        p.run().unwrap();
+        let again = rows(&p, &set, ty, cout);
+        assert!(first.iter().zip(&again).all(|(a, b)| a.to_bits() == b.to_bits()), "determinism");
+    }
+}
+
+#[test]
+fn strided_conv_matches_references() {
+    let mut r = rng("strided conv");
+    for (grid, density, cin, cout) in [
+        (SparseGrid { batch: 2, d: 5, h: 8, w: 9 }, 0.15, 6, 13),
+        (SparseGrid { batch: 3, d: 6, h: 7, w: 4 }, 0.3, 16, 32),
+        (SparseGrid { batch: 2, d: 21, h: 32, w: 32 }, 0.01, 4, 8),
+    ] {
+        let keys = random_keys(&mut r, &grid, density);
+        let out_keys = strided_set_ref(&grid, &keys);
+        let (n, m) = (keys.len(), out_keys.len());
+        let s = SparseConvShape { cin, cout, relu: true };
+        let (input, x) = random_features(&mut r, grid, &keys, cin);
+        let w = uniform(&mut r, cout * TAPS * cin);
+        let bias = vec![0.0; cout];
+        let (cap, out_cap) = (n + 1, m + 7);
+        let mut b = ProgramBuilder::new(gpu());
+        let si = SiteInput::new(&mut b, "s0", grid, &keys, cap);
+        let (set, nbr) = strided_set(&mut b, "s1", &si.voxels.set, out_cap).unwrap();
+        let (tx, tw, tb, ty) = (
+            b.tensor("x", cap * cin),
+            b.tensor("w", w.len()),
+            b.tensor("bias", cout),
+            b.tensor("y", out_cap * cout),
+        );
+        sparse_conv(&mut b, &s, cap, &set, nbr, tx, tw, tb, None, ty).unwrap();
+        for t in [set.keys, set.count, nbr, ty] {
+            b.read_back(t);
+        }
+        let mut p = b.build().unwrap();
+        si.upload(&p);
+        p.write(tx, &x).unwrap();
+        p.write(tw, &pack_weights(&s, &w).unwrap()).unwrap();
+        p.write(tb, &bias).unwrap();
+        p.write(ty, &poison(out_cap * cout)).unwrap();
+        p.run().unwrap();
+        assert_eq!(p.read::<u32>(set.count), &[m as u32, m as u32, 0, 0], "{grid:?}");
+        assert_eq!(&p.read::<u32>(set.keys)[..m], &out_keys[..], "strided active set");
+        let table = strided_table_ref(&grid, &keys, &out_keys);
+        assert_eq!(table_rows(&p, nbr, out_cap, m), table, "strided table");
+        let by_coords = sparse_conv_ref(&s, ConvKind::Strided, &input, &out_keys, &w, &bias, None);
+        let dense = dense_conv(&s, &input, 2, &w, &bias, None);
+        let dense_keys: Vec<u32> = dense.sites.keys().copied().collect();
+        assert_eq!(dense_keys, out_keys, "active set vs dense emulation");
+        let out = rows(&p, &set, ty, cout);
+        assert_close(&format!("strided {grid:?} vs reference"), &out, &flatten(&by_coords), TOL);
+        assert_close(&format!("strided {grid:?} vs dense"), &out, &flatten(&dense), TOL);
+    }
+}
+
+#[test]
+fn strided_overflow_sets_the_flag_and_stays_in_bounds() {
+    let mut r = rng("strided overflow");
+    let grid = SparseGrid {
+        batch: 2,
+        d: 5,
+        h: 6,
+        w: 7,
+    };
+    let keys = random_keys(&mut r, &grid, 0.3);
+    let out_keys = strided_set_ref(&grid, &keys);
+    let out_cap = out_keys.len() / 3;
+    let s = SparseConvShape {
+        cin: 3,
+        cout: 5,
+        relu: false,
+    };
+    let (input, x) = random_features(&mut r, grid, &keys, 3);
+    let w = uniform(&mut r, 5 * TAPS * 3);
+    let bias = uniform(&mut r, 5);
+    let cap = keys.len();
+    let mut b = ProgramBuilder::new(gpu());
+    let si = SiteInput::new(&mut b, "s0", grid, &keys, cap);
+    let (set, nbr) = strided_set(&mut b, "s1", &si.voxels.set, out_cap).unwrap();
+    let (tx, tw, tb, ty) = (
+        b.tensor("x", cap * 3),
+        b.tensor("w", w.len()),
+        b.tensor("bias", 5),
+        b.tensor("y", out_cap * 5),
+    );
+    sparse_conv(&mut b, &s, cap, &set, nbr, tx, tw, tb, None, ty).unwrap();
+    for t in [set.keys, set.count, ty] {
+        b.read_back(t);
+    }
+    let mut p = b.build().unwrap();
+    si.upload(&p);
+    p.write(tx, &x).unwrap();
+    p.write(tw, &pack_weights(&s, &w).unwrap()).unwrap();
+    p.write(tb, &bias).unwrap();
+    p.run().unwrap();
+    let total = out_keys.len() as u32;
+    assert_eq!(p.read::<u32>(set.count), &[out_cap as u32, total, 1, 0]);
+    assert_eq!(p.read::<u32>(set.keys), &out_keys[..out_cap]);
+    let kept = &out_keys[..out_cap];
+    let reference = sparse_conv_ref(&s, ConvKind::Strided, &input, kept, &w, &bias, None);
+    assert_close("overflowed strided conv", p.read::<f32>(ty), &flatten(&reference), TOL);
+}
+
+#[test]
+fn pack_weights_rejects_wrong_sizes() {
+    let s = SparseConvShape {
+        cin: 2,
+        cout: 3,
+        relu: false,
+    };
+    assert!(pack_weights(&s, &[0.0; 161]).is_none());
+    let w: Vec<f32> = (0..162).map(|v| v as f32).collect();
+    let packed = pack_weights(&s, &w).unwrap();
+    // W[co=2, k=26, ci=1] sits at [(26·2 + 1)·3 + 2].
+    assert_eq!(packed[(26 * 2 + 1) * 3 + 2], w[(2 * 27 + 26) * 2 + 1]);
+}
+
+// ---- dense BEV -----------------------------------------------------------------
+
+#[test]
+fn dense_bev_matches_reference() {
+    let mut r = rng("dense bev");
+    let grid = SparseGrid {
+        batch: 2,
+        d: 3,
+        h: 5,
+        w: 6,
+    };
+    let keys = random_keys(&mut r, &grid, 0.4);
+    let c = 7;
+    let (t, x) = random_features(&mut r, grid, &keys, c);
+    let cap = keys.len() + 2;
+    let mut b = ProgramBuilder::new(gpu());
+    let si = SiteInput::new(&mut b, "s3", grid, &keys, cap);
+    let (tx, td) = (b.tensor("x", cap * c), b.tensor("bev", grid.keys() * c));
+    to_dense_bev(&mut b, &si.voxels.set, c, tx, td).unwrap();
+    b.read_back(td);
+    let mut p = b.build().unwrap();
+    si.upload(&p);
+    p.write(tx, &x).unwrap();
+    p.write(td, &poison(grid.keys() * c)).unwrap();
+    p.run().unwrap();
+    assert_close("dense BEV", p.read::<f32>(td), &to_dense_bev_ref(&t), 0.0);
+    // BEV channel c·D + d of item 1 at (y, x) holds feature c of site (1, d, y, x).
+    let [bt, z, y, xx] = grid.coords(*keys.last().unwrap());
+    let j = 4 * grid.d + z;
+    let at = ((bt * c * grid.d + j) * grid.h + y) * grid.w + xx;
+    assert_eq!(p.read::<f32>(td)[at], x[(keys.len() - 1) * c + 4]);
+}
