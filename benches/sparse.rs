@@ -34,7 +34,11 @@ fn lidar_frame(rng: &mut ChaCha8Rng, center: [f64; 3], yaw: f64) -> Vec<f32> {
         for az in 0..1080 {
             let a = (az as f64 / 3.0).to_radians();
             let d = [el.cos() * a.cos(), el.cos() * a.sin(), el.sin()];
-            let mut t_hit = if d[2] < -1e-6 { -1.8 / d[2] } else { f64::INFINITY };
+            let mut t_hit = if d[2] < -1e-6 {
+                -1.8 / d[2]
+            } else {
+                f64::INFINITY
+            };
             // Slab test in the car frame.
             let o = [-center[0], -center[1], -center[2]];
             let ol = [c * o[0] + s * o[1], -s * o[0] + c * o[1], o[2]];
@@ -89,7 +93,8 @@ fn conv(
     let (tw, tb) = (b.tensor("w", krsc.len()), b.tensor("b", s.cout));
     let y = b.tensor("y", set.cap * s.cout);
     sparse_conv(b, &s, in_cap, set, nbr, x, tw, tb, residual, y).expect("conv");
-    wts.tensors.push((tw, pack_weights(&s, &krsc).expect("weights")));
+    wts.tensors
+        .push((tw, pack_weights(&s, &krsc).expect("weights")));
     wts.tensors.push((tb, bias));
     y
 }
@@ -97,7 +102,9 @@ fn conv(
 /// The whole pass for channels `ch` per stage (stage 0 first).
 fn build<'g>(gpu: &'g Gpu, ch: [usize; 4], cloud: &[f32], items: &[CropItem]) -> Net<'g> {
     let mut rng = ChaCha8Rng::seed_from_u64(5);
-    let mut wts = Weights { tensors: Vec::new() };
+    let mut wts = Weights {
+        tensors: Vec::new(),
+    };
     let mut b = ProgramBuilder::new(gpu);
     let grid = SparseGrid {
         batch: 2,
@@ -122,31 +129,57 @@ fn build<'g>(gpu: &'g Gpu, ch: [usize; 4], cloud: &[f32], items: &[CropItem]) ->
     let mut x = vox.feat;
     let mut cin = 4;
     for (stage, &c) in ch.iter().enumerate() {
-        b.scope(Some(["rulebook0", "rulebook1", "rulebook2", "rulebook3"][stage]));
+        b.scope(Some(
+            ["rulebook0", "rulebook1", "rulebook2", "rulebook3"][stage],
+        ));
         let prev = *sets.last().expect("a set");
         let set = if stage == 0 {
             prev
         } else {
             let (set, nbr) = strided_set(&mut b, names[stage], &prev, CAPS[stage]).expect("set");
             b.scope(Some(["", "down1", "down2", "down3"][stage]));
-            let s = SparseConvShape { cin, cout: c, relu: true };
+            let s = SparseConvShape {
+                cin,
+                cout: c,
+                relu: true,
+            };
             x = conv(&mut b, &mut wts, &mut rng, s, prev.cap, &set, nbr, x, None);
             tables.push((nbr, set.cap, cin, c));
             sets.push(set);
             set
         };
-        b.scope(Some(["rulebook0", "rulebook1", "rulebook2", "rulebook3"][stage]));
+        b.scope(Some(
+            ["rulebook0", "rulebook1", "rulebook2", "rulebook3"][stage],
+        ));
         let nbr = subm_table(&mut b, names[stage], &set).expect("table");
         b.scope(Some(["subm0", "subm1", "subm2", "subm3"][stage]));
         if stage == 0 {
-            let s = SparseConvShape { cin, cout: c, relu: true };
+            let s = SparseConvShape {
+                cin,
+                cout: c,
+                relu: true,
+            };
             x = conv(&mut b, &mut wts, &mut rng, s, set.cap, &set, nbr, x, None);
             tables.push((nbr, set.cap, cin, c));
         }
-        let s = SparseConvShape { cin: c, cout: c, relu: true };
+        let s = SparseConvShape {
+            cin: c,
+            cout: c,
+            relu: true,
+        };
         for _ in 0..2 {
             let t = conv(&mut b, &mut wts, &mut rng, s, set.cap, &set, nbr, x, None);
-            x = conv(&mut b, &mut wts, &mut rng, s, set.cap, &set, nbr, t, Some(x));
+            x = conv(
+                &mut b,
+                &mut wts,
+                &mut rng,
+                s,
+                set.cap,
+                &set,
+                nbr,
+                t,
+                Some(x),
+            );
             tables.push((nbr, set.cap, c, c));
             tables.push((nbr, set.cap, c, c));
         }
@@ -194,8 +227,20 @@ fn sparse(c: &mut Criterion) {
     let mut rng = ChaCha8Rng::seed_from_u64(11);
     let (center, yaw) = ([9.0, 4.0, -0.95], 0.4f64);
     let prev = lidar_frame(&mut rng, center, yaw);
-    let this = lidar_frame(&mut rng, [center[0] + 0.5 * yaw.cos(), center[1] + 0.5 * yaw.sin(), center[2]], yaw);
-    let rot = [[yaw.cos(), -yaw.sin(), 0.0], [yaw.sin(), yaw.cos(), 0.0], [0.0, 0.0, 1.0]];
+    let this = lidar_frame(
+        &mut rng,
+        [
+            center[0] + 0.5 * yaw.cos(),
+            center[1] + 0.5 * yaw.sin(),
+            center[2],
+        ],
+        yaw,
+    );
+    let rot = [
+        [yaw.cos(), -yaw.sin(), 0.0],
+        [yaw.sin(), yaw.cos(), 0.0],
+        [0.0, 0.0, 1.0],
+    ];
     let n_prev = (prev.len() / 4) as u32;
     let items = [
         CropItem::new(center, rot, 0, n_prev),

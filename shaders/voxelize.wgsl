@@ -159,7 +159,7 @@ fn mark(@builtin(global_invocation_id) gid: vec3<u32>) {
 // Empties every voxel's point list.
 @compute @workgroup_size(64)
 fn reset(@builtin(global_invocation_id) gid: vec3<u32>) {
-    if gid.x < rs_count[0] {
+    if gid.x < min(rs_count[0], v.cap) {
         rs_head[gid.x] = NONE;
     }
 }

@@ -201,7 +201,11 @@ fn dense_conv(
                     }
                     let key = og.key(b, z, y, x);
                     // Submanifold: active iff the input site is; strided: iff any input in the window.
-                    let on = if stride == 1 { active[key as usize] } else { any };
+                    let on = if stride == 1 {
+                        active[key as usize]
+                    } else {
+                        any
+                    };
                     if !on {
                         continue;
                     }
@@ -260,17 +264,24 @@ fn cloud_around(
 ) -> Vec<f32> {
     let mut out = Vec::new();
     while out.len() < n * 4 {
-        let local: [f64; 3] =
-            std::array::from_fn(|a| r.random_range(1.3 * range[a] as f64..1.3 * range[a + 3] as f64));
+        let local: [f64; 3] = std::array::from_fn(|a| {
+            r.random_range(1.3 * range[a] as f64..1.3 * range[a + 3] as f64)
+        });
         let near = (0..3).any(|a| {
-            (local[a] - range[a] as f64).abs() < 1e-3 || (local[a] - range[a + 3] as f64).abs() < 1e-3
+            (local[a] - range[a] as f64).abs() < 1e-3
+                || (local[a] - range[a + 3] as f64).abs() < 1e-3
         });
         if near {
             continue;
         }
         let g: [f64; 3] =
             std::array::from_fn(|i| center[i] + (0..3).map(|j| rot[i][j] * local[j]).sum::<f64>());
-        out.extend([g[0] as f32, g[1] as f32, g[2] as f32, r.random_range(0.0..255.0)]);
+        out.extend([
+            g[0] as f32,
+            g[1] as f32,
+            g[2] as f32,
+            r.random_range(0.0..255.0),
+        ]);
     }
     out
 }
@@ -307,7 +318,10 @@ fn crop_matches_reference() {
         range,
     };
     let mut b = ProgramBuilder::new(gpu());
-    let (tc, ti) = (b.tensor("cloud", cloud.len()), b.tensor("items", items.len() * 16));
+    let (tc, ti) = (
+        b.tensor("cloud", cloud.len()),
+        b.tensor("items", items.len() * 16),
+    );
     let out = crop(&mut b, &s, tc, ti).unwrap();
     for t in [out.pts, out.keep, out.counts] {
         b.read_back(t);
@@ -330,7 +344,11 @@ fn crop_matches_reference() {
             .filter(|&i| keep[bt * s.pcap + i] == 1)
             .map(|i| std::array::from_fn(|j| pts[(bt * s.pcap + i) * 4 + j]))
             .collect();
-        assert_eq!(got.len(), kept.len(), "item {bt}: points after the empty rule");
+        assert_eq!(
+            got.len(),
+            kept.len(),
+            "item {bt}: points after the empty rule"
+        );
         for (g, k) in got.iter().zip(kept) {
             for j in 0..4 {
                 assert!((g[j] - k[j]).abs() <= 1e-5, "item {bt}: {g:?} vs {k:?}");
@@ -339,7 +357,10 @@ fn crop_matches_reference() {
     }
     assert_eq!(counts[2], 0, "far box keeps nothing");
     assert_eq!(counts[3], 0, "empty cloud keeps nothing");
-    assert!(reference[0].1 > 10 && reference[1].1 > 10, "crops are not trivial");
+    assert!(
+        reference[0].1 > 10 && reference[1].1 > 10,
+        "crops are not trivial"
+    );
 }
 
 #[test]
@@ -437,8 +458,17 @@ fn voxel_means_match_reference() {
     let n = reference.sites.len();
     assert_eq!(p.read::<u32>(v.set.count), &[n as u32, n as u32, 0, 0]);
     let keys: Vec<u32> = reference.sites.keys().copied().collect();
-    assert_eq!(&p.read::<u32>(v.set.keys)[..n], &keys[..], "sorted voxel keys");
-    assert_close("voxel means", &rows(&p, &v.set, v.feat, 4), &flatten(&reference), MEAN_TOL);
+    assert_eq!(
+        &p.read::<u32>(v.set.keys)[..n],
+        &keys[..],
+        "sorted voxel keys"
+    );
+    assert_close(
+        "voxel means",
+        &rows(&p, &v.set, v.feat, 4),
+        &flatten(&reference),
+        MEAN_TOL,
+    );
 }
 
 #[test]
@@ -454,20 +484,35 @@ fn voxelization_is_deterministic_and_order_independent() {
     let mut items = clustered_points(&mut r, &vg, &[1500, 777]);
     let (mut p, v) = voxel_program(&vg, grid, 4000, &items);
     p.run().unwrap();
-    let (keys, feat) = (p.read::<u32>(v.set.keys).to_vec(), p.read::<f32>(v.feat).to_vec());
+    let (keys, feat) = (
+        p.read::<u32>(v.set.keys).to_vec(),
+        p.read::<f32>(v.feat).to_vec(),
+    );
     p.run().unwrap();
     assert_eq!(p.read::<u32>(v.set.keys), &keys[..], "keys, second run");
     let same = p.read::<f32>(v.feat).iter().zip(&feat);
-    assert!(same.clone().all(|(a, b)| a.to_bits() == b.to_bits()), "features, second run");
+    assert!(
+        same.clone().all(|(a, b)| a.to_bits() == b.to_bits()),
+        "features, second run"
+    );
     for item in &mut items {
         item.shuffle(&mut r);
     }
     let (mut q, w) = voxel_program(&vg, grid, 4000, &items);
     q.run().unwrap();
     let n = p.read::<u32>(v.set.count)[0] as usize;
-    assert_eq!(&q.read::<u32>(w.set.keys)[..n], &keys[..n], "keys, shuffled points");
+    assert_eq!(
+        &q.read::<u32>(w.set.keys)[..n],
+        &keys[..n],
+        "keys, shuffled points"
+    );
     let f64s: Vec<f64> = feat[..n * 4].iter().map(|&v| v as f64).collect();
-    assert_close("means, shuffled points", &rows(&q, &w.set, w.feat, 4), &f64s, MEAN_TOL);
+    assert_close(
+        "means, shuffled points",
+        &rows(&q, &w.set, w.feat, 4),
+        &f64s,
+        MEAN_TOL,
+    );
 }
 
 #[test]
@@ -486,10 +531,17 @@ fn voxel_overflow_keeps_the_first_sites_and_sets_the_flag() {
     let cap = total / 2;
     let (mut p, v) = voxel_program(&vg, grid, cap, &items);
     p.run().unwrap();
-    assert_eq!(p.read::<u32>(v.set.count), &[cap as u32, total as u32, 1, 0]);
+    assert_eq!(
+        p.read::<u32>(v.set.count),
+        &[cap as u32, total as u32, 1, 0]
+    );
     let first: Vec<(u32, Vec<f64>)> = reference.sites.into_iter().take(cap).collect();
     let keys: Vec<u32> = first.iter().map(|(k, _)| *k).collect();
-    assert_eq!(p.read::<u32>(v.set.keys), &keys[..], "the smallest keys are kept");
+    assert_eq!(
+        p.read::<u32>(v.set.keys),
+        &keys[..],
+        "the smallest keys are kept"
+    );
     let means: Vec<f64> = first.into_iter().flat_map(|(_, v)| v).collect();
     assert_close("kept voxel means", p.read::<f32>(v.feat), &means, MEAN_TOL);
 }
@@ -532,7 +584,11 @@ fn empty_crop_becomes_the_centre_voxel() {
     p.write(ti, &items).unwrap();
     p.write(v.feat, &poison(4000)).unwrap();
     p.run().unwrap();
-    assert_eq!(p.read::<u32>(cr.counts)[0], 0, "count before the substitution");
+    assert_eq!(
+        p.read::<u32>(cr.counts)[0],
+        0,
+        "count before the substitution"
+    );
     assert_eq!(p.read::<u32>(v.set.keys)[0], grid.key(0, 10, 64, 64));
     assert_eq!(&p.read::<f32>(v.feat)[..4], &[0.0; 4]);
     let kept = crop_ref(&s, &cloud, &items);
@@ -541,7 +597,12 @@ fn empty_crop_becomes_the_centre_voxel() {
     assert_eq!(p.read::<u32>(v.set.count)[0] as usize, n);
     let keys: Vec<u32> = reference.sites.keys().copied().collect();
     assert_eq!(&p.read::<u32>(v.set.keys)[..n], &keys[..]);
-    assert_close("crop → voxel means", &rows(&p, &v.set, v.feat, 4), &flatten(&reference), MEAN_TOL);
+    assert_close(
+        "crop → voxel means",
+        &rows(&p, &v.set, v.feat, 4),
+        &flatten(&reference),
+        MEAN_TOL,
+    );
 }
 
 // ---- sparse convolution -------------------------------------------------------
@@ -593,18 +654,36 @@ fn subm_conv_matches_references() {
         p.write(ty, &poison(cap * cout)).unwrap();
         p.run().unwrap();
         assert_eq!(&p.read::<u32>(set.keys)[..n], &keys[..], "active set");
-        assert_eq!(table_rows(&p, nbr, cap, n), subm_table_ref(&grid, &keys), "subm table");
+        assert_eq!(
+            table_rows(&p, nbr, cap, n),
+            subm_table_ref(&grid, &keys),
+            "subm table"
+        );
         let rres = residual.then_some(&res);
         let by_coords = sparse_conv_ref(&s, ConvKind::Submanifold, &input, &keys, &w, &bias, rres);
         let dense = dense_conv(&s, &input, 1, &w, &bias, rres);
-        assert_eq!(by_coords.sites.keys().collect::<Vec<_>>(), dense.sites.keys().collect::<Vec<_>>());
+        assert_eq!(
+            by_coords.sites.keys().collect::<Vec<_>>(),
+            dense.sites.keys().collect::<Vec<_>>()
+        );
         let out = rows(&p, &set, ty, cout);
-        assert_close(&format!("subm {s:?} vs reference"), &out, &flatten(&by_coords), TOL);
+        assert_close(
+            &format!("subm {s:?} vs reference"),
+            &out,
+            &flatten(&by_coords),
+            TOL,
+        );
         assert_close(&format!("subm {s:?} vs dense"), &out, &flatten(&dense), TOL);
         let first = out.clone();
         p.run().unwrap();
         let again = rows(&p, &set, ty, cout);
-        assert!(first.iter().zip(&again).all(|(a, b)| a.to_bits() == b.to_bits()), "determinism");
+        assert!(
+            first
+                .iter()
+                .zip(&again)
+                .all(|(a, b)| a.to_bits() == b.to_bits()),
+            "determinism"
+        );
     }
 }
 
@@ -612,14 +691,48 @@ fn subm_conv_matches_references() {
 fn strided_conv_matches_references() {
     let mut r = rng("strided conv");
     for (grid, density, cin, cout) in [
-        (SparseGrid { batch: 2, d: 5, h: 8, w: 9 }, 0.15, 6, 13),
-        (SparseGrid { batch: 3, d: 6, h: 7, w: 4 }, 0.3, 16, 32),
-        (SparseGrid { batch: 2, d: 21, h: 32, w: 32 }, 0.01, 4, 8),
+        (
+            SparseGrid {
+                batch: 2,
+                d: 5,
+                h: 8,
+                w: 9,
+            },
+            0.15,
+            6,
+            13,
+        ),
+        (
+            SparseGrid {
+                batch: 3,
+                d: 6,
+                h: 7,
+                w: 4,
+            },
+            0.3,
+            16,
+            32,
+        ),
+        (
+            SparseGrid {
+                batch: 2,
+                d: 21,
+                h: 32,
+                w: 32,
+            },
+            0.01,
+            4,
+            8,
+        ),
     ] {
         let keys = random_keys(&mut r, &grid, density);
         let out_keys = strided_set_ref(&grid, &keys);
         let (n, m) = (keys.len(), out_keys.len());
-        let s = SparseConvShape { cin, cout, relu: true };
+        let s = SparseConvShape {
+            cin,
+            cout,
+            relu: true,
+        };
         let (input, x) = random_features(&mut r, grid, &keys, cin);
         let w = uniform(&mut r, cout * TAPS * cin);
         let bias = vec![0.0; cout];
@@ -644,8 +757,16 @@ fn strided_conv_matches_references() {
         p.write(tb, &bias).unwrap();
         p.write(ty, &poison(out_cap * cout)).unwrap();
         p.run().unwrap();
-        assert_eq!(p.read::<u32>(set.count), &[m as u32, m as u32, 0, 0], "{grid:?}");
-        assert_eq!(&p.read::<u32>(set.keys)[..m], &out_keys[..], "strided active set");
+        assert_eq!(
+            p.read::<u32>(set.count),
+            &[m as u32, m as u32, 0, 0],
+            "{grid:?}"
+        );
+        assert_eq!(
+            &p.read::<u32>(set.keys)[..m],
+            &out_keys[..],
+            "strided active set"
+        );
         let table = strided_table_ref(&grid, &keys, &out_keys);
         assert_eq!(table_rows(&p, nbr, out_cap, m), table, "strided table");
         let by_coords = sparse_conv_ref(&s, ConvKind::Strided, &input, &out_keys, &w, &bias, None);
@@ -653,8 +774,18 @@ fn strided_conv_matches_references() {
         let dense_keys: Vec<u32> = dense.sites.keys().copied().collect();
         assert_eq!(dense_keys, out_keys, "active set vs dense emulation");
         let out = rows(&p, &set, ty, cout);
-        assert_close(&format!("strided {grid:?} vs reference"), &out, &flatten(&by_coords), TOL);
-        assert_close(&format!("strided {grid:?} vs dense"), &out, &flatten(&dense), TOL);
+        assert_close(
+            &format!("strided {grid:?} vs reference"),
+            &out,
+            &flatten(&by_coords),
+            TOL,
+        );
+        assert_close(
+            &format!("strided {grid:?} vs dense"),
+            &out,
+            &flatten(&dense),
+            TOL,
+        );
     }
 }
 
@@ -703,7 +834,12 @@ fn strided_overflow_sets_the_flag_and_stays_in_bounds() {
     assert_eq!(p.read::<u32>(set.keys), &out_keys[..out_cap]);
     let kept = &out_keys[..out_cap];
     let reference = sparse_conv_ref(&s, ConvKind::Strided, &input, kept, &w, &bias, None);
-    assert_close("overflowed strided conv", p.read::<f32>(ty), &flatten(&reference), TOL);
+    assert_close(
+        "overflowed strided conv",
+        p.read::<f32>(ty),
+        &flatten(&reference),
+        TOL,
+    );
 }
 
 #[test]

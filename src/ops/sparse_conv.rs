@@ -129,8 +129,11 @@ pub fn sparse_conv_ref(
         ConvKind::Strided => (input.grid.strided(), 2),
     };
     let ig = &input.grid;
-    let by_coord: HashMap<[usize; 4], &Vec<f64>> =
-        input.sites.iter().map(|(&k, v)| (ig.coords(k), v)).collect();
+    let by_coord: HashMap<[usize; 4], &Vec<f64>> = input
+        .sites
+        .iter()
+        .map(|(&k, v)| (ig.coords(k), v))
+        .collect();
     let mut sites = std::collections::BTreeMap::new();
     for &key in out_keys {
         let [bt, z, y, x] = grid.coords(key);
@@ -149,7 +152,11 @@ pub fn sparse_conv_ref(
             let Some(xv) = by_coord.get(&c) else { continue };
             for (co, a) in acc.iter_mut().enumerate() {
                 let wrow = &krsc[(co * TAPS + k) * s.cin..][..s.cin];
-                *a += wrow.iter().zip(xv.iter()).map(|(&w, &v)| w as f64 * v).sum::<f64>();
+                *a += wrow
+                    .iter()
+                    .zip(xv.iter())
+                    .map(|(&w, &v)| w as f64 * v)
+                    .sum::<f64>();
             }
         }
         if let Some(r) = residual.and_then(|r| r.sites.get(&key)) {

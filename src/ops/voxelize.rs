@@ -84,7 +84,10 @@ pub fn crop(
     if s.batch == 0 || s.pcap == 0 || s.pcap.div_ceil(64) > 65_535 || s.batch > 65_535 {
         return Err(GpuError::Shape {
             tensor: b.label(items).to_string(),
-            message: format!("crop of {} items × {} points is empty or too big", s.batch, s.pcap),
+            message: format!(
+                "crop of {} items × {} points is empty or too big",
+                s.batch, s.pcap
+            ),
         });
     }
     check_len(b, cloud, s.cloud_points * 4, "point cloud")?;
@@ -135,14 +138,14 @@ pub fn crop_ref(s: &CropShape, cloud: &[f32], items: &[CropItem]) -> Vec<(Vec<[f
             let n = (it.count as usize).min(s.pcap);
             let mut kept = Vec::new();
             for i in 0..n {
-                let Some(p) = cloud.get((it.first as usize + i) * 4..(it.first as usize + i + 1) * 4)
+                let Some(p) =
+                    cloud.get((it.first as usize + i) * 4..(it.first as usize + i + 1) * 4)
                 else {
                     break;
                 };
                 let d = [0, 1, 2].map(|a| (p[a] - it.center[a]) as f64);
-                let v = [0, 1, 2].map(|k| {
-                    (0..3).map(|j| it.rot[j * 3 + k] as f64 * d[j]).sum::<f64>() as f32
-                });
+                let v = [0, 1, 2]
+                    .map(|k| (0..3).map(|j| it.rot[j * 3 + k] as f64 * d[j]).sum::<f64>() as f32);
                 if (0..3).all(|a| s.range[a] < v[a] && v[a] < s.range[a + 3]) {
                     kept.push([v[0], v[1], v[2], p[3]]);
                 }
@@ -222,7 +225,10 @@ pub fn voxelize(
     if grid.batch != crop.batch || nx > grid.w || ny > grid.h || nz > grid.d {
         return Err(GpuError::Shape {
             tensor: name.to_string(),
-            message: format!("voxel grid {vg:?} or batch {} does not fit {grid:?}", crop.batch),
+            message: format!(
+                "voxel grid {vg:?} or batch {} does not fit {grid:?}",
+                crop.batch
+            ),
         });
     }
     let set = ActiveSet::declare(b, name, grid, cap)?;
@@ -281,7 +287,9 @@ pub fn voxelize_ref(vg: &VoxelGrid, grid: SparseGrid, items: &[Vec<[f32; 4]>]) -
     let mut sums: BTreeMap<u32, ([f64; 4], usize)> = BTreeMap::new();
     for (bt, pts) in items.iter().enumerate() {
         for p in pts {
-            let Some([x, y, z]) = vg.cell(p) else { continue };
+            let Some([x, y, z]) = vg.cell(p) else {
+                continue;
+            };
             let e = sums.entry(grid.key(bt, z, y, x)).or_insert(([0.0; 4], 0));
             e.0.iter_mut().zip(p).for_each(|(s, &v)| *s += v as f64);
             e.1 += 1;

@@ -185,7 +185,13 @@ impl ActiveSet {
     pub fn clear(&self, b: &mut ProgramBuilder) -> Result<(), GpuError> {
         let k = b.gpu().kernel(&shader!("sparse_set.wgsl"), "clear", &[])?;
         let grid = [groups(self.grid.words(), SITE_GROUP), 1, 1];
-        b.step("set_clear", k, &self.uniform(), &[self.bits], Dispatch::Direct(grid));
+        b.step(
+            "set_clear",
+            k,
+            &self.uniform(),
+            &[self.bits],
+            Dispatch::Direct(grid),
+        );
         Ok(())
     }
 
@@ -213,8 +219,20 @@ impl ActiveSet {
         let emit = [self.bits, self.prefix, self.chunks, self.keys];
         b.step("set_emit", k, &u, &emit, Dispatch::Direct(grid));
         let cap_groups = |per: usize| self.cap.div_ceil(per);
-        dispatch_args(b, self.count, self.site_args, SITE_GROUP, cap_groups(SITE_GROUP))?;
-        dispatch_args(b, self.count, self.tile_args, CONV_TILE, cap_groups(CONV_TILE))?;
+        dispatch_args(
+            b,
+            self.count,
+            self.site_args,
+            SITE_GROUP,
+            cap_groups(SITE_GROUP),
+        )?;
+        dispatch_args(
+            b,
+            self.count,
+            self.tile_args,
+            CONV_TILE,
+            cap_groups(CONV_TILE),
+        )?;
         Ok(())
     }
 }
@@ -284,7 +302,9 @@ pub fn strided_set(
 ) -> Result<(ActiveSet, TensorId), GpuError> {
     let out = ActiveSet::declare(b, name, input.grid.strided(), cap)?;
     out.clear(b)?;
-    let k = b.gpu().kernel(&shader!("sparse_set.wgsl"), "propose", &[])?;
+    let k = b
+        .gpu()
+        .kernel(&shader!("sparse_set.wgsl"), "propose", &[])?;
     let u = tables_uniform(input, &out, 2);
     let bind = [input.keys, input.count, out.bits];
     b.step("set_propose", k, &u, &bind, input.per_site());
