@@ -18,7 +18,7 @@ use trajtrack::ops::voxelize::{CropItem, CropShape, VoxelGrid, crop, voxelize};
 const RANGE: [f32; 6] = [-4.8, -4.8, -1.5, 4.8, 4.8, 1.5];
 const VOXEL: [f32; 3] = [0.075, 0.075, 0.15];
 /// Point slots per frame.
-const PCAP: usize = 8192;
+const PCAP: usize = 16384;
 /// Site capacities of the four stages for the 2 frames (strided convs grow the set).
 const CAPS: [usize; 4] = [8192, 16384, 8192, 1536];
 
@@ -52,7 +52,9 @@ fn lidar_frame(rng: &mut ChaCha8Rng, center: [f64; 3], yaw: f64) -> Vec<f32> {
             if t0 <= t1 && t0 > 0.0 {
                 t_hit = t_hit.min(t0);
             }
-            if t_hit < 70.0 {
+            // The dataset's pre-crop (spec §2.2): a window around the car.
+            let near = (0..2).all(|k| (d[k] * t_hit - center[k]).abs() < 7.0);
+            if t_hit < 70.0 && near {
                 let p = d.map(|v| (v * t_hit) as f32 + rng.random_range(-0.01f32..0.01));
                 pts.extend([p[0], p[1], p[2], rng.random_range(0.0..100.0)]);
             }
@@ -69,7 +71,8 @@ struct Weights {
 struct Net<'g> {
     program: Program<'g>,
     sets: Vec<ActiveSet>,
-    tables: Vec<(TensorId, usize, usize, usize)>,
+    crop_counts: TensorId,
+    tables: Vec<(TensorId, ActiveSet, usize, usize)>,
 }
 
 /// Appends one conv with fresh random weights; returns its output tensor.
@@ -144,7 +147,7 @@ fn build<'g>(gpu: &'g Gpu, ch: [usize; 4], cloud: &[f32], items: &[CropItem]) ->
                 relu: true,
             };
             x = conv(&mut b, &mut wts, &mut rng, s, prev.cap, &set, nbr, x, None);
-            tables.push((nbr, set.cap, cin, c));
+            tables.push((nbr, set, cin, c));
             sets.push(set);
             set
         };
@@ -160,7 +163,7 @@ fn build<'g>(gpu: &'g Gpu, ch: [usize; 4], cloud: &[f32], items: &[CropItem]) ->
                 relu: true,
             };
             x = conv(&mut b, &mut wts, &mut rng, s, set.cap, &set, nbr, x, None);
-            tables.push((nbr, set.cap, cin, c));
+            tables.push((nbr, set, cin, c));
         }
         let s = SparseConvShape {
             cin: c,
@@ -180,8 +183,8 @@ fn build<'g>(gpu: &'g Gpu, ch: [usize; 4], cloud: &[f32], items: &[CropItem]) ->
                 t,
                 Some(x),
             );
-            tables.push((nbr, set.cap, c, c));
-            tables.push((nbr, set.cap, c, c));
+            tables.push((nbr, set, c, c));
+            tables.push((nbr, set, c, c));
         }
         cin = c;
     }
@@ -189,6 +192,7 @@ fn build<'g>(gpu: &'g Gpu, ch: [usize; 4], cloud: &[f32], items: &[CropItem]) ->
     let last = *sets.last().expect("stage 3");
     let bev = b.tensor("bev", last.grid.keys() * cin);
     to_dense_bev(&mut b, &last, cin, x, bev).expect("bev");
+    b.read_back(cr.counts);
     for s in &sets {
         b.read_back(s.count);
     }
@@ -205,6 +209,7 @@ fn build<'g>(gpu: &'g Gpu, ch: [usize; 4], cloud: &[f32], items: &[CropItem]) ->
     Net {
         program,
         sets,
+        crop_counts: cr.counts,
         tables,
     }
 }
@@ -213,9 +218,17 @@ fn build<'g>(gpu: &'g Gpu, ch: [usize; 4], cloud: &[f32], items: &[CropItem]) ->
 fn macs(net: &Net) -> f64 {
     net.tables
         .iter()
-        .map(|&(t, cap, cin, cout)| {
+        .map(|&(t, set, cin, cout)| {
             let nbr = net.program.read::<u32>(t);
-            let pairs = nbr[..TAPS * cap].iter().filter(|&&v| v != NONE).count();
+            let n = net.program.read::<u32>(set.count)[0] as usize;
+            let pairs = (0..TAPS)
+                .map(|k| {
+                    nbr[k * set.cap..][..n]
+                        .iter()
+                        .filter(|&&v| v != NONE)
+                        .count()
+                })
+                .sum::<usize>();
             (pairs * cin * cout) as f64
         })
         .sum()
@@ -259,10 +272,14 @@ fn sparse(c: &mut Criterion) {
                 [c[0], c[1], c[2]]
             })
             .collect();
+        let kept = net.program.read::<u32>(net.crop_counts).to_vec();
+        let crop_flag = kept[2];
+        assert_eq!(crop_flag, 0, "a frame has more than {PCAP} points");
         let work = macs(&net);
         println!(
-            "{name} {ch:?}: {} cloud points, sites per stage (kept, total, overflow) {counts:?}, {:.1} M MAC in convs",
+            "{name} {ch:?}: {} cloud points, {:?} in the crops, sites per stage (kept, total, overflow) {counts:?}, {:.1} M MAC in convs",
             cloud.len() / 4,
+            &kept[..2],
             work / 1e6
         );
         if let Some(prof) = net.program.profile() {
