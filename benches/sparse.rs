@@ -10,7 +10,9 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use trajtrack::gpu::{Gpu, Program, ProgramBuilder, TensorId};
-use trajtrack::ops::sparse::{ActiveSet, NONE, SparseGrid, TAPS, strided_set, subm_table};
+use trajtrack::ops::sparse::{
+    ActiveSet, CONV_TILE, NONE, SparseGrid, TAPS, strided_set, subm_table,
+};
 use trajtrack::ops::sparse_conv::{SparseConvShape, pack_weights, sparse_conv, to_dense_bev};
 use trajtrack::ops::voxelize::{CropItem, CropShape, VoxelGrid, crop, voxelize};
 
@@ -214,24 +216,29 @@ fn build<'g>(gpu: &'g Gpu, ch: [usize; 4], cloud: &[f32], items: &[CropItem]) ->
     }
 }
 
-/// Multiply-accumulates of the convs in the last run (from the GPU tables).
-fn macs(net: &Net) -> f64 {
-    net.tables
-        .iter()
-        .map(|&(t, set, cin, cout)| {
-            let nbr = net.program.read::<u32>(t);
-            let n = net.program.read::<u32>(set.count)[0] as usize;
-            let pairs = (0..TAPS)
-                .map(|k| {
-                    nbr[k * set.cap..][..n]
-                        .iter()
-                        .filter(|&&v| v != NONE)
-                        .count()
-                })
-                .sum::<usize>();
-            (pairs * cin * cout) as f64
-        })
-        .sum()
+/// Multiply-accumulates of the convs in the last run (from the GPU tables):
+/// the useful ones (active neighbour pairs) and the ones the 8-site tiles
+/// compute (every site of a tile, for each offset any site of it has).
+fn macs(net: &Net) -> (f64, f64) {
+    let mut useful = 0.0;
+    let mut computed = 0.0;
+    for &(t, set, cin, cout) in &net.tables {
+        let nbr = net.program.read::<u32>(t);
+        let n = net.program.read::<u32>(set.count)[0] as usize;
+        let per = (cin * cout) as f64;
+        for o0 in (0..n).step_by(CONV_TILE) {
+            let sites = CONV_TILE.min(n - o0);
+            for k in 0..TAPS {
+                let row = &nbr[k * set.cap + o0..][..sites];
+                let pairs = row.iter().filter(|&&v| v != NONE).count();
+                useful += pairs as f64 * per;
+                if pairs > 0 {
+                    computed += sites as f64 * per;
+                }
+            }
+        }
+    }
+    (useful, computed)
 }
 
 fn sparse(c: &mut Criterion) {
@@ -275,12 +282,13 @@ fn sparse(c: &mut Criterion) {
         let kept = net.program.read::<u32>(net.crop_counts).to_vec();
         let crop_flag = kept[2];
         assert_eq!(crop_flag, 0, "a frame has more than {PCAP} points");
-        let work = macs(&net);
+        let (work, computed) = macs(&net);
         println!(
-            "{name} {ch:?}: {} cloud points, {:?} in the crops, sites per stage (kept, total, overflow) {counts:?}, {:.1} M MAC in convs",
+            "{name} {ch:?}: {} cloud points, {:?} in the crops, sites per stage (kept, total, overflow) {counts:?}, {:.1} M MAC in convs ({:.0} % of the tiles' MACs)",
             cloud.len() / 4,
             &kept[..2],
-            work / 1e6
+            work / 1e6,
+            100.0 * work / computed
         );
         if let Some(prof) = net.program.profile() {
             let conv_us: f64 = prof

@@ -124,6 +124,8 @@ fn conv(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid
     }
 }
 
+// Same as `conv` plus the residual: a separate entry point because a binding
+// an entry point merely references becomes part of its bind-group layout.
 @compute @workgroup_size(LANES)
 fn conv_residual(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid: vec3<u32>) {
     let o0 = wid.x * TILE;

@@ -607,6 +607,65 @@ fn empty_crop_becomes_the_centre_voxel() {
 
 // ---- sparse convolution -------------------------------------------------------
 
+/// One sparse conv run on the GPU: its output set, table and features.
+struct ConvRun {
+    p: Program<'static>,
+    set: ActiveSet,
+    nbr: TensorId,
+    y: TensorId,
+}
+
+/// Builds and runs one conv over the sites `keys` with features `x`:
+/// submanifold when `strided_cap` is `None`, else k3 s2 p1 into a set of
+/// that capacity. The output is NaN-poisoned before the run.
+#[allow(clippy::too_many_arguments)]
+fn run_conv(
+    grid: SparseGrid,
+    keys: &[u32],
+    s: &SparseConvShape,
+    x: &[f32],
+    krsc: &[f32],
+    bias: &[f32],
+    residual: Option<&[f32]>,
+    strided_cap: Option<usize>,
+) -> ConvRun {
+    let cap = keys.len() + 1;
+    let mut b = ProgramBuilder::new(gpu());
+    let si = SiteInput::new(&mut b, "s0", grid, keys, cap);
+    let (set, nbr) = match strided_cap {
+        None => (
+            si.voxels.set,
+            subm_table(&mut b, "s0", &si.voxels.set).unwrap(),
+        ),
+        Some(c) => strided_set(&mut b, "s1", &si.voxels.set, c).unwrap(),
+    };
+    let (tx, tw, tb) = (
+        b.tensor("x", cap * s.cin),
+        b.tensor("w", krsc.len()),
+        b.tensor("bias", s.cout),
+    );
+    let (tr, y) = (
+        b.tensor("res", set.cap * s.cout),
+        b.tensor("y", set.cap * s.cout),
+    );
+    let rt = residual.map(|_| tr);
+    sparse_conv(&mut b, s, cap, &set, nbr, tx, tw, tb, rt, y).unwrap();
+    for t in [set.keys, set.count, nbr, y] {
+        b.read_back(t);
+    }
+    let mut p = b.build().unwrap();
+    si.upload(&p);
+    p.write(tx, x).unwrap();
+    p.write(tw, &pack_weights(s, krsc).unwrap()).unwrap();
+    p.write(tb, bias).unwrap();
+    if let Some(r) = residual {
+        p.write(tr, r).unwrap();
+    }
+    p.write(y, &poison(set.cap * s.cout)).unwrap();
+    p.run().unwrap();
+    ConvRun { p, set, nbr, y }
+}
+
 #[test]
 fn subm_conv_matches_references() {
     let mut r = rng("subm conv");
@@ -618,7 +677,6 @@ fn subm_conv_matches_references() {
     };
     let keys = random_keys(&mut r, &grid, 0.25);
     let n = keys.len();
-    let cap = n + 5;
     for &(cin, cout, relu, residual) in &[
         (4, 16, true, false),
         (5, 11, true, true),
@@ -629,44 +687,16 @@ fn subm_conv_matches_references() {
         let (res, res_rows) = random_features(&mut r, grid, &keys, cout);
         let w = uniform(&mut r, cout * TAPS * cin);
         let bias = uniform(&mut r, cout);
-        let mut b = ProgramBuilder::new(gpu());
-        let si = SiteInput::new(&mut b, "s0", grid, &keys, cap);
-        let set = si.voxels.set;
-        let nbr = subm_table(&mut b, "s0", &set).unwrap();
-        let (tx, tw, tb, tr, ty) = (
-            b.tensor("x", cap * cin),
-            b.tensor("w", w.len()),
-            b.tensor("bias", cout),
-            b.tensor("res", cap * cout),
-            b.tensor("y", cap * cout),
-        );
-        let rt = residual.then_some(tr);
-        sparse_conv(&mut b, &s, cap, &set, nbr, tx, tw, tb, rt, ty).unwrap();
-        for t in [set.keys, set.count, nbr, ty] {
-            b.read_back(t);
-        }
-        let mut p = b.build().unwrap();
-        si.upload(&p);
-        p.write(tx, &x).unwrap();
-        p.write(tw, &pack_weights(&s, &w).unwrap()).unwrap();
-        p.write(tb, &bias).unwrap();
-        p.write(tr, &res_rows).unwrap();
-        p.write(ty, &poison(cap * cout)).unwrap();
-        p.run().unwrap();
+        let rows_in = residual.then_some(&res_rows[..]);
+        let mut run = run_conv(grid, &keys, &s, &x, &w, &bias, rows_in, None);
+        let (p, set) = (&run.p, run.set);
         assert_eq!(&p.read::<u32>(set.keys)[..n], &keys[..], "active set");
-        assert_eq!(
-            table_rows(&p, nbr, cap, n),
-            subm_table_ref(&grid, &keys),
-            "subm table"
-        );
+        let table = table_rows(p, run.nbr, set.cap, n);
+        assert_eq!(table, subm_table_ref(&grid, &keys), "subm table");
         let rres = residual.then_some(&res);
         let by_coords = sparse_conv_ref(&s, ConvKind::Submanifold, &input, &keys, &w, &bias, rres);
         let dense = dense_conv(&s, &input, 1, &w, &bias, rres);
-        assert_eq!(
-            by_coords.sites.keys().collect::<Vec<_>>(),
-            dense.sites.keys().collect::<Vec<_>>()
-        );
-        let out = rows(&p, &set, ty, cout);
+        let out = rows(p, &set, run.y, cout);
         assert_close(
             &format!("subm {s:?} vs reference"),
             &out,
@@ -674,60 +704,28 @@ fn subm_conv_matches_references() {
             TOL,
         );
         assert_close(&format!("subm {s:?} vs dense"), &out, &flatten(&dense), TOL);
-        let first = out.clone();
-        p.run().unwrap();
-        let again = rows(&p, &set, ty, cout);
-        assert!(
-            first
-                .iter()
-                .zip(&again)
-                .all(|(a, b)| a.to_bits() == b.to_bits()),
-            "determinism"
-        );
+        run.p.run().unwrap();
+        let again = rows(&run.p, &set, run.y, cout);
+        let same = out
+            .iter()
+            .zip(&again)
+            .all(|(a, b)| a.to_bits() == b.to_bits());
+        assert!(same, "second run differs");
     }
 }
 
 #[test]
 fn strided_conv_matches_references() {
     let mut r = rng("strided conv");
+    let grid = |batch, d, h, w| SparseGrid { batch, d, h, w };
     for (grid, density, cin, cout) in [
-        (
-            SparseGrid {
-                batch: 2,
-                d: 5,
-                h: 8,
-                w: 9,
-            },
-            0.15,
-            6,
-            13,
-        ),
-        (
-            SparseGrid {
-                batch: 3,
-                d: 6,
-                h: 7,
-                w: 4,
-            },
-            0.3,
-            16,
-            32,
-        ),
-        (
-            SparseGrid {
-                batch: 2,
-                d: 21,
-                h: 32,
-                w: 32,
-            },
-            0.01,
-            4,
-            8,
-        ),
+        (grid(2, 5, 8, 9), 0.15, 6, 13),
+        (grid(3, 6, 7, 4), 0.3, 16, 32),
+        (grid(2, 21, 32, 32), 0.01, 4, 8),
     ] {
         let keys = random_keys(&mut r, &grid, density);
         let out_keys = strided_set_ref(&grid, &keys);
-        let (n, m) = (keys.len(), out_keys.len());
+        let m = out_keys.len();
         let s = SparseConvShape {
             cin,
             cout,
@@ -736,27 +734,8 @@ fn strided_conv_matches_references() {
         let (input, x) = random_features(&mut r, grid, &keys, cin);
         let w = uniform(&mut r, cout * TAPS * cin);
         let bias = vec![0.0; cout];
-        let (cap, out_cap) = (n + 1, m + 7);
-        let mut b = ProgramBuilder::new(gpu());
-        let si = SiteInput::new(&mut b, "s0", grid, &keys, cap);
-        let (set, nbr) = strided_set(&mut b, "s1", &si.voxels.set, out_cap).unwrap();
-        let (tx, tw, tb, ty) = (
-            b.tensor("x", cap * cin),
-            b.tensor("w", w.len()),
-            b.tensor("bias", cout),
-            b.tensor("y", out_cap * cout),
-        );
-        sparse_conv(&mut b, &s, cap, &set, nbr, tx, tw, tb, None, ty).unwrap();
-        for t in [set.keys, set.count, nbr, ty] {
-            b.read_back(t);
-        }
-        let mut p = b.build().unwrap();
-        si.upload(&p);
-        p.write(tx, &x).unwrap();
-        p.write(tw, &pack_weights(&s, &w).unwrap()).unwrap();
-        p.write(tb, &bias).unwrap();
-        p.write(ty, &poison(out_cap * cout)).unwrap();
-        p.run().unwrap();
+        let run = run_conv(grid, &keys, &s, &x, &w, &bias, None, Some(m + 7));
+        let (p, set) = (&run.p, run.set);
         assert_eq!(
             p.read::<u32>(set.count),
             &[m as u32, m as u32, 0, 0],
@@ -768,12 +747,12 @@ fn strided_conv_matches_references() {
             "strided active set"
         );
         let table = strided_table_ref(&grid, &keys, &out_keys);
-        assert_eq!(table_rows(&p, nbr, out_cap, m), table, "strided table");
+        assert_eq!(table_rows(p, run.nbr, set.cap, m), table, "strided table");
         let by_coords = sparse_conv_ref(&s, ConvKind::Strided, &input, &out_keys, &w, &bias, None);
         let dense = dense_conv(&s, &input, 2, &w, &bias, None);
         let dense_keys: Vec<u32> = dense.sites.keys().copied().collect();
         assert_eq!(dense_keys, out_keys, "active set vs dense emulation");
-        let out = rows(&p, &set, ty, cout);
+        let out = rows(p, &set, run.y, cout);
         assert_close(
             &format!("strided {grid:?} vs reference"),
             &out,
@@ -809,34 +788,16 @@ fn strided_overflow_sets_the_flag_and_stays_in_bounds() {
     let (input, x) = random_features(&mut r, grid, &keys, 3);
     let w = uniform(&mut r, 5 * TAPS * 3);
     let bias = uniform(&mut r, 5);
-    let cap = keys.len();
-    let mut b = ProgramBuilder::new(gpu());
-    let si = SiteInput::new(&mut b, "s0", grid, &keys, cap);
-    let (set, nbr) = strided_set(&mut b, "s1", &si.voxels.set, out_cap).unwrap();
-    let (tx, tw, tb, ty) = (
-        b.tensor("x", cap * 3),
-        b.tensor("w", w.len()),
-        b.tensor("bias", 5),
-        b.tensor("y", out_cap * 5),
-    );
-    sparse_conv(&mut b, &s, cap, &set, nbr, tx, tw, tb, None, ty).unwrap();
-    for t in [set.keys, set.count, ty] {
-        b.read_back(t);
-    }
-    let mut p = b.build().unwrap();
-    si.upload(&p);
-    p.write(tx, &x).unwrap();
-    p.write(tw, &pack_weights(&s, &w).unwrap()).unwrap();
-    p.write(tb, &bias).unwrap();
-    p.run().unwrap();
+    let run = run_conv(grid, &keys, &s, &x, &w, &bias, None, Some(out_cap));
+    let (p, set) = (&run.p, run.set);
     let total = out_keys.len() as u32;
     assert_eq!(p.read::<u32>(set.count), &[out_cap as u32, total, 1, 0]);
-    assert_eq!(p.read::<u32>(set.keys), &out_keys[..out_cap]);
     let kept = &out_keys[..out_cap];
+    assert_eq!(p.read::<u32>(set.keys), kept, "the smallest keys are kept");
     let reference = sparse_conv_ref(&s, ConvKind::Strided, &input, kept, &w, &bias, None);
     assert_close(
         "overflowed strided conv",
-        p.read::<f32>(ty),
+        p.read::<f32>(run.y),
         &flatten(&reference),
         TOL,
     );

@@ -44,7 +44,8 @@ pub fn strided_set_ref(grid: &SparseGrid, keys: &[u32]) -> Vec<u32> {
             let o: Option<Vec<usize>> = (0..3)
                 .map(|a| {
                     let t = i[a] as isize + 1 - off[a] as isize;
-                    (t >= 0 && t % 2 == 0 && ((t / 2) as usize) < dims[a]).then(|| (t / 2) as usize)
+                    (t >= 0 && t % 2 == 0 && ((t / 2) as usize) < dims[a])
+                        .then_some((t / 2) as usize)
                 })
                 .collect();
             if let Some(o) = o {
