@@ -849,3 +849,178 @@ fn dense_bev_matches_reference() {
     let at = ((bt * c * grid.d + j) * grid.h + y) * grid.w + xx;
     assert_eq!(p.read::<f32>(td)[at], x[(keys.len() - 1) * c + 4]);
 }
+
+// ---- a small backbone, end to end --------------------------------------------
+
+/// Appends a conv with weights `krsc`, `bias` (uploaded later) and returns its output.
+#[allow(clippy::too_many_arguments)]
+fn chain_conv(
+    b: &mut ProgramBuilder,
+    uploads: &mut Vec<(TensorId, Vec<f32>)>,
+    s: &SparseConvShape,
+    in_cap: usize,
+    set: &ActiveSet,
+    nbr: TensorId,
+    x: TensorId,
+    residual: Option<TensorId>,
+    (krsc, bias): (&[f32], &[f32]),
+) -> TensorId {
+    let (tw, tb) = (b.tensor("w", krsc.len()), b.tensor("b", s.cout));
+    let y = b.tensor("y", set.cap * s.cout);
+    sparse_conv(b, s, in_cap, set, nbr, x, tw, tb, residual, y).unwrap();
+    uploads.push((tw, pack_weights(s, krsc).unwrap()));
+    uploads.push((tb, bias.to_vec()));
+    y
+}
+
+#[test]
+fn small_backbone_matches_the_chained_references() {
+    let mut r = rng("small backbone");
+    let vg = VoxelGrid::from_range([-1.6, -1.6, -0.9, 1.6, 1.6, 0.9], [0.2, 0.2, 0.3]);
+    let grid = SparseGrid {
+        batch: 3,
+        d: vg.dims[2] + 1,
+        h: vg.dims[1],
+        w: vg.dims[0],
+    };
+    let items = clustered_points(&mut r, &vg, &[150, 40, 301]);
+    let (c0, c1, c2) = (8, 12, 16);
+    let mut weights = |cin: usize, cout: usize| {
+        let scale = 1.0 / ((TAPS * cin) as f32).sqrt();
+        let w: Vec<f32> = uniform(&mut r, cout * TAPS * cin)
+            .iter()
+            .map(|v| v * scale)
+            .collect();
+        (w, uniform(&mut r, cout))
+    };
+    let (w_in, w_down1, w_a, w_b, w_down2) = (
+        weights(4, c0),
+        weights(c0, c1),
+        weights(c1, c1),
+        weights(c1, c1),
+        weights(c1, c2),
+    );
+    let shape = |cin, cout| SparseConvShape {
+        cin,
+        cout,
+        relu: true,
+    };
+    // GPU: voxelize → subm 4→c0 → down c0→c1 → block (subm, subm + identity) → down c1→c2 → BEV.
+    let pcap = 301;
+    let mut b = ProgramBuilder::new(gpu());
+    let mut up = Vec::new();
+    let input = points_input(&mut b, grid.batch, pcap);
+    let vox = voxelize(&mut b, "s0", &vg, grid, 600, &input).unwrap();
+    let s0 = vox.set;
+    let t0 = subm_table(&mut b, "s0", &s0).unwrap();
+    let x0 = chain_conv(
+        &mut b,
+        &mut up,
+        &shape(4, c0),
+        s0.cap,
+        &s0,
+        t0,
+        vox.feat,
+        None,
+        (&w_in.0, &w_in.1),
+    );
+    let (s1, d1) = strided_set(&mut b, "s1", &s0, 2000).unwrap();
+    let x1 = chain_conv(
+        &mut b,
+        &mut up,
+        &shape(c0, c1),
+        s0.cap,
+        &s1,
+        d1,
+        x0,
+        None,
+        (&w_down1.0, &w_down1.1),
+    );
+    let t1 = subm_table(&mut b, "s1", &s1).unwrap();
+    let a = chain_conv(
+        &mut b,
+        &mut up,
+        &shape(c1, c1),
+        s1.cap,
+        &s1,
+        t1,
+        x1,
+        None,
+        (&w_a.0, &w_a.1),
+    );
+    let x2 = chain_conv(
+        &mut b,
+        &mut up,
+        &shape(c1, c1),
+        s1.cap,
+        &s1,
+        t1,
+        a,
+        Some(x1),
+        (&w_b.0, &w_b.1),
+    );
+    let (s2, d2) = strided_set(&mut b, "s2", &s1, 1000).unwrap();
+    let x3 = chain_conv(
+        &mut b,
+        &mut up,
+        &shape(c1, c2),
+        s1.cap,
+        &s2,
+        d2,
+        x2,
+        None,
+        (&w_down2.0, &w_down2.1),
+    );
+    let bev = b.tensor("bev", s2.grid.keys() * c2);
+    to_dense_bev(&mut b, &s2, c2, x3, bev).unwrap();
+    for t in [s0.count, s1.count, s2.count, bev] {
+        b.read_back(t);
+    }
+    let mut p = b.build().unwrap();
+    let (pts, keep) = points_data(pcap, &items);
+    p.write(input.pts, &pts).unwrap();
+    p.write(input.keep, &keep).unwrap();
+    for (t, v) in &up {
+        p.write(*t, v).unwrap();
+    }
+    p.write(bev, &poison(s2.grid.keys() * c2)).unwrap();
+    p.run().unwrap();
+    // CPU: the same chain on the references.
+    let v = voxelize_ref(&vg, grid, &items);
+    let keys0: Vec<u32> = v.sites.keys().copied().collect();
+    let sub = ConvKind::Submanifold;
+    let y0 = sparse_conv_ref(&shape(4, c0), sub, &v, &keys0, &w_in.0, &w_in.1, None);
+    let keys1 = strided_set_ref(&grid, &keys0);
+    let st = ConvKind::Strided;
+    let y1 = sparse_conv_ref(
+        &shape(c0, c1),
+        st,
+        &y0,
+        &keys1,
+        &w_down1.0,
+        &w_down1.1,
+        None,
+    );
+    let ya = sparse_conv_ref(&shape(c1, c1), sub, &y1, &keys1, &w_a.0, &w_a.1, None);
+    let y2 = sparse_conv_ref(&shape(c1, c1), sub, &ya, &keys1, &w_b.0, &w_b.1, Some(&y1));
+    let keys2 = strided_set_ref(&grid.strided(), &keys1);
+    let y3 = sparse_conv_ref(
+        &shape(c1, c2),
+        st,
+        &y2,
+        &keys2,
+        &w_down2.0,
+        &w_down2.1,
+        None,
+    );
+    let counts = [keys0.len(), keys1.len(), keys2.len()].map(|n| n as u32);
+    for (set, n) in [s0, s1, s2].iter().zip(counts) {
+        assert_eq!(p.read::<u32>(set.count), &[n, n, 0, 0], "{:?}", set.grid);
+    }
+    assert_close(
+        "backbone → BEV",
+        p.read::<f32>(bev),
+        &to_dense_bev_ref(&y3),
+        TOL,
+    );
+}
