@@ -39,7 +39,8 @@ pub fn linear(
     check_len(b, y, s.rows * s.out, "linear output")?;
     let k = b.gpu().kernel(&shader!("linear.wgsl"), "main", &[])?;
     let p = params(&[s.rows as u32, s.inp as u32, s.out as u32, s.relu as u32]);
-    let grid = [groups(s.out, 32), groups(s.rows, 32), 1];
+    // 64 output lanes × 8 rows per workgroup (see linear.wgsl).
+    let grid = [groups(s.out, 64), groups(s.rows, 8), 1];
     b.step("linear", k, &p, &[x, w, bias, y], Dispatch::Direct(grid));
     Ok(())
 }
