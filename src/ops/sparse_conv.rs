@@ -189,6 +189,12 @@ pub fn to_dense_bev(
     let total = g.keys() * channels;
     check_len(b, feat, set.cap * channels, "BEV input features")?;
     check_len(b, dense, total, "dense BEV")?;
+    if groups(total, 64) > 65_535 {
+        return Err(GpuError::Shape {
+            tensor: b.label(dense).to_string(),
+            message: format!("{total} BEV elements exceed one dispatch"),
+        });
+    }
     let sh = shader!("sparse_conv.wgsl");
     let p = params(&[
         g.batch as u32,
