@@ -10,4 +10,6 @@ pub mod geometry;
 pub mod gpu;
 pub mod model;
 pub mod ops;
+pub mod render;
 pub mod sim;
+pub mod tracker;
