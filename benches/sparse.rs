@@ -1,6 +1,7 @@
 //! One Stage-1 backbone pass worth of sparse ops (crop, voxelization, the
 //! 17 sparse convs of `VoxelResBackBone8x`, the BEV scatter) for the two
-//! frames of one target, on a synthetic car crop, at lite and full width.
+//! frames of one target, on a synthetic car crop, at lite width (the
+//! `lite-car` preset: 8, 16, 32, 32 per stage) and full width (16, 32, 64, 128).
 //! Prints the GPU-timestamp breakdown per pass and the achieved GFLOP/s of
 //! the convs, then lets criterion time whole runs (wall clock).
 //!
@@ -267,7 +268,7 @@ fn sparse(c: &mut Criterion) {
         CropItem::new(center, rot, n_prev, (this.len() / 4) as u32),
     ];
     let cloud: Vec<f32> = prev.iter().chain(&this).copied().collect();
-    for (name, ch) in [("lite", [8, 16, 24, 32]), ("full", [16, 32, 64, 128])] {
+    for (name, ch) in [("lite", [8, 16, 32, 32]), ("full", [16, 32, 64, 128])] {
         let mut net = build(&gpu, ch, &cloud, &items);
         net.program.run().expect("warm-up"); // lavapipe JIT-compiles at the first dispatch
         net.program.run().expect("run");
