@@ -84,20 +84,3 @@ fn standard_tracklets_mostly_start_sparse() {
         );
     }
 }
-
-/// The measurement for the report: many scenes, all difficulties (run with `--ignored`).
-#[test]
-#[ignore]
-fn report_first_frame_histograms() {
-    for difficulty in [Difficulty::Easy, Difficulty::Standard, Difficulty::Hard] {
-        for kind in [AgentKind::Car, AgentKind::Pedestrian] {
-            let counts = first_counts(difficulty, 8, 40, 1, kind);
-            println!(
-                "{difficulty:?} {kind:?}: {} tracklets, {:.0}% < 15 pts, {}",
-                counts.len(),
-                100.0 * fraction_below(&counts, 15),
-                histogram(&counts)
-            );
-        }
-    }
-}
