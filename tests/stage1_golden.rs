@@ -6,9 +6,11 @@ mod common;
 
 use common::{assert_close, gpu, poison};
 use trajtrack::gpu::ProgramBuilder;
+use trajtrack::model::stage1::backbone::{capacities, sparse_backbone};
 use trajtrack::model::stage1::dense::dense_tail;
-use trajtrack::model::stage1::load::load_dense_tail;
+use trajtrack::model::stage1::load::{Stage1Weights, load_stage1};
 use trajtrack::model::weights::{TensorSelection, TensorSpec, WeightFile};
+use trajtrack::ops::voxelize::{CropItem, CropShape, crop};
 
 const FIXTURES: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/stage1");
 
@@ -24,12 +26,20 @@ fn io_tensor(io: &WeightFile, name: &str, shape: &[usize]) -> Vec<f32> {
     set.get(name).unwrap().to_f32()
 }
 
+fn fixture() -> (Stage1Weights, WeightFile) {
+    let file = WeightFile::open(format!("{FIXTURES}/tiny_car.safetensors")).unwrap();
+    let w = load_stage1(&file).unwrap();
+    assert_eq!(w.config.name, "tiny-car");
+    (
+        w,
+        WeightFile::open(format!("{FIXTURES}/tiny_car_io.safetensors")).unwrap(),
+    )
+}
+
 #[test]
 fn dense_tail_matches_pytorch_reference() {
-    let file = WeightFile::open(format!("{FIXTURES}/tiny_car.safetensors")).unwrap();
-    let (cfg, w) = load_dense_tail(&file).unwrap();
-    assert_eq!(cfg.name, "tiny-car");
-    let io = WeightFile::open(format!("{FIXTURES}/tiny_car_io.safetensors")).unwrap();
+    let (w, io) = fixture();
+    let cfg = &w.config;
     let bev = io_tensor(&io, "bev", &[2, cfg.bev_in_channels(), 16, 16]);
     let wlh = io_tensor(&io, "wlh", &[1, 3]);
     let expected: Vec<f64> = io_tensor(&io, "output", &[1, 6])
@@ -40,7 +50,7 @@ fn dense_tail_matches_pytorch_reference() {
     let mut b = ProgramBuilder::new(gpu());
     let tb = b.constant("bev", &bev);
     let tw = b.constant("wlh", &wlh);
-    let out = dense_tail(&mut b, &cfg, &w, 1, tb, tw).unwrap();
+    let out = dense_tail(&mut b, cfg, &w.dense, 1, tb, tw).unwrap();
     b.read_back(out);
     let mut p = b.build().unwrap();
     p.write(out, &poison(6)).unwrap();
@@ -51,6 +61,64 @@ fn dense_tail_matches_pytorch_reference() {
         &expected,
         1e-4,
     );
+}
+
+#[test]
+fn sparse_backbone_matches_pytorch_spconv_reference() {
+    // The fixture's crops are already in the reference box frame, so the GPU
+    // crop uses the identity box; then voxelize → backbone → dense BEV.
+    let (w, io) = fixture();
+    let cfg = &w.config;
+    let (prev, this) = load_points(&io);
+    let n = (prev.len() / 4, this.len() / 4);
+    let cloud: Vec<f32> = prev.iter().chain(&this).copied().collect();
+    let identity = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+    let items = [
+        CropItem::new([0.0; 3], identity, 0, n.0 as u32),
+        CropItem::new([0.0; 3], identity, n.0 as u32, n.1 as u32),
+    ];
+    let mut b = ProgramBuilder::new(gpu());
+    let tc = b.constant("cloud", &cloud);
+    let ti = b.constant("items", &items);
+    let shape = CropShape {
+        batch: 2,
+        pcap: n.0.max(n.1),
+        cloud_points: n.0 + n.1,
+        range: cfg.point_cloud_range,
+    };
+    let cropped = crop(&mut b, &shape, tc, ti).unwrap();
+    let out =
+        sparse_backbone(&mut b, cfg, &w.backbone, &cropped, capacities(cfg, 2, 4096)).unwrap();
+    b.read_back(out.bev);
+    let counts: Vec<_> = out.sets.iter().map(|s| s.count).collect();
+    for &c in &counts {
+        b.read_back(c);
+    }
+    let mut p = b.build().unwrap();
+    p.run().unwrap();
+    for c in counts {
+        assert_eq!(p.read::<u32>(c)[2], 0, "a stage overflowed its capacity");
+    }
+    let expected: Vec<f64> = io_tensor(&io, "bev", &[2, cfg.bev_in_channels(), 16, 16])
+        .iter()
+        .map(|&v| v as f64)
+        .collect();
+    assert_close(
+        "tiny-car sparse backbone vs spconv",
+        p.read(out.bev),
+        &expected,
+        1e-4,
+    );
+}
+
+/// The fixture's (previous, current) crops, N×4 each.
+fn load_points(io: &WeightFile) -> (Vec<f32>, Vec<f32>) {
+    let n = io_tensor(io, "point_counts", &[2]);
+    let (a, b) = (n[0] as usize, n[1] as usize);
+    (
+        io_tensor(io, "points_prev", &[a, 4]),
+        io_tensor(io, "points_this", &[b, 4]),
+    )
 }
 
 #[test]
@@ -67,6 +135,6 @@ fn a_stage1_file_missing_tensors_reports_them_all() {
                 .ends_with("_small.safetensors")
         });
     let file = WeightFile::open(any.expect("an IMM fixture").path()).unwrap();
-    let err = load_dense_tail(&file).err().expect("must fail");
+    let err = load_stage1(&file).err().expect("must fail");
     assert!(err.to_string().contains("stage1"), "{err}");
 }

@@ -93,6 +93,7 @@ def main(out_dir: Path) -> None:
     save_file(state, str(out_dir / "tiny_car.safetensors"), metadata={"config": json.dumps({"stage1": cfg.to_json_dict()})})
     io = {
         "points_prev": torch.from_numpy(prev), "points_this": torch.from_numpy(this), "wlh": wlh,
+        "point_counts": torch.tensor([len(prev), len(this)], dtype=torch.float32),
         "voxel_features": feats, "voxel_coords": coords,
         "bev": bev.contiguous(), "feature": fused.contiguous(), "output": out.contiguous(),
     }

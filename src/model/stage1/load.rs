@@ -1,10 +1,12 @@
 //! Building folded Stage 1 layers from official-name tensors.
 
+use super::backbone::{BackboneWeights, Block, SparseLayer, Stage};
 use super::config::{BN_EPS, FUSER_STRIDES, Stage1Config};
 use super::dense::{DenseTailWeights, FoldedConv, FoldedLinear};
 use super::fold::{BatchNorm, fold_batch_norm};
 use super::names::{BACKBONE, FUSER, HEAD, stage1_selection, stage1_tensors};
 use crate::model::weights::{WeightFile, WeightsError};
+use crate::ops::sparse_conv::{SparseConvShape, pack_weights};
 
 /// Member of the weights file's `config` metadata that holds the Stage 1 config.
 pub const CONFIG_SECTION: &str = "stage1";
@@ -141,13 +143,108 @@ pub fn dense_tail_weights<E>(
     })
 }
 
+/// Stage 1 as loaded from a weights file: its config and folded weights.
+#[derive(Clone, Debug)]
+pub struct Stage1Weights {
+    /// The config stored with the weights.
+    pub config: Stage1Config,
+    /// The sparse backbone.
+    pub backbone: BackboneWeights,
+    /// conv_out, the fuser and the head.
+    pub dense: DenseTailWeights,
+}
+
 /// Reads the Stage 1 config (metadata `config` → `stage1`), checks every
-/// Stage 1 tensor of `file` at once and returns the folded dense tail.
-pub fn load_dense_tail(
-    file: &WeightFile,
-) -> Result<(Stage1Config, DenseTailWeights), WeightsError> {
-    let cfg: Stage1Config = file.config_section(CONFIG_SECTION)?;
-    let set = file.check(&stage1_tensors(&cfg), &stage1_selection())?;
-    let weights = dense_tail_weights(&cfg, |name| set.get(name).map(|t| t.to_f32()))?;
-    Ok((cfg, weights))
+/// Stage 1 tensor of `file` at once and folds batch-norm into all layers.
+pub fn load_stage1(file: &WeightFile) -> Result<Stage1Weights, WeightsError> {
+    let config: Stage1Config = file.config_section(CONFIG_SECTION)?;
+    let set = file.check(&stage1_tensors(&config), &stage1_selection())?;
+    let get = |name: &str| set.get(name).map(|t| t.to_f32());
+    let backbone = backbone_weights(&config, get)?;
+    let dense = dense_tail_weights(&config, get)?;
+    Ok(Stage1Weights {
+        config,
+        backbone,
+        dense,
+    })
+}
+
+/// A spconv layer `w_name` (KRSC [cout, 3, 3, 3, cin]) with optional bias,
+/// folded with the BN under `bn` and packed for the sparse conv kernel.
+fn sparse_layer<E>(
+    w_name: &str,
+    bias_name: Option<&str>,
+    bn: &str,
+    (cin, cout): (usize, usize),
+    get: &mut impl FnMut(&str) -> Result<Vec<f32>, E>,
+) -> Result<SparseLayer, E> {
+    let w = get(w_name)?;
+    let bias = bias_name.map(&mut *get).transpose()?;
+    let (w, b) = fold_batch_norm(&w, bias.as_deref(), &batch_norm(bn, get)?, BN_EPS);
+    let shape = SparseConvShape {
+        cin,
+        cout,
+        relu: false,
+    };
+    // The caller checked the KRSC shape, so the sizes agree.
+    let w = pack_weights(&shape, &w).unwrap_or_default();
+    Ok(SparseLayer { cin, cout, w, b })
+}
+
+/// SparseBasicBlock `i` of `stage` (width `ch`): conv{1,2} with bias and bn{1,2}.
+fn block<E>(
+    stage: &str,
+    i: usize,
+    ch: usize,
+    get: &mut impl FnMut(&str) -> Result<Vec<f32>, E>,
+) -> Result<Block, E> {
+    let p = format!("{BACKBONE}{stage}.{i}");
+    let mut conv = |j: usize| {
+        let (w, b, bn) = (
+            format!("{p}.conv{j}.weight"),
+            format!("{p}.conv{j}.bias"),
+            format!("{p}.bn{j}"),
+        );
+        sparse_layer(&w, Some(&b), &bn, (ch, ch), get)
+    };
+    Ok(Block {
+        conv1: conv(1)?,
+        conv2: conv(2)?,
+    })
+}
+
+/// Stage `stage` (conv2..conv4): its stride-2 entry conv cin → ch and blocks 1, 2.
+fn strided_stage<E>(
+    stage: &str,
+    (cin, ch): (usize, usize),
+    get: &mut impl FnMut(&str) -> Result<Vec<f32>, E>,
+) -> Result<Stage, E> {
+    let w = format!("{BACKBONE}{stage}.0.0.weight");
+    let down = sparse_layer(&w, None, &format!("{BACKBONE}{stage}.0.1"), (cin, ch), get)?;
+    Ok(Stage {
+        down: Some(down),
+        blocks: [block(stage, 1, ch, get)?, block(stage, 2, ch, get)?],
+    })
+}
+
+/// The sparse backbone's folded, packed weights for `cfg` (see [`dense_tail_weights`] for `get`).
+pub fn backbone_weights<E>(
+    cfg: &Stage1Config,
+    mut get: impl FnMut(&str) -> Result<Vec<f32>, E>,
+) -> Result<BackboneWeights, E> {
+    let get = &mut get;
+    let c = cfg.backbone_channels;
+    let w = format!("{BACKBONE}conv_input.0.weight");
+    let conv_input = sparse_layer(&w, None, &format!("{BACKBONE}conv_input.1"), (4, c[0]), get)?;
+    let first = Stage {
+        down: None,
+        blocks: [block("conv1", 0, c[1], get)?, block("conv1", 1, c[1], get)?],
+    };
+    let stages = [
+        first,
+        strided_stage("conv2", (c[1], c[2]), get)?,
+        strided_stage("conv3", (c[2], c[3]), get)?,
+        strided_stage("conv4", (c[3], c[4]), get)?,
+    ];
+    Ok(BackboneWeights { conv_input, stages })
 }

@@ -1,6 +1,7 @@
 //! Stage 1, the explicit motion proposal (P2P-voxel): configuration,
 //! official tensor names, batch-norm folding and the dense BEV tail.
 
+pub mod backbone;
 pub mod config;
 pub mod dense;
 pub mod fold;
