@@ -5,10 +5,13 @@
 mod common;
 
 use common::{assert_close, gpu, poison};
+use glam::DVec3;
+use trajtrack::geometry::{Box3, PointCloud};
 use trajtrack::gpu::ProgramBuilder;
 use trajtrack::model::stage1::backbone::{capacities, sparse_backbone};
 use trajtrack::model::stage1::dense::dense_tail;
 use trajtrack::model::stage1::load::{Stage1Weights, load_stage1};
+use trajtrack::model::stage1::program::Stage1Program;
 use trajtrack::model::weights::{TensorSelection, TensorSpec, WeightFile};
 use trajtrack::ops::voxelize::{CropItem, CropShape, crop};
 
@@ -137,4 +140,58 @@ fn a_stage1_file_missing_tensors_reports_them_all() {
     let file = WeightFile::open(any.expect("an IMM fixture").path()).unwrap();
     let err = load_stage1(&file).err().expect("must fail");
     assert!(err.to_string().contains("stage1"), "{err}");
+}
+
+#[test]
+fn a_whole_stage1_step_matches_the_reference_and_moves_the_box() {
+    // Put the fixture's box-frame crops back into a global frame around a
+    // reference box; the program must crop them back, run both stages of
+    // the network in one submit and apply c + R·(dx, dy, dz).
+    let (w, io) = fixture();
+    let reference = Box3::new(DVec3::new(20.0, 5.0, 0.8), DVec3::new(1.9, 4.5, 1.6), 0.4);
+    let to_global = |pts: Vec<f32>| {
+        let v: Vec<[f32; 4]> = pts
+            .chunks_exact(4)
+            .map(|p| {
+                let g = reference.to_parent(DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64));
+                [g.x as f32, g.y as f32, g.z as f32, p[3]]
+            })
+            .collect();
+        PointCloud::from_points(v)
+    };
+    let (prev, this) = load_points(&io);
+    let (prev, this) = (to_global(prev), to_global(this));
+    let mut step = Stage1Program::new(gpu(), &w, 2, 1024).unwrap();
+    // Two targets with the same box: batching must not mix them.
+    let out = step.run(&prev, &this, &[reference, reference]).unwrap();
+    let expected: Vec<f64> = io_tensor(&io, "output", &[1, 6])
+        .iter()
+        .map(|&v| v as f64)
+        .collect();
+    assert_close(
+        "tiny-car Stage 1 step vs PyTorch",
+        &out[0].raw,
+        &expected,
+        1e-3,
+    );
+    assert_eq!(out[0].raw, out[1].raw, "identical targets in one batch");
+    assert_eq!(out[0].crop_points, [prev.len() as u32, this.len() as u32]);
+    let d = DVec3::new(
+        out[0].raw[0] as f64,
+        out[0].raw[1] as f64,
+        out[0].raw[2] as f64,
+    );
+    let moved = out[0].local.center - reference.center;
+    assert!((moved - reference.rotate(d)).length() < 1e-9);
+    assert_eq!(out[0].local.size, reference.size);
+    assert_eq!(out[0].local.yaw, reference.yaw);
+    if let Some(profile) = step.profile() {
+        let names: Vec<&str> = profile.passes.iter().map(|(n, _)| n.as_str()).collect();
+        eprintln!("Stage 1 step passes: {names:?}");
+        assert!(names.contains(&"voxelize") && names.contains(&"fuser") && names.contains(&"head"));
+    }
+    // Bad input: too many targets and an oversized cloud are typed errors.
+    assert!(step.run(&prev, &this, &[reference; 3]).is_err());
+    let big = PointCloud::from_points(vec![[0.0; 4]; 2000]);
+    assert!(step.run(&big, &this, &[reference]).is_err());
 }

@@ -7,5 +7,6 @@ pub mod dense;
 pub mod fold;
 pub mod load;
 pub mod names;
+pub mod program;
 
 pub use config::Stage1Config;
