@@ -36,7 +36,7 @@ fn link(tokens: &[String], i: Option<usize>) -> String {
     i.and_then(|i| tokens.get(i)).cloned().unwrap_or_default()
 }
 
-/// One instance being collected: scene, category name, annotation tokens.
+/// One instance being collected: its category name and annotation numbers.
 struct InstanceAcc {
     category: &'static str,
     annotations: Vec<usize>,
