@@ -4,7 +4,9 @@
 use std::path::Path;
 
 use glam::DVec3;
-use trajtrack::data::nuscenes::{NuScenes, split_scenes, trajtrack_min_points, write_dataset};
+use trajtrack::data::nuscenes::{
+    DEVKIT_TABLES, NuScenes, split_scenes, trajtrack_min_points, write_dataset,
+};
 use trajtrack::data::{Category, DataError, SceneInput, total_frames};
 use trajtrack::geometry::crop_pc_axis_aligned;
 
@@ -53,21 +55,7 @@ fn write(name: &str) -> std::path::PathBuf {
 fn writer_reader_round_trip_in_global_frame() {
     let dir = write("nusc_round_trip");
     // All 13 devkit tables and the map mask the devkit checks for exist.
-    for table in [
-        "attribute",
-        "calibrated_sensor",
-        "category",
-        "ego_pose",
-        "instance",
-        "log",
-        "map",
-        "sample",
-        "sample_annotation",
-        "sample_data",
-        "scene",
-        "sensor",
-        "visibility",
-    ] {
+    for table in DEVKIT_TABLES {
         assert!(
             dir.join(VERSION).join(format!("{table}.json")).is_file(),
             "{table}"

@@ -10,6 +10,23 @@ use crate::data::bin::{NUSCENES_VALUES_PER_POINT, encode_point_bin, write_file};
 use crate::data::scene::validate_scenes;
 use crate::data::{DataError, SceneInput};
 
+/// The 13 tables of a devkit dataset, all written by [`write_dataset`].
+pub const DEVKIT_TABLES: [&str; 13] = [
+    "attribute",
+    "calibrated_sensor",
+    "category",
+    "ego_pose",
+    "instance",
+    "log",
+    "map",
+    "sample",
+    "sample_annotation",
+    "sample_data",
+    "scene",
+    "sensor",
+    "visibility",
+];
+
 /// Token kinds, the first byte of every generated token.
 #[derive(Clone, Copy)]
 enum Kind {
@@ -227,21 +244,7 @@ pub fn write_dataset(root: &Path, version: &str, scenes: &[SceneInput]) -> Resul
         "map",
         vec![json!({"token": token(Kind::Map, 0), "log_tokens": log_tokens, "category": "semantic_prior", "filename": map_file})],
     );
-    for name in [
-        "attribute",
-        "calibrated_sensor",
-        "category",
-        "ego_pose",
-        "instance",
-        "log",
-        "map",
-        "sample",
-        "sample_annotation",
-        "sample_data",
-        "scene",
-        "sensor",
-        "visibility",
-    ] {
+    for name in DEVKIT_TABLES {
         let records = t.remove(name).unwrap_or_default();
         let bytes = serde_json::to_vec_pretty(&Value::Array(records))
             .map_err(|e| DataError::InvalidInput(format!("table {name}: {e}")))?;
