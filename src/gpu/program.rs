@@ -99,6 +99,11 @@ impl<'g> ProgramBuilder<'g> {
         self.tensors[t.0].len
     }
 
+    /// Number of steps appended so far.
+    pub fn step_count(&self) -> usize {
+        self.steps.len()
+    }
+
     /// Marks a tensor to be copied back to the host at the end of every run.
     pub fn read_back(&mut self, t: TensorId) {
         if !self.readback.contains(&t) {

@@ -18,7 +18,9 @@ use super::config::ImmConfig;
 use super::latent::Latent;
 use super::layers::{Attention, LayerNorm, Linear, PositionalEncoding, TransformerLayer};
 use super::network::{Body, PAST_FEATURES};
-use super::reference::{ImmError, ImmReference, ImmTarget, Trajectories, prepare_batch};
+use super::reference::{
+    ImmError, ImmReference, ImmTarget, PreparedTarget, Trajectories, prepare_batch,
+};
 use crate::gpu::{Dispatch, Gpu, GpuError, Profile, Program, ProgramBuilder, TensorId};
 use crate::ops::attention::{AttentionShape, View, attention};
 use crate::ops::linear::{LinearShape, linear};
@@ -569,6 +571,78 @@ pub fn record_imm(
     })
 }
 
+/// Inputs prepared for one call, kept to turn the outputs into trajectories.
+pub struct PreparedCall {
+    prepared: Vec<(PreparedTarget, Vec<f64>)>,
+    samples: usize,
+}
+
+impl ImmGpuTensors {
+    /// Uploads one call's inputs into `p`, a program holding these tensors
+    /// (recorded for `capacity` targets × `samples` samples).
+    pub fn write(
+        &self,
+        p: &Program,
+        config: &ImmConfig,
+        capacity: usize,
+        samples: usize,
+        targets: &[ImmTarget],
+        latent: &Latent,
+    ) -> Result<PreparedCall, ImmError> {
+        let k = latent.sample_count(config);
+        if k != samples || targets.len() > capacity {
+            return Err(ImmError::Gpu(GpuError::Shape {
+                tensor: "imm.features".into(),
+                message: format!(
+                    "built for {capacity} targets × {samples} samples, asked for {} × {k}",
+                    targets.len()
+                ),
+            }));
+        }
+        let prepared = prepare_batch(config, targets, latent)?;
+        let Some(last) = prepared.last() else {
+            return Ok(PreparedCall {
+                prepared,
+                samples: k,
+            });
+        };
+        let (mut features, mut heading, mut eps) = (Vec::new(), Vec::new(), Vec::new());
+        // Unused rows repeat the last target.
+        for i in 0..capacity {
+            let (inputs, e) = prepared.get(i).unwrap_or(last);
+            for eps_k in e.chunks_exact(config.nz) {
+                features.extend(f32s(&inputs.features));
+                heading.extend(f32s(&inputs.heading_vec));
+                eps.extend(f32s(eps_k));
+            }
+        }
+        p.write(self.features, &features)?;
+        p.write(self.heading, &heading)?;
+        p.write(self.eps, &eps)?;
+        Ok(PreparedCall {
+            prepared,
+            samples: k,
+        })
+    }
+
+    /// The trajectories of a call after the program ran.
+    pub fn read(&self, p: &Program, config: &ImmConfig, call: &PreparedCall) -> Vec<Trajectories> {
+        let out: &[f32] = p.read(self.output);
+        let per_target = call.samples * config.horizon * 2;
+        call.prepared
+            .iter()
+            .enumerate()
+            .map(|(i, (inputs, _))| {
+                let seq: Vec<f64> = out[i * per_target..(i + 1) * per_target]
+                    .iter()
+                    .map(|&v| f64::from(v))
+                    .collect();
+                inputs.trajectories(call.samples, config.horizon, &seq)
+            })
+            .collect()
+    }
+}
+
 /// A stand-alone GPU program running the IMM for up to `targets` targets
 /// with `samples` samples each.
 pub struct ImmGpu<'g> {
@@ -605,49 +679,16 @@ impl<'g> ImmGpu<'g> {
         targets: &[ImmTarget],
         latent: &Latent,
     ) -> Result<Vec<Trajectories>, ImmError> {
-        let k = latent.sample_count(&self.config);
-        if k != self.samples || targets.len() > self.targets {
-            return Err(ImmError::Gpu(GpuError::Shape {
-                tensor: "imm.features".into(),
-                message: format!(
-                    "built for {} targets × {} samples, asked for {} × {k}",
-                    self.targets,
-                    self.samples,
-                    targets.len()
-                ),
-            }));
-        }
-        let prepared = prepare_batch(&self.config, targets, latent)?;
-        let Some(last) = prepared.last() else {
-            return Ok(Vec::new());
-        };
-        let (mut features, mut heading, mut eps) = (Vec::new(), Vec::new(), Vec::new());
-        // Unused rows repeat the last target.
-        for i in 0..self.targets {
-            let (inputs, e) = prepared.get(i).unwrap_or(last);
-            for eps_k in e.chunks_exact(self.config.nz) {
-                features.extend(f32s(&inputs.features));
-                heading.extend(f32s(&inputs.heading_vec));
-                eps.extend(f32s(eps_k));
-            }
-        }
-        self.program.write(self.tensors.features, &features)?;
-        self.program.write(self.tensors.heading, &heading)?;
-        self.program.write(self.tensors.eps, &eps)?;
+        let prepared = self.tensors.write(
+            &self.program,
+            &self.config,
+            self.targets,
+            self.samples,
+            targets,
+            latent,
+        )?;
         self.program.run()?;
-        let out: &[f32] = self.program.read(self.tensors.output);
-        let per_target = k * self.config.horizon * 2;
-        Ok(prepared
-            .iter()
-            .enumerate()
-            .map(|(i, (inputs, _))| {
-                let seq: Vec<f64> = out[i * per_target..(i + 1) * per_target]
-                    .iter()
-                    .map(|&v| f64::from(v))
-                    .collect();
-                inputs.trajectories(k, self.config.horizon, &seq)
-            })
-            .collect())
+        Ok(self.tensors.read(&self.program, &self.config, &prepared))
     }
 
     /// Dispatches one call records.

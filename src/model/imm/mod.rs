@@ -17,7 +17,7 @@ mod network;
 mod reference;
 
 pub use config::{HistoryAlignment, HistoryWindow, ImmConfig, ImmConfigError, ImmVariant};
-pub use gpu::{ImmGpu, ImmGpuTensors, record_imm};
+pub use gpu::{ImmGpu, ImmGpuTensors, PreparedCall, record_imm};
 pub use latent::{Latent, sample_eps};
 pub use network::IMM_SCOPE;
 pub use reference::{

@@ -56,74 +56,80 @@ pub struct Stage1Output {
     pub crop_points: [u32; 2],
 }
 
-/// A compiled Stage 1 step for up to `targets` targets.
-pub struct Stage1Program<'g> {
-    program: Program<'g>,
-    targets: usize,
-    max_points: usize,
-    cloud: TensorId,
-    items: TensorId,
-    wlh: TensorId,
-    out: TensorId,
-    crop_counts: TensorId,
-    stage_counts: Vec<TensorId>,
+/// The host-facing tensors of a recorded Stage 1 step.
+#[derive(Clone, Debug)]
+pub struct Stage1Tensors {
+    /// Targets the step was recorded for.
+    pub targets: usize,
+    /// Points per cloud it holds.
+    pub max_points: usize,
+    /// Input: previous cloud (first `max_points` rows) then current cloud, [2·max_points, 4].
+    pub cloud: TensorId,
+    /// Input: 2 × targets [`CropItem`]s (item 2t previous, 2t + 1 current frame).
+    pub items: TensorId,
+    /// Input: w, l, h of each reference box, [targets, 3].
+    pub wlh: TensorId,
+    /// Output: the head's 6 numbers per target, [targets, 6] (read back).
+    pub out: TensorId,
+    /// Output: crop counts per item and the crop overflow flag (read back).
+    pub crop_counts: TensorId,
+    /// Output: each sparse stage's counts, whose element 2 is its overflow flag (read back).
+    pub stage_counts: Vec<TensorId>,
 }
 
-impl<'g> Stage1Program<'g> {
-    /// Builds the program: all buffers, pipelines and weights are created here.
-    pub fn new(
-        gpu: &'g Gpu,
-        w: &Stage1Weights,
-        targets: usize,
-        max_points: usize,
-    ) -> Result<Self, GpuError> {
-        let cfg = &w.config;
-        let mut b = ProgramBuilder::new(gpu);
-        let cloud = b.tensor("clouds", 2 * max_points * 4);
-        let items = b.tensor("crop items", 2 * targets * 16);
-        let wlh = b.tensor("wlh", targets * 3);
-        b.scope(Some("crop"));
-        let shape = CropShape {
-            batch: 2 * targets,
-            pcap: max_points,
-            cloud_points: 2 * max_points,
-            range: cfg.point_cloud_range,
-        };
-        let cropped = crop(&mut b, &shape, cloud, items)?;
-        let backbone = sparse_backbone(
-            &mut b,
-            cfg,
-            &w.backbone,
-            &cropped,
-            capacities(cfg, 2 * targets, VOXELS_PER_ITEM),
-        )?;
-        let out = dense_tail(&mut b, cfg, &w.dense, targets, backbone.bev, wlh)?;
-        let stage_counts: Vec<TensorId> = backbone.sets.iter().map(|s| s.count).collect();
-        for &t in [out, cropped.counts].iter().chain(&stage_counts) {
-            b.read_back(t);
-        }
-        let program = b.build()?;
-        Ok(Self {
-            program,
-            targets,
-            max_points,
-            cloud,
-            items,
-            wlh,
-            out,
-            crop_counts: cropped.counts,
-            stage_counts,
-        })
+/// Appends a whole Stage 1 step to `b`, so it can share one compute pass
+/// (and one submit) with other work of the frame, such as the IMM.
+pub fn record_stage1(
+    b: &mut ProgramBuilder,
+    w: &Stage1Weights,
+    targets: usize,
+    max_points: usize,
+) -> Result<Stage1Tensors, GpuError> {
+    let cfg = &w.config;
+    let cloud = b.tensor("clouds", 2 * max_points * 4);
+    let items = b.tensor("crop items", 2 * targets * 16);
+    let wlh = b.tensor("wlh", targets * 3);
+    b.scope(Some("crop"));
+    let shape = CropShape {
+        batch: 2 * targets,
+        pcap: max_points,
+        cloud_points: 2 * max_points,
+        range: cfg.point_cloud_range,
+    };
+    let cropped = crop(b, &shape, cloud, items)?;
+    let backbone = sparse_backbone(
+        b,
+        cfg,
+        &w.backbone,
+        &cropped,
+        capacities(cfg, 2 * targets, VOXELS_PER_ITEM),
+    )?;
+    let out = dense_tail(b, cfg, &w.dense, targets, backbone.bev, wlh)?;
+    let stage_counts: Vec<TensorId> = backbone.sets.iter().map(|s| s.count).collect();
+    for &t in [out, cropped.counts].iter().chain(&stage_counts) {
+        b.read_back(t);
     }
+    Ok(Stage1Tensors {
+        targets,
+        max_points,
+        cloud,
+        items,
+        wlh,
+        out,
+        crop_counts: cropped.counts,
+        stage_counts,
+    })
+}
 
-    /// Runs one step: `refs[t]` is target t's reference box (its previous
-    /// output); both clouds are in the same frame as the boxes.
-    pub fn run(
-        &mut self,
+impl Stage1Tensors {
+    /// Uploads one step's inputs: both clouds and the reference boxes.
+    pub fn write(
+        &self,
+        p: &Program,
         prev: &PointCloud,
         this: &PointCloud,
         refs: &[Box3],
-    ) -> Result<Vec<Stage1Output>, Stage1Error> {
+    ) -> Result<(), Stage1Error> {
         if refs.len() > self.targets {
             return Err(Stage1Error::TooManyTargets {
                 given: refs.len(),
@@ -163,17 +169,21 @@ impl<'g> Stage1Program<'g> {
             ));
             wlh.extend([r.size.x as f32, r.size.y as f32, r.size.z as f32]);
         }
-        self.program.write(self.cloud, &cloud)?;
-        self.program.write(self.items, &items)?;
-        self.program.write(self.wlh, &wlh)?;
-        self.program.run()?;
+        p.write(self.cloud, &cloud)?;
+        p.write(self.items, &items)?;
+        p.write(self.wlh, &wlh)?;
+        Ok(())
+    }
+
+    /// Reads one step's results after the program ran: b_local per target.
+    pub fn read(&self, p: &Program, refs: &[Box3]) -> Result<Vec<Stage1Output>, Stage1Error> {
         for (stage, &c) in self.stage_counts.iter().enumerate() {
-            if self.program.read::<u32>(c)[2] != 0 {
+            if p.read::<u32>(c)[2] != 0 {
                 return Err(Stage1Error::Overflow { stage });
             }
         }
-        let raw = self.program.read::<f32>(self.out);
-        let counts = self.program.read::<u32>(self.crop_counts);
+        let raw = p.read::<f32>(self.out);
+        let counts = p.read::<u32>(self.crop_counts);
         Ok(refs
             .iter()
             .enumerate()
@@ -188,7 +198,42 @@ impl<'g> Stage1Program<'g> {
             })
             .collect())
     }
+}
 
+/// A compiled Stage 1 step for up to `targets` targets, on its own.
+pub struct Stage1Program<'g> {
+    program: Program<'g>,
+    tensors: Stage1Tensors,
+}
+
+impl<'g> Stage1Program<'g> {
+    /// Builds the program: all buffers, pipelines and weights are created here.
+    pub fn new(
+        gpu: &'g Gpu,
+        w: &Stage1Weights,
+        targets: usize,
+        max_points: usize,
+    ) -> Result<Self, GpuError> {
+        let mut b = ProgramBuilder::new(gpu);
+        let tensors = record_stage1(&mut b, w, targets, max_points)?;
+        Ok(Self {
+            program: b.build()?,
+            tensors,
+        })
+    }
+
+    /// Runs one step: `refs[t]` is target t's reference box (its previous
+    /// output); both clouds are in the same frame as the boxes.
+    pub fn run(
+        &mut self,
+        prev: &PointCloud,
+        this: &PointCloud,
+        refs: &[Box3],
+    ) -> Result<Vec<Stage1Output>, Stage1Error> {
+        self.tensors.write(&self.program, prev, this, refs)?;
+        self.program.run()?;
+        self.tensors.read(&self.program, refs)
+    }
     /// GPU time per pass of the last step (crop, voxelize, sparse stages, conv_out, fuser, head).
     pub fn profile(&self) -> Option<&Profile> {
         self.program.profile()
