@@ -5,47 +5,21 @@
 
 mod common;
 mod imm_common;
+mod stage1_common;
 
 use common::{assert_close, gpu};
 use glam::DVec3;
 use imm_common::{flatten, load, relative_error};
-use trajtrack::geometry::{Box3, PointCloud};
+use stage1_common::{clouds, fixture, io_tensor};
+use trajtrack::geometry::Box3;
 use trajtrack::gpu::ProgramBuilder;
 use trajtrack::model::imm::{Latent, record_imm};
-use trajtrack::model::stage1::load::load_stage1;
 use trajtrack::model::stage1::program::record_stage1;
-use trajtrack::model::weights::{TensorSelection, TensorSpec, WeightFile};
-
-const FIXTURES: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/stage1");
-
-fn io_tensor(io: &WeightFile, name: &str, shape: &[usize]) -> Vec<f32> {
-    let selection = TensorSelection {
-        scope: name.to_string(),
-        ..Default::default()
-    };
-    io.check(&[TensorSpec::new(name, shape)], &selection)
-        .unwrap()
-        .get(name)
-        .unwrap()
-        .to_f32()
-}
 
 #[test]
 fn stage1_and_imm_share_one_submit() {
-    let stage1 =
-        load_stage1(&WeightFile::open(format!("{FIXTURES}/tiny_car.safetensors")).unwrap())
-            .unwrap();
-    let io = WeightFile::open(format!("{FIXTURES}/tiny_car_io.safetensors")).unwrap();
-    let n = io_tensor(&io, "point_counts", &[2]);
-    let cloud = |name: &str, rows: f32| {
-        let flat = io_tensor(&io, name, &[rows as usize, 4]);
-        PointCloud::from_points(
-            flat.chunks_exact(4)
-                .map(|p| [p[0], p[1], p[2], p[3]])
-                .collect(),
-        )
-    };
-    let (prev, this) = (cloud("points_prev", n[0]), cloud("points_this", n[1]));
+    let (stage1, io) = fixture();
+    let (prev, this) = clouds(&io);
     let reference = Box3::new(DVec3::ZERO, DVec3::new(1.9, 4.5, 1.6), 0.0);
 
     let imm = load("trajformer");

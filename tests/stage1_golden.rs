@@ -3,41 +3,19 @@
 //! Tolerance: relative L2 error ≤ 1e-4 (f32 chains in both).
 
 mod common;
+mod stage1_common;
 
 use common::{assert_close, gpu, poison};
 use glam::DVec3;
+use stage1_common::{clouds, fixture, io_tensor};
 use trajtrack::geometry::{Box3, PointCloud};
 use trajtrack::gpu::ProgramBuilder;
 use trajtrack::model::stage1::backbone::{capacities, sparse_backbone};
 use trajtrack::model::stage1::dense::dense_tail;
-use trajtrack::model::stage1::load::{Stage1Weights, load_stage1};
+use trajtrack::model::stage1::load::load_stage1;
 use trajtrack::model::stage1::program::Stage1Program;
-use trajtrack::model::weights::{TensorSelection, TensorSpec, WeightFile};
+use trajtrack::model::weights::WeightFile;
 use trajtrack::ops::voxelize::{CropItem, CropShape, crop};
-
-const FIXTURES: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/stage1");
-
-/// The fixture's input/output tensors, read through the same loader.
-fn io_tensor(io: &WeightFile, name: &str, shape: &[usize]) -> Vec<f32> {
-    let selection = TensorSelection {
-        scope: name.to_string(),
-        ..Default::default()
-    };
-    let set = io
-        .check(&[TensorSpec::new(name, shape)], &selection)
-        .unwrap();
-    set.get(name).unwrap().to_f32()
-}
-
-fn fixture() -> (Stage1Weights, WeightFile) {
-    let file = WeightFile::open(format!("{FIXTURES}/tiny_car.safetensors")).unwrap();
-    let w = load_stage1(&file).unwrap();
-    assert_eq!(w.config.name, "tiny-car");
-    (
-        w,
-        WeightFile::open(format!("{FIXTURES}/tiny_car_io.safetensors")).unwrap(),
-    )
-}
 
 #[test]
 fn dense_tail_matches_pytorch_reference() {
@@ -72,9 +50,14 @@ fn sparse_backbone_matches_pytorch_spconv_reference() {
     // crop uses the identity box; then voxelize → backbone → dense BEV.
     let (w, io) = fixture();
     let cfg = &w.config;
-    let (prev, this) = load_points(&io);
-    let n = (prev.len() / 4, this.len() / 4);
-    let cloud: Vec<f32> = prev.iter().chain(&this).copied().collect();
+    let (prev, this) = clouds(&io);
+    let n = (prev.len(), this.len());
+    let cloud: Vec<f32> = prev
+        .as_flat()
+        .iter()
+        .chain(this.as_flat())
+        .copied()
+        .collect();
     let identity = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
     let items = [
         CropItem::new([0.0; 3], identity, 0, n.0 as u32),
@@ -114,16 +97,6 @@ fn sparse_backbone_matches_pytorch_spconv_reference() {
     );
 }
 
-/// The fixture's (previous, current) crops, N×4 each.
-fn load_points(io: &WeightFile) -> (Vec<f32>, Vec<f32>) {
-    let n = io_tensor(io, "point_counts", &[2]);
-    let (a, b) = (n[0] as usize, n[1] as usize);
-    (
-        io_tensor(io, "points_prev", &[a, 4]),
-        io_tensor(io, "points_this", &[b, 4]),
-    )
-}
-
 #[test]
 fn a_stage1_file_missing_tensors_reports_them_all() {
     // The IMM fixture holds no Stage 1 tensor (and no stage1 config), so
@@ -149,9 +122,10 @@ fn a_whole_stage1_step_matches_the_reference_and_moves_the_box() {
     // the network in one submit and apply c + R·(dx, dy, dz).
     let (w, io) = fixture();
     let reference = Box3::new(DVec3::new(20.0, 5.0, 0.8), DVec3::new(1.9, 4.5, 1.6), 0.4);
-    let to_global = |pts: Vec<f32>| {
+    let to_global = |pts: PointCloud| {
         let v: Vec<[f32; 4]> = pts
-            .chunks_exact(4)
+            .points()
+            .iter()
             .map(|p| {
                 let g = reference.to_parent(DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64));
                 [g.x as f32, g.y as f32, g.z as f32, p[3]]
@@ -159,7 +133,7 @@ fn a_whole_stage1_step_matches_the_reference_and_moves_the_box() {
             .collect();
         PointCloud::from_points(v)
     };
-    let (prev, this) = load_points(&io);
+    let (prev, this) = clouds(&io);
     let (prev, this) = (to_global(prev), to_global(this));
     let mut step = Stage1Program::new(gpu(), &w, 2, 1024).unwrap();
     // Two targets with the same box: batching must not mix them.
