@@ -124,8 +124,19 @@ fn nuscenes_round_trip() {
 
 #[test]
 fn kitti_round_trip() {
-    let root = scratch("sim-kitti");
-    let cfg = config(SensorPreset::Kitti, 4);
+    kitti_round_trip_of(SensorPreset::Kitti, "sim-kitti");
+}
+
+/// The nuScenes sensor is turned by −90° in the ego frame: its boxes must still come back
+/// right in the velodyne frame of a KITTI dataset.
+#[test]
+fn kitti_round_trip_with_the_turned_nuscenes_sensor() {
+    kitti_round_trip_of(SensorPreset::Nuscenes, "sim-kitti-nu");
+}
+
+fn kitti_round_trip_of(preset: SensorPreset, tag: &str) {
+    let root = scratch(tag);
+    let cfg = config(preset, 4);
     let scene = generate_scene(&cfg, 2);
     let input = scene_input(&scene, "0019".into(), OutputFormat::Kitti, None);
     let options = kitti::KittiWriteOptions {
