@@ -38,7 +38,14 @@ fn stage1_and_imm_share_one_submit() {
         p.dispatch_count() > s1_dispatches,
         "the IMM's passes are in the same program"
     );
-    s1.write(&p, &prev, &this, &[reference]).unwrap();
+    s1.write(
+        &p,
+        &stage1.config.point_cloud_range,
+        &prev,
+        &this,
+        &[reference],
+    )
+    .unwrap();
     let call = imm_t
         .write(
             &p,

@@ -166,6 +166,7 @@ fn a_whole_stage1_step_matches_the_reference_and_moves_the_box() {
     }
     // Bad input: too many targets and an oversized cloud are typed errors.
     assert!(step.run(&prev, &this, &[reference; 3]).is_err());
-    let big = PointCloud::from_points(vec![[0.0; 4]; 2000]);
+    // 2000 points at the box centre: more than the 1024 a frame holds.
+    let big = PointCloud::from_points(vec![[20.0, 5.0, 0.8, 0.0]; 2000]);
     assert!(step.run(&big, &this, &[reference]).is_err());
 }

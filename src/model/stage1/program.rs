@@ -61,9 +61,9 @@ pub struct Stage1Output {
 pub struct Stage1Tensors {
     /// Targets the step was recorded for.
     pub targets: usize,
-    /// Points per cloud it holds.
+    /// Points per target and frame it holds.
     pub max_points: usize,
-    /// Input: previous cloud (first `max_points` rows) then current cloud, [2·max_points, 4].
+    /// Input: every item's points packed, at most [2·targets·max_points, 4].
     pub cloud: TensorId,
     /// Input: 2 × targets [`CropItem`]s (item 2t previous, 2t + 1 current frame).
     pub items: TensorId,
@@ -86,14 +86,14 @@ pub fn record_stage1(
     max_points: usize,
 ) -> Result<Stage1Tensors, GpuError> {
     let cfg = &w.config;
-    let cloud = b.tensor("clouds", 2 * max_points * 4);
+    let cloud = b.tensor("clouds", 2 * targets * max_points * 4);
     let items = b.tensor("crop items", 2 * targets * 16);
     let wlh = b.tensor("wlh", targets * 3);
     b.scope(Some("crop"));
     let shape = CropShape {
         batch: 2 * targets,
         pcap: max_points,
-        cloud_points: 2 * max_points,
+        cloud_points: 2 * targets * max_points,
         range: cfg.point_cloud_range,
     };
     let cropped = crop(b, &shape, cloud, items)?;
@@ -121,56 +121,115 @@ pub fn record_stage1(
     })
 }
 
+/// One target's inputs to a Stage 1 step: its reference box and the points
+/// of the previous and current frame near it (see [`near_box`]).
+#[derive(Clone, Copy, Debug)]
+pub struct Stage1Item<'a> {
+    /// The reference box (the target's previous output).
+    pub reference: Box3,
+    /// Previous-frame points, (x, y, z, intensity) in the box's frame of reference.
+    pub prev: &'a [[f32; 4]],
+    /// Current-frame points.
+    pub this: &'a [[f32; 4]],
+}
+
+/// The points of `points` that can pass the crop of `reference` with
+/// `range`: those within the range's farthest corner (in the xy plane,
+/// plus 1 mm) of the box centre. A rotation keeps distances, so no point
+/// the GPU's strict range test keeps is cut here; this only shrinks the
+/// upload. Order is kept.
+pub fn near_box(points: &[[f32; 4]], reference: &Box3, range: &[f32; 6]) -> Vec<[f32; 4]> {
+    let rx = f64::from(range[0].abs().max(range[3].abs()));
+    let ry = f64::from(range[1].abs().max(range[4].abs()));
+    let r2 = (rx * rx + ry * ry).sqrt() + 1e-3;
+    let r2 = r2 * r2;
+    let (cx, cy) = (reference.center.x, reference.center.y);
+    points
+        .iter()
+        .filter(|p| {
+            let (dx, dy) = (f64::from(p[0]) - cx, f64::from(p[1]) - cy);
+            dx * dx + dy * dy <= r2
+        })
+        .copied()
+        .collect()
+}
+
 impl Stage1Tensors {
-    /// Uploads one step's inputs: both clouds and the reference boxes.
+    /// Uploads one step's inputs from whole clouds shared by every target:
+    /// each target's points are cut with [`near_box`] first.
     pub fn write(
         &self,
         p: &Program,
+        range: &[f32; 6],
         prev: &PointCloud,
         this: &PointCloud,
         refs: &[Box3],
     ) -> Result<(), Stage1Error> {
-        if refs.len() > self.targets {
+        let cuts: Vec<(Vec<[f32; 4]>, Vec<[f32; 4]>)> = refs
+            .iter()
+            .map(|r| {
+                (
+                    near_box(prev.points(), r, range),
+                    near_box(this.points(), r, range),
+                )
+            })
+            .collect();
+        let items: Vec<Stage1Item> = refs
+            .iter()
+            .zip(&cuts)
+            .map(|(r, (a, b))| Stage1Item {
+                reference: *r,
+                prev: a,
+                this: b,
+            })
+            .collect();
+        self.write_items(p, &items)
+    }
+
+    /// Uploads one step's inputs, one [`Stage1Item`] per target; each
+    /// frame's points of an item must fit `max_points`.
+    pub fn write_items(&self, p: &Program, items: &[Stage1Item]) -> Result<(), Stage1Error> {
+        if items.len() > self.targets {
             return Err(Stage1Error::TooManyTargets {
-                given: refs.len(),
+                given: items.len(),
                 capacity: self.targets,
             });
         }
-        for c in [prev, this] {
-            if c.len() > self.max_points {
-                return Err(Stage1Error::CloudTooLarge {
-                    points: c.len(),
-                    capacity: self.max_points,
-                });
-            }
-        }
-        let mut cloud = Vec::with_capacity(2 * self.max_points * 4);
-        cloud.extend_from_slice(prev.as_flat());
-        cloud.resize(self.max_points * 4, 0.0);
-        cloud.extend_from_slice(this.as_flat());
-        let mut items = Vec::with_capacity(2 * self.targets);
+        let mut cloud: Vec<f32> = Vec::new();
+        let mut crops: Vec<CropItem> = Vec::with_capacity(2 * self.targets);
         let mut wlh = Vec::with_capacity(3 * self.targets);
+        let fallback = Box3::new(DVec3::ZERO, DVec3::ONE, 0.0);
         for t in 0..self.targets {
-            // Unused slots repeat the last box; their outputs are dropped.
-            let r = refs.get(t).or(refs.last()).copied().unwrap_or(Box3::new(
-                DVec3::ZERO,
-                DVec3::ONE,
-                0.0,
-            ));
+            // Unused slots repeat the last item; their outputs are dropped.
+            let item = items.get(t).or(items.last());
+            let r = item.map_or(fallback, |i| i.reference);
             let (s, c) = r.yaw.sin_cos();
             let rot = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]];
             let center = r.center.to_array();
-            items.push(CropItem::new(center, rot, 0, prev.len() as u32));
-            items.push(CropItem::new(
-                center,
-                rot,
-                self.max_points as u32,
-                this.len() as u32,
-            ));
+            for frame in [
+                item.map_or(&[][..], |i| i.prev),
+                item.map_or(&[][..], |i| i.this),
+            ] {
+                if frame.len() > self.max_points {
+                    return Err(Stage1Error::CloudTooLarge {
+                        points: frame.len(),
+                        capacity: self.max_points,
+                    });
+                }
+                let first = (cloud.len() / 4) as u32;
+                // Repeated slots point at the same rows instead of copying them.
+                let first = if t < items.len() || items.is_empty() {
+                    cloud.extend(frame.iter().flatten());
+                    first
+                } else {
+                    crops[crops.len() - 2].first
+                };
+                crops.push(CropItem::new(center, rot, first, frame.len() as u32));
+            }
             wlh.extend([r.size.x as f32, r.size.y as f32, r.size.z as f32]);
         }
         p.write(self.cloud, &cloud)?;
-        p.write(self.items, &items)?;
+        p.write(self.items, &crops)?;
         p.write(self.wlh, &wlh)?;
         Ok(())
     }
@@ -204,6 +263,7 @@ impl Stage1Tensors {
 pub struct Stage1Program<'g> {
     program: Program<'g>,
     tensors: Stage1Tensors,
+    range: [f32; 6],
 }
 
 impl<'g> Stage1Program<'g> {
@@ -219,6 +279,7 @@ impl<'g> Stage1Program<'g> {
         Ok(Self {
             program: b.build()?,
             tensors,
+            range: w.config.point_cloud_range,
         })
     }
 
@@ -230,7 +291,8 @@ impl<'g> Stage1Program<'g> {
         this: &PointCloud,
         refs: &[Box3],
     ) -> Result<Vec<Stage1Output>, Stage1Error> {
-        self.tensors.write(&self.program, prev, this, refs)?;
+        self.tensors
+            .write(&self.program, &self.range, prev, this, refs)?;
         self.program.run()?;
         self.tensors.read(&self.program, refs)
     }
