@@ -23,7 +23,7 @@ fn blob(c: DVec3) -> PointCloud {
 fn converges_to_a_constant_velocity_target_and_coasts() {
     let first = Box3::new(DVec3::new(0.0, 0.0, 0.5), DVec3::new(2.0, 4.0, 1.5), 0.0);
     let mut k = KalmanTracker::new(KalmanConfig::default());
-    k.start(0, &first, &blob(first.center)).unwrap();
+    k.start(0, 0, &first, &blob(first.center)).unwrap();
     let v = DVec3::new(1.0, 0.2, 0.0);
     let mut last = first;
     for t in 1..=20 {
@@ -59,10 +59,10 @@ fn slots_are_isolated_and_unknown_slots_are_errors() {
         .map(|t| blob(b.center - DVec3::Y * 0.4 * t as f64))
         .collect();
     let mut together = KalmanTracker::new(KalmanConfig::default());
-    together.start(0, &a, &clouds_a[0]).unwrap();
-    together.start(3, &b, &clouds_b[0]).unwrap();
+    together.start(0, 1, &a, &clouds_a[0]).unwrap();
+    together.start(3, 2, &b, &clouds_b[0]).unwrap();
     let mut alone = KalmanTracker::new(KalmanConfig::default());
-    alone.start(0, &a, &clouds_a[0]).unwrap();
+    alone.start(0, 1, &a, &clouds_a[0]).unwrap();
     for (ca, cb) in clouds_a.iter().zip(&clouds_b) {
         let both = together.step(&[(0, ca), (3, cb)]).unwrap();
         let single = alone.step(&[(0, ca)]).unwrap();

@@ -6,6 +6,7 @@
 //! category; combine categories with [`frame_weighted_mean`].
 
 pub mod ope;
+pub mod oracle;
 mod success;
 mod thresholds;
 

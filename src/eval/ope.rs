@@ -5,6 +5,7 @@
 use super::SuccessPrecision;
 use crate::data::{DataError, Tracklet};
 use crate::geometry::{Box3, IouMode, center_distance, iou_3d};
+use crate::tracker::trajtrack::fnv1a64;
 use crate::tracker::{BatchTracker, Chosen, StepOutput};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -35,6 +36,9 @@ pub struct FrameRecord {
     pub dist: f64,
     /// Which estimate became `pred`.
     pub chosen: Chosen,
+    /// The motion model's sampled (x, y) for the frame, if any.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub samples: Vec<[f64; 2]>,
 }
 
 /// All frames of one tracklet.
@@ -69,6 +73,7 @@ fn record(frame: usize, gt: &Box3, out: &StepOutput) -> FrameRecord {
         iou: iou_3d(gt, &out.pred, IouMode::Open3dSot),
         dist: center_distance(gt, &out.pred),
         chosen: out.chosen,
+        samples: out.samples.clone(),
     }
 }
 
@@ -104,14 +109,16 @@ pub fn run_ope<T: BatchTracker>(
                     continue;
                 };
                 let gt = first.gt;
+                let key = fnv1a64(tracklet.id.as_bytes());
                 tracker
-                    .start(slot, &gt, first.cloud()?)
+                    .start(slot, key, &gt, first.cloud()?)
                     .map_err(OpeError::Tracker)?;
                 let init = StepOutput {
                     pred: gt,
                     local: None,
                     global: None,
                     chosen: Chosen::Init,
+                    samples: Vec::new(),
                 };
                 let rec = TrackletRecord {
                     id: tracklet.id.clone(),
@@ -144,7 +151,16 @@ pub fn run_ope<T: BatchTracker>(
             for &(slot, t, f) in &work {
                 inputs.push((slot, tracklets[t].frames[f].cloud()?));
             }
-            tracker.step(&inputs).map_err(OpeError::Tracker)?
+            if tracker.uses_ground_truth() {
+                let truth: Vec<Box3> = work
+                    .iter()
+                    .map(|&(_, t, f)| tracklets[t].frames[f].gt)
+                    .collect();
+                tracker.step_with_truth(&inputs, &truth)
+            } else {
+                tracker.step(&inputs)
+            }
+            .map_err(OpeError::Tracker)?
         };
         for (&(slot, t, f), out) in work.iter().zip(&outputs) {
             let frame = &mut tracklets[t].frames[f];

@@ -147,7 +147,13 @@ impl BatchTracker for KalmanTracker {
         "kalman".to_string()
     }
 
-    fn start(&mut self, slot: usize, first: &Box3, _cloud: &PointCloud) -> Result<(), UnknownSlot> {
+    fn start(
+        &mut self,
+        slot: usize,
+        _key: u64,
+        first: &Box3,
+        _cloud: &PointCloud,
+    ) -> Result<(), UnknownSlot> {
         if self.slots.len() <= slot {
             self.slots.resize(slot + 1, None);
         }
@@ -171,6 +177,7 @@ impl BatchTracker for KalmanTracker {
                     local: Some(b),
                     global: None,
                     chosen: Chosen::Local,
+                    samples: Vec::new(),
                 })
             })
             .collect()

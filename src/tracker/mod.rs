@@ -6,6 +6,11 @@
 //! after the first frame.
 
 pub mod kalman;
+pub mod refine;
+mod stream;
+pub mod trajtrack;
+
+pub use stream::{TargetOutput, Tracker, TrackerFrame};
 
 use crate::geometry::{Box3, PointCloud};
 
@@ -33,6 +38,8 @@ pub struct StepOutput {
     pub global: Option<Box3>,
     /// Which of the two became `pred`.
     pub chosen: Chosen,
+    /// The motion model's sampled (x, y) for this frame, if it has any.
+    pub samples: Vec<[f64; 2]>,
 }
 
 /// Independent targets in numbered slots, advanced together.
@@ -44,10 +51,35 @@ pub trait BatchTracker {
     fn label(&self) -> String;
 
     /// (Re)starts `slot` from a first-frame box and cloud, dropping
-    /// whatever the slot tracked before.
-    fn start(&mut self, slot: usize, first: &Box3, cloud: &PointCloud) -> Result<(), Self::Error>;
+    /// whatever the slot tracked before. `key` identifies the target (e.g. a
+    /// hash of its tracklet id): anything random about a target derives from
+    /// it, never from the slot, so results do not depend on the batch.
+    fn start(
+        &mut self,
+        slot: usize,
+        key: u64,
+        first: &Box3,
+        cloud: &PointCloud,
+    ) -> Result<(), Self::Error>;
 
     /// Advances each listed slot by one frame with its current cloud;
     /// returns one output per input, in order.
     fn step(&mut self, inputs: &[(usize, &PointCloud)]) -> Result<Vec<StepOutput>, Self::Error>;
+
+    /// Whether the evaluation must call [`BatchTracker::step_with_truth`]:
+    /// only the `oracle` mode, which reproduces the released code's
+    /// ground-truth selection, says yes.
+    fn uses_ground_truth(&self) -> bool {
+        false
+    }
+
+    /// [`BatchTracker::step`] with each input's current ground-truth box;
+    /// trackers that do not use it ignore it.
+    fn step_with_truth(
+        &mut self,
+        inputs: &[(usize, &PointCloud)],
+        _truth: &[Box3],
+    ) -> Result<Vec<StepOutput>, Self::Error> {
+        self.step(inputs)
+    }
 }

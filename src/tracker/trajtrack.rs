@@ -1,0 +1,520 @@
+//! TrajTrack on the GPU for a batch of independent targets in numbered
+//! slots: Stage 1 and the IMM of every target recorded into one program, so
+//! a frame is one upload, one compute pass, one submit and one read-back;
+//! the refinement runs on the host in f64.
+
+use std::collections::VecDeque;
+use std::path::Path;
+use std::time::Instant;
+
+use super::refine::{Decision, GlobalRule, Refinement, decide, global_box};
+use super::{BatchTracker, StepOutput};
+use crate::geometry::{Box3, PointCloud};
+use crate::gpu::{Gpu, GpuError, Program, ProgramBuilder};
+use crate::model::imm::{ImmConfig, ImmError, ImmGpuTensors, ImmReference, ImmTarget, record_imm};
+use crate::model::stage1::load::{Stage1Weights, load_stage1};
+use crate::model::stage1::program::{
+    Stage1Error, Stage1Item, Stage1Tensors, near_box, record_stage1,
+};
+use crate::model::weights::{WeightFile, WeightsError};
+
+/// Largest cloud a frame may hold; larger ones are an error.
+pub const MAX_CLOUD_POINTS: usize = 1 << 24;
+
+/// What went wrong while tracking.
+#[derive(Debug, thiserror::Error)]
+pub enum TrackerError {
+    /// The weight file is unreadable or does not match the model.
+    #[error(transparent)]
+    Weights(#[from] WeightsError),
+    /// Stage 1 failed on the GPU.
+    #[error(transparent)]
+    Stage1(#[from] Stage1Error),
+    /// The IMM failed.
+    #[error(transparent)]
+    Imm(#[from] ImmError),
+    /// The GPU failed.
+    #[error(transparent)]
+    Gpu(#[from] GpuError),
+    /// No target with this id.
+    #[error("unknown target id {0}")]
+    UnknownTarget(u64),
+    /// A target with this id is already tracked.
+    #[error("target id {0} is already tracked")]
+    DuplicateTarget(u64),
+    /// A slot outside the tracker's capacity, or one not started.
+    #[error("slot {slot} is not a running target (capacity {capacity})")]
+    Slot {
+        /// The slot asked for.
+        slot: usize,
+        /// Slots the tracker holds.
+        capacity: usize,
+    },
+    /// Every slot is taken.
+    #[error("the tracker is full ({capacity} targets)")]
+    Full {
+        /// Slots the tracker holds.
+        capacity: usize,
+    },
+    /// An initial box with a non-finite field or a size that is not positive.
+    #[error("invalid initial box {0:?}: every field must be finite and every size positive")]
+    InvalidBox(Box3),
+    /// A cloud with more points than [`MAX_CLOUD_POINTS`].
+    #[error("a cloud of {points} points exceeds the limit of {limit}")]
+    CloudTooLarge {
+        /// Points in the cloud.
+        points: usize,
+        /// The limit.
+        limit: usize,
+    },
+    /// The mode needs the ground truth, which only the evaluation gives.
+    #[error("`{0}` needs the ground truth of every frame (evaluation only)")]
+    NeedsGroundTruth(String),
+}
+
+/// The weights of both stages.
+pub struct TrajTrackModel {
+    /// Stage 1, BN folded.
+    pub stage1: Stage1Weights,
+    /// The IMM.
+    pub imm: ImmReference,
+    /// FNV-1a 64 hash of the weight file(s), for reports.
+    pub weights_hash: String,
+}
+
+/// FNV-1a, 64 bits, as 16 hex digits: a stable fingerprint (not a
+/// cryptographic hash) of a weight file.
+pub fn fnv1a64(bytes: &[u8]) -> u64 {
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, &b| {
+        (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3)
+    })
+}
+
+impl TrajTrackModel {
+    /// Loads a file holding both Stage 1 (`stage1` config section) and the
+    /// IMM (`imm.*` tensors, `imm` config section).
+    pub fn load(path: impl AsRef<Path>) -> Result<Self, TrackerError> {
+        let path = path.as_ref();
+        let bytes = std::fs::read(path).map_err(|source| WeightsError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let file = WeightFile::from_bytes(path.to_path_buf(), &bytes)?;
+        Ok(Self {
+            stage1: load_stage1(&file)?,
+            imm: ImmReference::from_weights(&file)?,
+            weights_hash: format!("fnv1a64:{:016x}", fnv1a64(&bytes)),
+        })
+    }
+}
+
+/// Settings of a [`TrajTrackBatch`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TrajTrackConfig {
+    /// How b_local and b_global become the output.
+    pub refinement: Refinement,
+    /// How the IMM's samples become one b_global.
+    pub global_rule: GlobalRule,
+    /// Targets in flight (the GPU batch).
+    pub capacity: usize,
+    /// Points per target and frame the GPU holds, after the exact cut around
+    /// the reference box; a crop with more is subsampled deterministically
+    /// (every (n / max)-th point, see [`subsample`]) and the dropped points
+    /// are counted.
+    pub max_points: usize,
+    /// A target whose current crop is empty this many frames in a row is
+    /// reported lost (it keeps being tracked until removed).
+    pub lost_after: usize,
+}
+
+impl Default for TrajTrackConfig {
+    fn default() -> Self {
+        Self {
+            refinement: Refinement::default(),
+            global_rule: GlobalRule::default(),
+            capacity: 1,
+            max_points: 8192,
+            lost_after: 5,
+        }
+    }
+}
+
+/// Keeps `max` of `points`, those at indices ⌊j·n/max⌋, j = 0..max (all of
+/// them when they fit). Returns the points kept and the number dropped.
+pub fn subsample(points: Vec<[f32; 4]>, max: usize) -> (Vec<[f32; 4]>, usize) {
+    let n = points.len();
+    if n <= max {
+        return (points, 0);
+    }
+    let kept = (0..max).map(|j| points[j * n / max]).collect();
+    (kept, n - max)
+}
+
+/// Host and GPU time of the last frame, milliseconds.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct StageTimings {
+    /// Host: cutting, packing and uploading the inputs.
+    pub upload_ms: f64,
+    /// Submit to results on the host (GPU work and read-back).
+    pub gpu_ms: f64,
+    /// Host: box update and refinement.
+    pub fusion_ms: f64,
+    /// GPU time per pass where the adapter has timestamps (µs): crop,
+    /// voxelize, sparse stages, fuser, head, `imm.*`.
+    pub passes: Vec<(String, f64)>,
+}
+
+/// Both estimates of one target for one frame, before the refinement.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Proposal {
+    /// b_local from Stage 1.
+    pub local: Box3,
+    /// b_global under the configured rule.
+    pub global: Box3,
+    /// The IMM's sampled positions for this frame (one under `prior-mean`).
+    pub samples: Vec<[f64; 2]>,
+    /// Previous- and current-frame points inside the crop.
+    pub crop_points: [u32; 2],
+    /// Current-frame points dropped by the subsample.
+    pub subsampled: usize,
+}
+
+/// One slot's state: its recent outputs and its previous frame's points.
+#[derive(Clone, Debug)]
+struct Slot {
+    key: u64,
+    /// The newest outputs, oldest first; `frames` outputs in all.
+    history: VecDeque<Box3>,
+    frames: usize,
+    /// Previous-frame points near the last output (the next reference).
+    prev: Vec<[f32; 4]>,
+    empty_streak: usize,
+}
+
+impl Slot {
+    fn last(&self) -> Box3 {
+        *self.history.back().expect("a slot holds its first box")
+    }
+
+    fn output(&self, frame: usize) -> Box3 {
+        let first = self.frames - self.history.len();
+        self.history[frame.saturating_sub(first).min(self.history.len() - 1)]
+    }
+}
+
+/// TrajTrack for up to `capacity` targets at once.
+pub struct TrajTrackBatch<'g> {
+    program: Program<'g>,
+    stage1: Stage1Tensors,
+    imm: ImmGpuTensors,
+    imm_config: ImmConfig,
+    range: [f32; 6],
+    config: TrajTrackConfig,
+    samples: usize,
+    slots: Vec<Option<Slot>>,
+    timings: StageTimings,
+}
+
+impl<'g> TrajTrackBatch<'g> {
+    /// Compiles the frame program for `config.capacity` targets.
+    pub fn new(
+        gpu: &'g Gpu,
+        model: &TrajTrackModel,
+        config: TrajTrackConfig,
+    ) -> Result<Self, TrackerError> {
+        let capacity = config.capacity.max(1);
+        let imm_config = model.imm.config().clone();
+        let samples = config.global_rule.latent().sample_count(&imm_config);
+        let mut b = ProgramBuilder::new(gpu);
+        let stage1 = record_stage1(&mut b, &model.stage1, capacity, config.max_points)?;
+        let imm = record_imm(&mut b, &model.imm, capacity, samples)?;
+        Ok(Self {
+            program: b.build()?,
+            stage1,
+            imm,
+            imm_config,
+            range: model.stage1.config.point_cloud_range,
+            config: TrajTrackConfig { capacity, ..config },
+            samples,
+            slots: vec![None; capacity],
+            timings: StageTimings::default(),
+        })
+    }
+
+    /// The settings in force.
+    pub fn config(&self) -> &TrajTrackConfig {
+        &self.config
+    }
+
+    /// Timings of the last frame.
+    pub fn timings(&self) -> &StageTimings {
+        &self.timings
+    }
+
+    /// Bytes of GPU memory the frame program holds.
+    pub fn allocated_bytes(&self) -> u64 {
+        self.program.allocated_bytes()
+    }
+
+    /// (Re)starts `slot` at `first` in the frame of `cloud`; `key` seeds the
+    /// target's latent samples, so they do not depend on the slot or batch.
+    pub fn start_slot(
+        &mut self,
+        slot: usize,
+        key: u64,
+        first: &Box3,
+        cloud: &PointCloud,
+    ) -> Result<(), TrackerError> {
+        self.check_slot(slot, false)?;
+        let valid = first.validated().is_ok() && first.size.min_element() > 0.0;
+        if !valid {
+            return Err(TrackerError::InvalidBox(*first));
+        }
+        check_cloud(cloud)?;
+        let keep = self.imm_config.history_len + self.imm_config.alignment.current_future_index + 1;
+        let mut history = VecDeque::with_capacity(keep);
+        history.push_back(*first);
+        let (prev, _) = subsample(
+            near_box(cloud.points(), first, &self.range),
+            self.config.max_points,
+        );
+        self.slots[slot] = Some(Slot {
+            key,
+            history,
+            frames: 1,
+            prev,
+            empty_streak: 0,
+        });
+        Ok(())
+    }
+
+    /// Frees `slot`.
+    pub fn clear_slot(&mut self, slot: usize) {
+        if let Some(s) = self.slots.get_mut(slot) {
+            *s = None;
+        }
+    }
+
+    /// Whether `slot`'s current crop has been empty for `lost_after` frames.
+    pub fn is_lost(&self, slot: usize) -> bool {
+        self.slots
+            .get(slot)
+            .and_then(Option::as_ref)
+            .is_some_and(|s| s.empty_streak >= self.config.lost_after)
+    }
+
+    fn check_slot(&self, slot: usize, running: bool) -> Result<(), TrackerError> {
+        let ok = slot < self.slots.len() && (!running || self.slots[slot].is_some());
+        if ok {
+            Ok(())
+        } else {
+            Err(TrackerError::Slot {
+                slot,
+                capacity: self.slots.len(),
+            })
+        }
+    }
+
+    /// Runs Stage 1 and the IMM for each listed slot on its current cloud:
+    /// one GPU submit. Returns one proposal per input, in order; call
+    /// [`TrajTrackBatch::commit`] for each before the next frame.
+    pub fn propose(
+        &mut self,
+        inputs: &[(usize, &PointCloud)],
+    ) -> Result<Vec<Proposal>, TrackerError> {
+        let t0 = Instant::now();
+        let mut refs = Vec::with_capacity(inputs.len());
+        let mut currents = Vec::with_capacity(inputs.len());
+        let mut imm_targets = Vec::with_capacity(inputs.len());
+        let mut future = Vec::with_capacity(inputs.len());
+        for &(slot, cloud) in inputs {
+            self.check_slot(slot, true)?;
+            check_cloud(cloud)?;
+            let s = self.slots[slot].as_ref().expect("checked");
+            let reference = s.last();
+            refs.push(reference);
+            currents.push(subsample(
+                near_box(cloud.points(), &reference, &self.range),
+                self.config.max_points,
+            ));
+            let window = self.imm_config.window(s.frames).expect("frame ≥ 1");
+            let history = window
+                .frames
+                .iter()
+                .map(|&f| {
+                    let b = s.output(f);
+                    [b.center.x, b.center.y]
+                })
+                .collect();
+            imm_targets.push(ImmTarget {
+                history,
+                heading: s.output(*window.frames.last().expect("history")).yaw,
+                stream: s.key.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ s.frames as u64,
+            });
+            future.push(window.future_index);
+        }
+        let items: Vec<Stage1Item> = inputs
+            .iter()
+            .zip(&refs)
+            .zip(&currents)
+            .map(|((&(slot, _), r), (this, _))| Stage1Item {
+                reference: *r,
+                prev: &self.slots[slot].as_ref().expect("checked").prev,
+                this,
+            })
+            .collect();
+        self.stage1.write_items(&self.program, &items)?;
+        let latent = self.config.global_rule.latent();
+        let call = self.imm.write(
+            &self.program,
+            &self.imm_config,
+            self.config.capacity,
+            self.samples,
+            &imm_targets,
+            &latent,
+        )?;
+        let t1 = Instant::now();
+        self.program.run()?;
+        let t2 = Instant::now();
+        let local = self.stage1.read(&self.program, &refs)?;
+        let trajectories = self.imm.read(&self.program, &self.imm_config, &call);
+        let proposals = local
+            .iter()
+            .zip(&trajectories)
+            .zip(&future)
+            .zip(refs.iter().zip(&currents))
+            .map(|(((s1, traj), &k), (reference, (_, dropped)))| {
+                let samples: Vec<[f64; 2]> = (0..traj.samples)
+                    .filter_map(|j| traj.position(j, k))
+                    .collect();
+                let xy = self.config.global_rule.pick(&samples, &s1.local);
+                Proposal {
+                    local: s1.local,
+                    global: global_box(reference, xy),
+                    samples,
+                    crop_points: s1.crop_points,
+                    subsampled: *dropped,
+                }
+            })
+            .collect();
+        self.timings = StageTimings {
+            upload_ms: (t1 - t0).as_secs_f64() * 1e3,
+            gpu_ms: (t2 - t1).as_secs_f64() * 1e3,
+            fusion_ms: t2.elapsed().as_secs_f64() * 1e3,
+            passes: self
+                .program
+                .profile()
+                .map(|p| p.passes.clone())
+                .unwrap_or_default(),
+        };
+        Ok(proposals)
+    }
+
+    /// Records `pred` as `slot`'s output for the frame of `current`, which
+    /// becomes the slot's previous frame.
+    pub fn commit(
+        &mut self,
+        slot: usize,
+        pred: Box3,
+        current: &PointCloud,
+        current_points: u32,
+    ) -> Result<(), TrackerError> {
+        self.check_slot(slot, true)?;
+        let keep = self.imm_config.history_len + self.imm_config.alignment.current_future_index + 1;
+        let (prev, _) = subsample(
+            near_box(current.points(), &pred, &self.range),
+            self.config.max_points,
+        );
+        let s = self.slots[slot].as_mut().expect("checked");
+        s.history.push_back(pred);
+        while s.history.len() > keep {
+            s.history.pop_front();
+        }
+        s.frames += 1;
+        s.prev = prev;
+        s.empty_streak = if current_points == 0 {
+            s.empty_streak + 1
+        } else {
+            0
+        };
+        Ok(())
+    }
+
+    /// [`propose`](Self::propose), the configured refinement and
+    /// [`commit`](Self::commit) for each input.
+    pub fn step_refined(
+        &mut self,
+        inputs: &[(usize, &PointCloud)],
+    ) -> Result<Vec<(Proposal, Decision)>, TrackerError> {
+        let proposals = self.propose(inputs)?;
+        let t = Instant::now();
+        let mut out = Vec::with_capacity(inputs.len());
+        for (p, &(slot, cloud)) in proposals.into_iter().zip(inputs) {
+            let d = decide(
+                self.config.refinement,
+                &p.local,
+                &p.global,
+                p.crop_points[1],
+            );
+            self.commit(slot, d.pred, cloud, p.crop_points[1])?;
+            out.push((p, d));
+        }
+        self.timings.fusion_ms += t.elapsed().as_secs_f64() * 1e3;
+        Ok(out)
+    }
+}
+
+fn check_cloud(cloud: &PointCloud) -> Result<(), TrackerError> {
+    if cloud.len() > MAX_CLOUD_POINTS {
+        return Err(TrackerError::CloudTooLarge {
+            points: cloud.len(),
+            limit: MAX_CLOUD_POINTS,
+        });
+    }
+    Ok(())
+}
+
+/// The output record of one refined proposal.
+pub fn step_output(p: &Proposal, d: &Decision) -> StepOutput {
+    StepOutput {
+        pred: d.pred,
+        local: Some(p.local),
+        global: Some(p.global),
+        chosen: d.chosen,
+        samples: p.samples.clone(),
+    }
+}
+
+impl BatchTracker for TrajTrackBatch<'_> {
+    type Error = TrackerError;
+
+    fn label(&self) -> String {
+        match self.config.refinement {
+            Refinement::Paper { lambda } => {
+                format!(
+                    "trajtrack paper (λ = {lambda}, {})",
+                    self.config.global_rule.name()
+                )
+            }
+            Refinement::None => "trajtrack none (Stage 1 only)".to_string(),
+        }
+    }
+
+    fn start(
+        &mut self,
+        slot: usize,
+        key: u64,
+        first: &Box3,
+        cloud: &PointCloud,
+    ) -> Result<(), TrackerError> {
+        self.start_slot(slot, key, first, cloud)
+    }
+
+    fn step(&mut self, inputs: &[(usize, &PointCloud)]) -> Result<Vec<StepOutput>, TrackerError> {
+        Ok(self
+            .step_refined(inputs)?
+            .iter()
+            .map(|(p, d)| step_output(p, d))
+            .collect())
+    }
+}
