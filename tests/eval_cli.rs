@@ -3,10 +3,13 @@
 //! records, shard/merge equality, and the Kalman baseline following a
 //! moving car.
 
+mod tracker_common;
+
 use glam::DVec3;
 use serde_json::Value;
 use std::path::Path;
 use std::process::Command;
+use tracker_common::joined_weights;
 use trajtrack::data::nuscenes::write_dataset;
 use trajtrack::data::{AnnotatedBox, Category, FrameInput, SceneInput};
 use trajtrack::eval::SuccessPrecision;
@@ -114,25 +117,23 @@ fn summary_of(v: &Value) -> Vec<(String, u64, f64, f64)> {
         .collect()
 }
 
-#[test]
-fn eval_writes_the_schema_and_a_consistent_table_and_shards_merge() {
-    let dir = std::env::temp_dir().join(format!("trajtrack-eval-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    dataset(&dir);
+/// Runs `eval` with `method` (and `extra` arguments) on the whole split
+/// and as two shards; checks the schema, that the table equals a
+/// recomputation from the per-frame records, and that the merged shards
+/// equal the whole run. Returns the whole run's results.
+fn check_eval(dir: &Path, method: &str, extra: &[&str]) -> Value {
     let data = dir.to_str().unwrap();
-    let full_path = dir.join("full.json");
-    let full = eval(&[
-        "eval",
-        "--data",
-        data,
-        "--refine",
-        "kalman",
-        "--batch",
-        "4",
-        "--out",
-        full_path.to_str().unwrap(),
-    ]);
-
+    let path = |name: &str| dir.join(format!("{method}-{name}.json"));
+    let run = |shard: Option<&str>, out: &Path| {
+        let mut args = vec!["eval", "--data", data, "--refine", method, "--batch", "4"];
+        args.extend(extra);
+        if let Some(s) = shard {
+            args.extend(["--shard", s]);
+        }
+        args.extend(["--out", out.to_str().unwrap()]);
+        eval(&args)
+    };
+    let full = run(None, &path("full"));
     for key in [
         "command",
         "adapter",
@@ -174,39 +175,11 @@ fn eval_writes_the_schema_and_a_consistent_table_and_shards_merge() {
         );
     }
     assert_eq!(table.last().unwrap().0, "Mean");
-    // The car moves 10.5 m over the tracklet; a filter that did not follow
-    // it would end 10.5 m off. The centroid of the visible faces is biased by
-    // about a metre, so allow 3 m.
-    for t in tracklets.iter().filter(|t| t["category"] == "Car") {
-        let last = t["frames"].as_array().unwrap().last().unwrap()["dist"]
-            .as_f64()
-            .unwrap();
-        assert!(last < 3.0, "Kalman lost the car: final distance {last} m");
-    }
 
-    let (s0, s1, merged) = (
-        dir.join("s0.json"),
-        dir.join("s1.json"),
-        dir.join("merged.json"),
-    );
-    eval(&[
-        "eval",
-        "--data",
-        data,
-        "--shard",
-        "0/2",
-        "--out",
-        s0.to_str().unwrap(),
-    ]);
-    eval(&[
-        "eval",
-        "--data",
-        data,
-        "--shard",
-        "1/2",
-        "--out",
-        s1.to_str().unwrap(),
-    ]);
+    let (s0, s1) = (path("s0"), path("s1"));
+    run(Some("0/2"), &s0);
+    run(Some("1/2"), &s1);
+    let merged = path("merged");
     let m = eval(&[
         "eval",
         "merge",
@@ -215,8 +188,79 @@ fn eval_writes_the_schema_and_a_consistent_table_and_shards_merge() {
         "--out",
         merged.to_str().unwrap(),
     ]);
-    assert_eq!(summary_of(&m), table);
-    assert_eq!(m["tracklets"], full["tracklets"]);
+    assert_eq!(summary_of(&m), table, "{method}: merged shards");
+    assert_eq!(m["tracklets"], full["tracklets"], "{method}: merged shards");
+    full
+}
+
+fn scratch(name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("trajtrack-eval-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dataset(&dir);
+    dir
+}
+
+#[test]
+fn kalman_eval_writes_the_schema_and_a_consistent_table_and_shards_merge() {
+    let dir = scratch("kalman");
+    let full = check_eval(&dir, "kalman", &[]);
+    assert_eq!(full["adapter"], "cpu");
+    // The car moves 10.5 m over the tracklet; a filter that did not follow
+    // it would end 10.5 m off. The centroid of the visible faces is biased by
+    // about a metre, so allow 3 m.
+    for t in full["tracklets"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|t| t["category"] == "Car")
+    {
+        let last = t["frames"].as_array().unwrap().last().unwrap()["dist"]
+            .as_f64()
+            .unwrap();
+        assert!(last < 3.0, "Kalman lost the car: final distance {last} m");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn trajtrack_eval_paper_none_and_oracle() {
+    let dir = scratch("trajtrack");
+    let weights = joined_weights(&dir.join("weights"));
+    let w = weights.to_str().unwrap();
+    for (method, rule) in [("paper", "prior-mean"), ("paper", "mean")] {
+        let full = check_eval(&dir, method, &["--weights", w, "--global-rule", rule]);
+        assert!(full["adapter"].as_str().unwrap() != "cpu");
+        assert!(full["tracker"].as_str().unwrap().contains(rule));
+        let hashes = full["weights_hash"].as_object().unwrap();
+        assert_eq!(hashes.len(), 2, "one weight hash per category");
+        for t in full["tracklets"].as_array().unwrap() {
+            for f in &t["frames"].as_array().unwrap()[1..] {
+                assert!(f["global"].is_array(), "b_global of every frame");
+                let chosen = f["chosen"].as_str().unwrap();
+                let from = if chosen == "local" { "local" } else { "global" };
+                assert!(chosen == "local" || chosen == "global");
+                assert_eq!(f["pred"], f[from], "pred is the chosen estimate");
+            }
+        }
+    }
+    let none = check_eval(&dir, "none", &["--weights", w]);
+    for t in none["tracklets"].as_array().unwrap() {
+        for f in &t["frames"].as_array().unwrap()[1..] {
+            assert_eq!(f["chosen"], "local");
+        }
+    }
+    let oracle = eval(&[
+        "eval",
+        "--data",
+        dir.to_str().unwrap(),
+        "--refine",
+        "oracle",
+        "--weights",
+        w,
+        "--out",
+        dir.join("oracle.json").to_str().unwrap(),
+    ]);
+    assert_eq!(oracle["tracker"], "oracle (uses ground truth)");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

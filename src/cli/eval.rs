@@ -1,21 +1,24 @@
 //! `trajtrack eval`: one-pass evaluation of a tracker on a KITTI-tracking or
 //! nuScenes dataset, and `trajtrack eval merge` of shard results.
 //!
-//! Available trackers: `kalman` (the classical baseline). The network
-//! refinement modes (`paper`, `none`, `oracle`) arrive with the TrajTrack
-//! tracker.
+//! Trackers: TrajTrack with the paper's refinement (`paper`, the default),
+//! Stage 1 alone (`none`), the released code's ground-truth selection
+//! (`oracle`, labelled "oracle (uses ground truth)" everywhere), and the
+//! classical `kalman` baseline.
 
 use super::CliResult;
+use super::runner::{Method, RunSettings, run_tracker};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use trajtrack::data::kitti::KittiTracking;
 use trajtrack::data::nuscenes::{NuScenes, trajtrack_min_points};
 use trajtrack::data::{Category, Tracklet, total_frames};
-use trajtrack::eval::ope::{TrackletRecord, run_ope, summarize};
+use trajtrack::eval::ope::{TrackletRecord, summarize};
 use trajtrack::eval::{CategoryScore, frame_weighted_mean};
-use trajtrack::tracker::BatchTracker;
-use trajtrack::tracker::kalman::{KalmanConfig, KalmanTracker};
+use trajtrack::gpu::Gpu;
+use trajtrack::tracker::refine::GlobalRule;
 
 /// Dataset layouts `eval` reads.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -28,11 +31,25 @@ pub enum Format {
     Nuscenes,
 }
 
-/// Trackers `eval` can run.
+/// How b_global is formed from the IMM's samples (command-line spelling).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum Refine {
-    /// Constant-velocity Kalman filter on the centroid of the points in the predicted box.
-    Kalman,
+pub enum GlobalArg {
+    /// The mean of the K sampled positions.
+    Mean,
+    /// The sampled position nearest b_local.
+    NearestLocal,
+    /// One trajectory from the prior mean (z = μ).
+    PriorMean,
+}
+
+impl From<GlobalArg> for GlobalRule {
+    fn from(g: GlobalArg) -> Self {
+        match g {
+            GlobalArg::Mean => GlobalRule::Mean,
+            GlobalArg::NearestLocal => GlobalRule::NearestLocal,
+            GlobalArg::PriorMean => GlobalRule::PriorMean,
+        }
+    }
 }
 
 /// Arguments of `trajtrack eval`.
@@ -57,8 +74,21 @@ pub struct Args {
     #[arg(long, default_value = "all")]
     category: String,
     /// Tracker to evaluate.
-    #[arg(long, value_enum, default_value_t = Refine::Kalman)]
-    refine: Refine,
+    #[arg(long, value_enum, default_value_t = Method::Paper)]
+    refine: Method,
+    /// Weight file(s): one for every category, or several named
+    /// `*-<category>.safetensors` (default: the shipped `assets/lite-<category>.safetensors`).
+    #[arg(long)]
+    weights: Vec<PathBuf>,
+    /// λ of the paper's rule.
+    #[arg(long, default_value_t = 0.5)]
+    lambda: f64,
+    /// How b_global is formed from the IMM's samples.
+    #[arg(long, value_enum, default_value_t = GlobalArg::PriorMean)]
+    global_rule: GlobalArg,
+    /// Writes success/precision curves and bird's-eye views of the worst tracklets here.
+    #[arg(long)]
+    plot: Option<PathBuf>,
     /// Tracklets in flight at once (the tracker's batch).
     #[arg(long, default_value_t = 64)]
     batch: usize,
@@ -103,8 +133,8 @@ pub struct Results {
     pub command: Vec<String>,
     /// The compute adapter used ("cpu" for the Kalman baseline).
     pub adapter: String,
-    /// Hash of the weights file, when a network was evaluated.
-    pub weights_hash: Option<String>,
+    /// Hash of each category's weight file, when a network was evaluated.
+    pub weights_hash: BTreeMap<String, String>,
     /// Tracker label.
     pub tracker: String,
     /// Shard "i/n", if this is one.
@@ -133,14 +163,22 @@ fn summary(records: &[TrackletRecord]) -> Vec<SummaryRow> {
         .collect()
 }
 
-fn print_table(tracker: &str, rows: &[SummaryRow]) {
-    println!("{tracker}: Success / Precision (frames)");
-    for r in rows {
-        println!(
-            "  {:<12} {:6.2} / {:6.2}  ({})",
-            r.category, r.success, r.precision, r.frames
-        );
-    }
+/// Prints `rows` like the paper's table: one column per category (and the
+/// frame-weighted mean), Success / Precision in each, frames below.
+pub fn print_table(tracker: &str, rows: &[SummaryRow]) {
+    let cell = |text: String| format!("{text:>16}");
+    let head: String = rows.iter().map(|r| cell(r.category.clone())).collect();
+    let frames: String = rows
+        .iter()
+        .map(|r| cell(format!("{} frames", r.frames)))
+        .collect();
+    let scores: String = rows
+        .iter()
+        .map(|r| cell(format!("{:.1} / {:.1}", r.success, r.precision)))
+        .collect();
+    println!("{:<34}{head}", "Success / Precision");
+    println!("{:<34}{frames}", "");
+    println!("{tracker:<34}{scores}");
 }
 
 fn parse_shard(s: &str) -> Result<(usize, usize), String> {
@@ -261,40 +299,41 @@ pub fn run(args: Args) -> CliResult {
             .map(|(_, t)| t)
             .collect();
     }
-    let mut tracker = match args.refine {
-        Refine::Kalman => KalmanTracker::new(KalmanConfig::default()),
+    let gpu = if args.refine.needs_weights() {
+        Some(Gpu::from_env()?)
+    } else {
+        None
     };
     let bar = ProgressBar::new(total_frames(&tracklets) as u64);
     bar.set_style(ProgressStyle::with_template(
         "{bar:40} {pos}/{len} frames {per_sec} eta {eta}",
     )?);
-    let start = std::time::Instant::now();
-    let mut records = Vec::with_capacity(tracklets.len());
-    run_ope(
-        &mut tracker,
-        &mut tracklets,
-        args.batch,
-        |r| records.push(r),
-        |n| bar.set_position(n),
-    )?;
+    let settings = RunSettings {
+        method: args.refine,
+        lambda: args.lambda,
+        global_rule: args.global_rule.into(),
+        batch: args.batch,
+    };
+    let run = run_tracker(gpu.as_ref(), tracklets, &settings, &args.weights, &bar)?;
     bar.finish_and_clear();
-    let elapsed = start.elapsed().as_secs_f64();
-    let frames: usize = records.iter().map(|r| r.frames.len()).sum();
-    records.sort_by(|a, b| (&a.category, &a.id).cmp(&(&b.category, &b.id)));
+    let frames: usize = run.records.iter().map(|r| r.frames.len()).sum();
     let results = Results {
         command: vec![std::env::args().collect::<Vec<_>>().join(" ")],
-        adapter: "cpu".to_string(),
-        weights_hash: None,
-        tracker: tracker.label(),
+        adapter: gpu.as_ref().map_or("cpu".to_string(), Gpu::describe),
+        weights_hash: run.weights,
+        tracker: run.label,
         shard: args.shard.clone(),
-        summary: summary(&records),
-        tracklets: records,
+        summary: summary(&run.records),
+        tracklets: run.records,
     };
     print_table(&results.tracker, &results.summary);
     println!(
-        "{} tracklets, {frames} frames in {elapsed:.2} s ({:.0} frames/s)",
+        "{} tracklets, {frames} frames in {:.2} s ({:.1} frames/s, batch {}) on {}",
         results.tracklets.len(),
-        frames as f64 / elapsed.max(1e-9)
+        run.seconds,
+        frames as f64 / run.seconds.max(1e-9),
+        args.batch,
+        results.adapter,
     );
     write(&args.out, &results)
 }

@@ -3,6 +3,7 @@
 mod demo;
 mod eval;
 mod render;
+mod runner;
 mod simulate;
 
 use clap::{Parser, Subcommand};

@@ -1,0 +1,170 @@
+//! Runs one tracker over tracklets, category by category, for `eval` and
+//! `demo`: picks each category's weights, builds the tracker for the batch,
+//! and collects the per-frame records.
+
+use super::CliResult;
+use indicatif::ProgressBar;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use trajtrack::data::Tracklet;
+use trajtrack::eval::ope::{TrackletRecord, run_ope};
+use trajtrack::eval::oracle::OracleTracker;
+use trajtrack::gpu::Gpu;
+use trajtrack::tracker::BatchTracker;
+use trajtrack::tracker::kalman::{KalmanConfig, KalmanTracker};
+use trajtrack::tracker::refine::{GlobalRule, Refinement};
+use trajtrack::tracker::trajtrack::{TrajTrackBatch, TrajTrackConfig, TrajTrackModel};
+
+/// The trackers `eval` and `demo` run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Method {
+    /// TrajTrack with the paper's rule: IoU(b_local, b_global) ≥ λ keeps b_local.
+    Paper,
+    /// Stage 1 alone (the baseline of the paper's tables).
+    None,
+    /// The released code's selection with the current ground truth: "oracle (uses ground truth)".
+    Oracle,
+    /// Constant-velocity Kalman filter on the centroid of the points in the predicted box.
+    Kalman,
+}
+
+impl Method {
+    /// Whether the method runs the network.
+    pub fn needs_weights(&self) -> bool {
+        *self != Method::Kalman
+    }
+}
+
+/// Settings shared by every category's tracker.
+#[derive(Clone, Copy, Debug)]
+pub struct RunSettings {
+    /// The tracker.
+    pub method: Method,
+    /// λ of the paper's rule.
+    pub lambda: f64,
+    /// How b_global is formed.
+    pub global_rule: GlobalRule,
+    /// Tracklets in flight at once.
+    pub batch: usize,
+}
+
+/// What a run produced.
+pub struct RunOutput {
+    /// Per tracklet, per frame.
+    pub records: Vec<TrackletRecord>,
+    /// The tracker's label.
+    pub label: String,
+    /// Hashes of the weights used, by category.
+    pub weights: BTreeMap<String, String>,
+    /// Wall time of the tracking, seconds (loading excluded).
+    pub seconds: f64,
+}
+
+/// The weight file for `category` among `files` (matched on the Stage 1
+/// preset name, e.g. `lite-car` for Car); a single file serves every
+/// category; otherwise `assets/lite-<category>.safetensors`.
+pub fn weights_for(category: &str, files: &[PathBuf]) -> Result<PathBuf, String> {
+    let c = category.to_ascii_lowercase();
+    if let [only] = files {
+        return Ok(only.clone());
+    }
+    for f in files {
+        let stem = f
+            .file_stem()
+            .map(|s| s.to_string_lossy().to_ascii_lowercase());
+        if stem.is_some_and(|s| s.ends_with(&format!("-{c}")) || s == c) {
+            return Ok(f.clone());
+        }
+    }
+    let shipped = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("assets")
+        .join(format!("lite-{c}.safetensors"));
+    if files.is_empty() && shipped.is_file() {
+        return Ok(shipped);
+    }
+    Err(format!(
+        "no weights for category {category}: pass --weights FILE (one file for all categories, or files named *-{c}.safetensors)"
+    ))
+}
+
+fn drive<T: BatchTracker>(
+    tracker: &mut T,
+    tracklets: &mut [Tracklet],
+    batch: usize,
+    bar: &ProgressBar,
+    records: &mut Vec<TrackletRecord>,
+) -> CliResult {
+    let start = bar.position();
+    run_ope(
+        tracker,
+        tracklets,
+        batch,
+        |r| records.push(r),
+        |n| bar.set_position(start + n),
+    )?;
+    Ok(())
+}
+
+/// Runs `settings.method` over `tracklets`, one tracker per category.
+pub fn run_tracker(
+    gpu: Option<&Gpu>,
+    tracklets: Vec<Tracklet>,
+    settings: &RunSettings,
+    weight_files: &[PathBuf],
+    bar: &ProgressBar,
+) -> Result<RunOutput, Box<dyn std::error::Error>> {
+    let mut by_category: BTreeMap<String, Vec<Tracklet>> = BTreeMap::new();
+    for t in tracklets {
+        by_category
+            .entry(t.category.name().to_string())
+            .or_default()
+            .push(t);
+    }
+    let mut out = RunOutput {
+        records: Vec::new(),
+        label: String::new(),
+        weights: BTreeMap::new(),
+        seconds: 0.0,
+    };
+    for (category, mut group) in by_category {
+        let batch = settings.batch.max(1).min(group.len().max(1));
+        if !settings.method.needs_weights() {
+            let mut tracker = KalmanTracker::new(KalmanConfig::default());
+            out.label = tracker.label();
+            let t = std::time::Instant::now();
+            drive(&mut tracker, &mut group, batch, bar, &mut out.records)?;
+            out.seconds += t.elapsed().as_secs_f64();
+            continue;
+        }
+        let gpu = gpu.ok_or("this method needs a GPU adapter")?;
+        let path = weights_for(&category, weight_files)?;
+        let model = TrajTrackModel::load(&path)?;
+        out.weights
+            .insert(category.clone(), model.weights_hash.clone());
+        let config = TrajTrackConfig {
+            refinement: match settings.method {
+                Method::None => Refinement::None,
+                _ => Refinement::Paper {
+                    lambda: settings.lambda,
+                },
+            },
+            global_rule: settings.global_rule,
+            capacity: batch,
+            ..TrajTrackConfig::default()
+        };
+        let t = std::time::Instant::now();
+        if settings.method == Method::Oracle {
+            let mut tracker = OracleTracker::new(gpu, &model, config)?;
+            out.label = tracker.label();
+            drive(&mut tracker, &mut group, batch, bar, &mut out.records)?;
+        } else {
+            let mut tracker = TrajTrackBatch::new(gpu, &model, config)?;
+            out.label = tracker.label();
+            drive(&mut tracker, &mut group, batch, bar, &mut out.records)?;
+        }
+        out.seconds += t.elapsed().as_secs_f64();
+    }
+    out.records
+        .sort_by(|a, b| (&a.category, &a.id).cmp(&(&b.category, &b.id)));
+    Ok(out)
+}

@@ -1,0 +1,239 @@
+//! The TrajTrack tracker through its streaming API, with the tiny test
+//! weights: target isolation, the refinement bookkeeping, and every
+//! bad-input case of the issue (NaN points, empty frames, lost targets,
+//! oversized crops, unknown ids, invalid boxes). Boxes of separate runs are
+//! compared to 1e-5 m (GPU float summation order may differ with the batch).
+
+mod common;
+mod tracker_common;
+
+use common::gpu;
+use glam::DVec3;
+use tracker_common::{car, frame, joined_weights};
+use trajtrack::eval::oracle::OracleTracker;
+use trajtrack::geometry::{Box3, PointCloud};
+use trajtrack::tracker::refine::{GlobalRule, Refinement};
+use trajtrack::tracker::trajtrack::{TrackerError, TrajTrackConfig, TrajTrackModel};
+use trajtrack::tracker::{BatchTracker, Chosen, Tracker};
+
+fn model() -> TrajTrackModel {
+    let dir = std::env::temp_dir().join(format!("trajtrack-tracker-{}", std::process::id()));
+    TrajTrackModel::load(joined_weights(&dir)).unwrap()
+}
+
+fn config(capacity: usize) -> TrajTrackConfig {
+    TrajTrackConfig {
+        capacity,
+        max_points: 512,
+        ..TrajTrackConfig::default()
+    }
+}
+
+/// Car a drives along +x at 1.2 m/frame, car b along +y at 0.8 m/frame.
+fn boxes(t: usize) -> (Box3, Box3) {
+    (
+        car(8.0 + 1.2 * t as f64, 2.0),
+        car(-6.0, -12.0 + 0.8 * t as f64),
+    )
+}
+
+fn close(a: &Box3, b: &Box3) -> bool {
+    (a.center - b.center).length() < 1e-5 && a.size == b.size && a.yaw == b.yaw
+}
+
+#[test]
+fn targets_tracked_together_equal_each_tracked_alone() {
+    let model = model();
+    let frames: Vec<PointCloud> = (0..6)
+        .map(|t| {
+            let (a, b) = boxes(t);
+            frame(&[a, b])
+        })
+        .collect();
+    let (a0, b0) = boxes(0);
+    let mut together = Tracker::new(gpu(), &model, config(3)).unwrap();
+    together.add_target(7, a0, &frames[0]).unwrap();
+    together.add_target(9, b0, &frames[0]).unwrap();
+    let mut alone_a = Tracker::new(gpu(), &model, config(1)).unwrap();
+    alone_a.add_target(7, a0, &frames[0]).unwrap();
+    let mut alone_b = Tracker::new(gpu(), &model, config(1)).unwrap();
+    alone_b.add_target(9, b0, &frames[0]).unwrap();
+    for (t, cloud) in frames.iter().enumerate().skip(1) {
+        let both = together.step(cloud).unwrap();
+        let a = alone_a.step(cloud).unwrap();
+        let b = alone_b.step(cloud).unwrap();
+        assert_eq!(both.targets.len(), 2);
+        assert_eq!((both.targets[0].id, both.targets[1].id), (7, 9));
+        for (x, y) in [
+            (&both.targets[0], &a.targets[0]),
+            (&both.targets[1], &b.targets[0]),
+        ] {
+            assert!(
+                close(&x.pred, &y.pred),
+                "frame {t}: {:?} vs {:?}",
+                x.pred,
+                y.pred
+            );
+            assert!(close(&x.local, &y.local) && close(&x.global, &y.global));
+            assert_eq!(x.chosen, y.chosen);
+            assert!(x.pred.center.is_finite());
+            // The output is one of the two estimates, as the rule says.
+            let expected = if x.chosen == Chosen::Local {
+                x.local
+            } else {
+                x.global
+            };
+            assert_eq!(x.pred, expected);
+            let keep = x.iou_local_global >= 0.5 && x.crop_points[1] > 0;
+            assert_eq!(x.chosen == Chosen::Local, keep);
+            assert_eq!(x.samples.len(), 1, "prior-mean is one sample");
+            // b_global keeps the previous output's size, z and yaw.
+            assert_eq!((x.global.size, x.global.yaw), (a0.size, a0.yaw));
+        }
+    }
+    // Removing one target leaves the other untouched.
+    together.remove_target(7).unwrap();
+    let (a6, b6) = boxes(6);
+    let cloud = frame(&[a6, b6]);
+    let after = together.step(&cloud).unwrap();
+    let b = alone_b.step(&cloud).unwrap();
+    assert_eq!(after.targets.len(), 1);
+    assert!(close(&after.targets[0].pred, &b.targets[0].pred));
+}
+
+#[test]
+fn sampled_rules_and_no_refinement() {
+    let model = model();
+    let (a0, _) = boxes(0);
+    for rule in [GlobalRule::Mean, GlobalRule::NearestLocal] {
+        let cfg = TrajTrackConfig {
+            global_rule: rule,
+            ..config(1)
+        };
+        let mut tracker = Tracker::new(gpu(), &model, cfg).unwrap();
+        tracker.add_target(1, a0, &frame(&[a0])).unwrap();
+        let (a1, _) = boxes(1);
+        let out = tracker.step(&frame(&[a1])).unwrap();
+        let k = model.imm.config().num_samples;
+        assert_eq!(out.targets[0].samples.len(), k, "{rule:?}");
+        let g = out.targets[0].global.center;
+        let picked = rule.pick(&out.targets[0].samples, &out.targets[0].local);
+        assert_eq!([g.x, g.y], picked, "{rule:?}");
+    }
+    let cfg = TrajTrackConfig {
+        refinement: Refinement::None,
+        ..config(1)
+    };
+    let mut tracker = Tracker::new(gpu(), &model, cfg).unwrap();
+    tracker.add_target(1, a0, &frame(&[a0])).unwrap();
+    for t in 1..4 {
+        let (a, _) = boxes(t);
+        let out = tracker.step(&frame(&[a])).unwrap();
+        assert_eq!(out.targets[0].chosen, Chosen::Local);
+        assert_eq!(out.targets[0].pred, out.targets[0].local);
+    }
+}
+
+#[test]
+fn bad_input_is_reported_and_never_mixes_targets() {
+    let model = model();
+    let (a0, b0) = boxes(0);
+    let first = frame(&[a0, b0]);
+    let mut tracker = Tracker::new(gpu(), &model, config(2)).unwrap();
+    tracker.add_target(1, a0, &first).unwrap();
+    assert!(matches!(
+        tracker.add_target(1, b0, &first),
+        Err(TrackerError::DuplicateTarget(1))
+    ));
+    tracker.add_target(2, b0, &first).unwrap();
+    assert!(matches!(
+        tracker.add_target(3, b0, &first),
+        Err(TrackerError::Full { capacity: 2 })
+    ));
+    assert!(matches!(
+        tracker.remove_target(42),
+        Err(TrackerError::UnknownTarget(42))
+    ));
+    let nan = Box3::new(DVec3::new(f64::NAN, 0.0, 0.0), a0.size, 0.0);
+    let flat = Box3::new(a0.center, DVec3::new(1.9, 0.0, 1.6), 0.0);
+    let mut other = Tracker::new(gpu(), &model, config(2)).unwrap();
+    for bad in [nan, flat] {
+        assert!(matches!(
+            other.add_target(5, bad, &first),
+            Err(TrackerError::InvalidBox(_))
+        ));
+    }
+    assert_eq!(
+        other.target_ids().count(),
+        0,
+        "a refused target is not kept"
+    );
+    assert!(other.step(&first).unwrap().targets.is_empty());
+
+    // NaN/Inf points are dropped and counted; the rest is tracked.
+    let (a1, b1) = boxes(1);
+    let mut rows = frame(&[a1, b1]).into_points();
+    rows.extend([[f32::NAN, 0.0, 0.0, 1.0], [1.0, f32::INFINITY, 0.0, 1.0]]);
+    let out = tracker.step(&PointCloud::from_points(rows)).unwrap();
+    assert_eq!(out.dropped_points, 2);
+    assert!(out.targets.iter().all(|t| t.pred.center.is_finite()));
+
+    // Empty frames: Stage 1 sees the zero point, the IMM carries the track,
+    // and after `lost_after` of them the targets are reported lost.
+    let lost_after = config(2).lost_after;
+    let mut out = out;
+    for k in 0..lost_after {
+        out = tracker.step(&PointCloud::default()).unwrap();
+        for t in &out.targets {
+            assert_eq!(t.crop_points[1], 0);
+            assert_eq!(t.chosen, Chosen::Global, "empty frame {k}");
+            assert!(t.pred.center.is_finite());
+            assert_eq!(t.lost, k + 1 >= lost_after);
+        }
+    }
+    // Points come back where the targets are: they are not lost any more.
+    let last: Vec<Box3> = out.targets.iter().map(|t| t.pred).collect();
+    let out = tracker.step(&frame(&last)).unwrap();
+    assert!(out.targets.iter().all(|t| !t.lost && t.crop_points[1] > 0));
+
+    // An oversized crop (2000 points inside the first target's crop, 512
+    // allowed) is subsampled deterministically and counted.
+    let c = out.targets[0].pred.center;
+    let dense: Vec<[f32; 4]> = (0..2000)
+        .map(|i| {
+            let f = i as f64 / 2000.0;
+            [
+                (c.x - 2.0 + 4.0 * f) as f32,
+                (c.y + (f * 7.0).sin()) as f32,
+                c.z as f32,
+                1.0,
+            ]
+        })
+        .collect();
+    let big = PointCloud::from_points(dense);
+    let out = tracker.step(&big).unwrap();
+    assert_eq!(out.targets[0].subsampled, 2000 - 512);
+    assert_eq!(
+        out.targets[0].crop_points[1], 512,
+        "the kept points are all in the crop"
+    );
+    assert!(out.targets.iter().all(|t| t.pred.center.is_finite()));
+}
+
+#[test]
+fn the_oracle_refuses_to_run_without_ground_truth() {
+    let model = model();
+    let (a0, _) = boxes(0);
+    let mut oracle = OracleTracker::new(gpu(), &model, config(1)).unwrap();
+    assert!(oracle.label().contains("oracle (uses ground truth)"));
+    assert!(oracle.uses_ground_truth());
+    oracle.start(0, 1, &a0, &frame(&[a0])).unwrap();
+    let (a1, _) = boxes(1);
+    let cloud = frame(&[a1]);
+    assert!(matches!(
+        oracle.step(&[(0, &cloud)]),
+        Err(TrackerError::NeedsGroundTruth(_))
+    ));
+    let out = oracle.step_with_truth(&[(0, &cloud)], &[a1]).unwrap();
+    assert_eq!(out[0].samples.len(), model.imm.config().num_samples);
+}
