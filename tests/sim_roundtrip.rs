@@ -8,6 +8,7 @@ use trajtrack::data::{Category, kitti, nuscenes};
 use trajtrack::geometry::Box3;
 use trajtrack::sim::{
     Difficulty, OutputFormat, SensorPreset, SimConfig, SimScene, generate_scene, scene_input,
+    scene_tracklets,
 };
 
 /// A fresh, empty directory for one test.
@@ -119,6 +120,31 @@ fn nuscenes_round_trip() {
         first.values().filter(|&&n| n >= 1).count()
     };
     assert_eq!(val_cars.len(), firsts);
+    // The in-memory tracklets (the demo's) equal the ones read back, with
+    // the same clouds.
+    let cats = [Category::Car, Category::Pedestrian];
+    let memory = scene_tracklets(&scenes[1], "val-scene", &cats, 1);
+    let mut read = Vec::new();
+    for c in cats {
+        read.extend(ds.tracklets("val", c, 1, None).unwrap());
+    }
+    assert_eq!(memory.len(), read.len());
+    for t in &memory {
+        let r = read
+            .iter()
+            .find(|r| {
+                r.category == t.category
+                    && (r.frames[0].gt.center - t.frames[0].gt.center).length() < 1e-6
+            })
+            .unwrap_or_else(|| panic!("{} not read back", t.id));
+        let boxes =
+            |x: &trajtrack::data::Tracklet| x.frames.iter().map(|f| f.gt).collect::<Vec<_>>();
+        assert_same_boxes(&t.id, &boxes(t), &boxes(r), 1e-9);
+        let (a, b) = (t.frames[0].cloud().unwrap(), r.frames[0].cloud().unwrap());
+        assert_eq!(a.len(), b.len(), "{}: cloud size", t.id);
+        let d = (a.xyz(0) - b.xyz(0)).length();
+        assert!(d < 1e-3, "{}: first point {d} m apart", t.id);
+    }
     std::fs::remove_dir_all(&root).ok();
 }
 

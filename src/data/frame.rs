@@ -1,7 +1,7 @@
 //! Tracklets and their frames, with lazily loaded clouds.
 
 use std::path::PathBuf;
-use std::sync::OnceLock;
+use std::sync::{Arc, OnceLock};
 
 use super::bin::{KITTI_VALUES_PER_POINT, NUSCENES_VALUES_PER_POINT, read_point_bin};
 use super::{Category, DataError};
@@ -23,8 +23,8 @@ pub enum CloudSource {
         /// ego_pose: ego → global.
         ego_to_global: Pose,
     },
-    /// A cloud already in memory.
-    Memory(PointCloud),
+    /// A cloud already in memory, shared by every tracklet of its frame.
+    Memory(Arc<PointCloud>),
 }
 
 impl CloudSource {
@@ -49,7 +49,7 @@ impl CloudSource {
                 cloud.transform(ego_to_global);
                 Ok(cloud)
             }
-            CloudSource::Memory(cloud) => Ok(cloud.clone()),
+            CloudSource::Memory(cloud) => Ok(PointCloud::clone(cloud)),
         }
     }
 }

@@ -45,6 +45,7 @@ mod route;
 mod scene;
 mod sensor;
 mod shapes;
+mod tracklets;
 mod traffic;
 
 pub use agents::AgentKind;
@@ -58,3 +59,4 @@ pub use raycast::{ScanNoise, Scanner, SensorPose};
 pub use scene::{SimConfig, SimFrame, SimObject, SimScene, derive_seed, generate_scene};
 pub use sensor::{SensorPreset, SensorSpec};
 pub use shapes::{Hit, Prepared, Primitive, STATIC_OWNER, Shape};
+pub use tracklets::scene_tracklets;
