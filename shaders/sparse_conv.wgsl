@@ -7,16 +7,18 @@
 // invocation, so the result is bitwise reproducible.
 //
 // Layouts: x [in_cap, cin], y and res [out_cap, cout] (row-major, row = site),
-// W [27, cin, cout] (spconv's KRSC [cout, 27, cin] repacked once at load),
+// W [27, cin, ⌈cout/4⌉] vec4 (spconv's KRSC [cout, 27, cin] repacked once at
+// load, output channels padded with zeros to a multiple of 4),
 // nbr [27, out_cap] (u32), count[0] = active output sites.
 //
-// Lanes run over output channels; a workgroup owns a tile of 8 consecutive
-// output sites, so every neighbour index and activation load has a uniform
-// address and each lane's one weight load feeds 8 accumulators (the shape
-// that suits lavapipe, as in conv2d.wgsl). Offsets no site of the tile has
-// are skipped.
+// Lanes run over groups of 4 output channels; a workgroup owns a tile of 8
+// consecutive output sites, so every neighbour index and activation load
+// has a uniform address, and each lane's one vec4 weight load feeds 8 vec4
+// accumulators (32 multiply-adds per 9 loads, the shape that suits
+// lavapipe, as in conv2d.wgsl). Offsets no site of the tile has are
+// skipped. W is padded to a multiple of 4 output channels with zeros.
 
-override LANES: u32 = 64u;
+override LANES: u32 = 8u;
 const NONE: u32 = 0xffffffffu;
 const TILE: u32 = 8u;
 
@@ -29,7 +31,7 @@ struct Params {
 
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> x: array<f32>;
-@group(0) @binding(2) var<storage, read> wt: array<f32>;
+@group(0) @binding(2) var<storage, read> wt: array<vec4<f32>>;
 @group(0) @binding(3) var<storage, read> bias: array<f32>;
 @group(0) @binding(4) var<storage, read> nbr: array<u32>;
 @group(0) @binding(5) var<storage, read> count: array<u32>;
@@ -50,16 +52,18 @@ fn gather(base: u32, ci: u32, ok: bool) -> f32 {
     return select(0.0, x[base + ci], ok);
 }
 
-// The 8 sums of output channel co over the tile starting at site o0.
-fn accumulate(o0: u32, co: u32, valid: u32) -> array<f32, 8> {
-    var a0 = 0.0;
-    var a1 = 0.0;
-    var a2 = 0.0;
-    var a3 = 0.0;
-    var a4 = 0.0;
-    var a5 = 0.0;
-    var a6 = 0.0;
-    var a7 = 0.0;
+// The 8 sums of output channels 4q..4q+3 over the tile starting at site o0.
+fn accumulate(o0: u32, q: u32, valid: u32) -> array<vec4<f32>, 8> {
+    let z = vec4<f32>(0.0);
+    var a0 = z;
+    var a1 = z;
+    var a2 = z;
+    var a3 = z;
+    var a4 = z;
+    var a5 = z;
+    var a6 = z;
+    var a7 = z;
+    let cout4 = (p.cout + 3u) / 4u;
     for (var k = 0u; k < 27u; k++) {
         let n0 = neighbour(k, o0, 0u, valid);
         let n1 = neighbour(k, o0, 1u, valid);
@@ -80,9 +84,9 @@ fn accumulate(o0: u32, co: u32, valid: u32) -> array<f32, 8> {
         let b5 = row(n5);
         let b6 = row(n6);
         let b7 = row(n7);
-        let wbase = k * p.cin * p.cout + co;
+        let wbase = k * p.cin * cout4 + q;
         for (var ci = 0u; ci < p.cin; ci++) {
-            let wv = wt[wbase + ci * p.cout];
+            let wv = wt[wbase + ci * cout4];
             a0 += wv * gather(b0, ci, n0 != NONE);
             a1 += wv * gather(b1, ci, n1 != NONE);
             a2 += wv * gather(b2, ci, n2 != NONE);
@@ -93,16 +97,22 @@ fn accumulate(o0: u32, co: u32, valid: u32) -> array<f32, 8> {
             a7 += wv * gather(b7, ci, n7 != NONE);
         }
     }
-    return array<f32, 8>(a0, a1, a2, a3, a4, a5, a6, a7);
+    return array<vec4<f32>, 8>(a0, a1, a2, a3, a4, a5, a6, a7);
 }
 
-// Epilogue: bias, the optional residual `extra`, ReLU, one store.
+// Epilogue of output channel co of site o: bias, the residual `extra`,
+// ReLU, one store.
 fn store(o: u32, co: u32, acc: f32, extra: f32) {
     var v = acc + bias[co] + extra;
     if p.relu != 0u {
         v = max(v, 0.0);
     }
     y[o * p.cout + co] = v;
+}
+
+// Channels of lane quad q that exist (the last quad may be partial).
+fn quad_width(q: u32) -> u32 {
+    return min(4u, p.cout - 4u * q);
 }
 
 @compute @workgroup_size(LANES)
@@ -113,12 +123,15 @@ fn conv(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid
         return;
     }
     let valid = min(n - o0, TILE);
-    for (var c0 = 0u; c0 < p.cout; c0 += LANES) {
-        let co = c0 + lid.x;
-        let acc = accumulate(o0, min(co, p.cout - 1u), valid);
-        if co < p.cout {
+    let cout4 = (p.cout + 3u) / 4u;
+    for (var q0 = 0u; q0 < cout4; q0 += LANES) {
+        let q = q0 + lid.x;
+        let acc = accumulate(o0, min(q, cout4 - 1u), valid);
+        if q < cout4 {
             for (var j = 0u; j < valid; j++) {
-                store(o0 + j, co, acc[j], 0.0);
+                for (var c = 0u; c < quad_width(q); c++) {
+                    store(o0 + j, 4u * q + c, acc[j][c], 0.0);
+                }
             }
         }
     }
@@ -134,13 +147,17 @@ fn conv_residual(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgrou
         return;
     }
     let valid = min(n - o0, TILE);
-    for (var c0 = 0u; c0 < p.cout; c0 += LANES) {
-        let co = c0 + lid.x;
-        let acc = accumulate(o0, min(co, p.cout - 1u), valid);
-        if co < p.cout {
+    let cout4 = (p.cout + 3u) / 4u;
+    for (var q0 = 0u; q0 < cout4; q0 += LANES) {
+        let q = q0 + lid.x;
+        let acc = accumulate(o0, min(q, cout4 - 1u), valid);
+        if q < cout4 {
             for (var j = 0u; j < valid; j++) {
                 let o = o0 + j;
-                store(o, co, acc[j], res[o * p.cout + co]);
+                for (var c = 0u; c < quad_width(q); c++) {
+                    let co = 4u * q + c;
+                    store(o, co, acc[j][c], res[o * p.cout + co]);
+                }
             }
         }
     }

@@ -14,8 +14,8 @@ use crate::gpu::{Dispatch, GpuError, ProgramBuilder, TensorId};
 use crate::shader;
 use std::collections::HashMap;
 
-/// Most lanes (output channels) of one conv workgroup.
-const MAX_LANES: usize = 128;
+/// Most lanes (groups of 4 output channels) of one conv workgroup.
+const MAX_LANES: usize = 32;
 
 /// Channels and epilogue of one sparse convolution.
 #[derive(Clone, Copy, Debug)]
@@ -35,18 +35,27 @@ impl SparseConvShape {
     }
 }
 
+impl SparseConvShape {
+    /// Output channels padded to a multiple of 4 (the kernel's vec4 weights).
+    pub fn cout_padded(&self) -> usize {
+        self.cout.next_multiple_of(4)
+    }
+}
+
 /// Repacks spconv KRSC weights `[cout, 3, 3, 3, cin]` (= `[cout, 27, cin]`)
-/// into the kernel's `[27, cin, cout]` layout (done once, at load).
-/// Returns `None` when `krsc` does not hold `cout·27·cin` values.
+/// into the kernel's `[27, cin, cout_padded]` layout, the padding channels
+/// zero (done once, at load). Returns `None` when `krsc` does not hold
+/// `cout·27·cin` values.
 pub fn pack_weights(s: &SparseConvShape, krsc: &[f32]) -> Option<Vec<f32>> {
     if krsc.len() != s.cout * TAPS * s.cin {
         return None;
     }
-    let mut packed = vec![0.0; krsc.len()];
+    let cp = s.cout_padded();
+    let mut packed = vec![0.0; TAPS * s.cin * cp];
     for co in 0..s.cout {
         for k in 0..TAPS {
             for ci in 0..s.cin {
-                packed[(k * s.cin + ci) * s.cout + co] = krsc[(co * TAPS + k) * s.cin + ci];
+                packed[(k * s.cin + ci) * cp + co] = krsc[(co * TAPS + k) * s.cin + ci];
             }
         }
     }
@@ -78,11 +87,11 @@ pub fn sparse_conv(
         });
     }
     check_len(b, x, input_cap * s.cin, "sparse conv input")?;
-    check_len(b, w, TAPS * s.cin * s.cout, "sparse conv weight")?;
+    check_len(b, w, TAPS * s.cin * s.cout_padded(), "sparse conv weight")?;
     check_len(b, bias, s.cout, "sparse conv bias")?;
     check_len(b, nbr, TAPS * out.cap, "neighbour table")?;
     check_len(b, y, out.cap * s.cout, "sparse conv output")?;
-    let lanes = s.cout.next_multiple_of(8).min(MAX_LANES);
+    let lanes = (s.cout_padded() / 4).next_multiple_of(4).min(MAX_LANES);
     let constants = [("LANES", lanes as f64)];
     let sh = shader!("sparse_conv.wgsl");
     let p = params(&[s.cin as u32, s.cout as u32, out.cap as u32, s.relu as u32]);
