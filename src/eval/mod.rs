@@ -7,6 +7,7 @@
 
 pub mod ope;
 pub mod oracle;
+pub mod plots;
 mod success;
 mod thresholds;
 

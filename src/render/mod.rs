@@ -3,6 +3,9 @@
 //! Shared by `trajtrack render` (any dataset the readers open) and the simulator. Image x
 //! points along world +x and image up along world +y; one view is a square window.
 
+pub mod curves;
+pub mod font;
+
 use crate::geometry::Box3;
 use glam::{DVec2, DVec3};
 use std::path::Path;
