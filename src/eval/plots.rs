@@ -54,7 +54,7 @@ pub fn tracked_mean_iou(record: &TrackletRecord) -> Option<f64> {
 
 /// The `n` tracklets of lowest [`tracked_mean_iou`], lowest first, ties by id; tracklets of
 /// fewer than two frames are skipped.
-pub fn worst_tracklets<'a>(records: &'a [TrackletRecord], n: usize) -> Vec<&'a TrackletRecord> {
+pub fn worst_tracklets(records: &[TrackletRecord], n: usize) -> Vec<&TrackletRecord> {
     let mut scored: Vec<(f64, &TrackletRecord)> = records
         .iter()
         .filter_map(|r| Some((tracked_mean_iou(r)?, r)))

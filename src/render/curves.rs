@@ -118,7 +118,10 @@ fn tick_text(v: f64) -> String {
     s.strip_suffix(".0").map(str::to_string).unwrap_or(s)
 }
 
-fn stroke_lines(pixmap: &mut Pixmap, lines: &[((f32, f32), (f32, f32))], rgb: [u8; 3], width: f32) {
+/// A line segment between two pixel positions.
+type Segment = ((f32, f32), (f32, f32));
+
+fn stroke_lines(pixmap: &mut Pixmap, lines: &[Segment], rgb: [u8; 3], width: f32) {
     let mut pb = PathBuilder::new();
     for &(a, b) in lines {
         pb.move_to(a.0, a.1);
