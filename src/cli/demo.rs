@@ -1,119 +1,163 @@
-//! `trajtrack demo`: until the tracker lands, reports the adapter and runs a
-//! GPU self-check of the op kernels against their CPU references.
+//! `trajtrack demo`, the README's main command: simulates a nuScenes-preset
+//! scene set in memory with a fixed seed, tracks every car and pedestrian
+//! with the shipped lite weights under `paper` refinement, `none` (Stage 1
+//! alone) and the `kalman` baseline, prints the Success/Precision table,
+//! the frame rates and the adapter, and writes PNGs.
 
 use super::CliResult;
-use rand::{Rng, SeedableRng};
-use trajtrack::gpu::{Gpu, ProgramBuilder};
-use trajtrack::ops::attention::{AttentionShape, attention, attention_ref};
-use trajtrack::ops::conv2d::{Conv2dShape, conv2d, conv2d_ref, pack_weights};
+use super::eval::{SummaryRow, print_table, summary};
+use super::runner::{Method, RunOutput, RunSettings, run_tracker};
+use indicatif::{ProgressBar, ProgressStyle};
+use std::path::{Path, PathBuf};
+use trajtrack::data::{Category, Tracklet, total_frames};
+use trajtrack::eval::SuccessPrecision;
+use trajtrack::eval::ope::summarize;
+use trajtrack::eval::plots::{render_tracklet, tracked_mean_iou};
+use trajtrack::gpu::Gpu;
+use trajtrack::render::curves::curves_png;
+use trajtrack::render::save_png;
+use trajtrack::sim::{Difficulty, SensorPreset, SimConfig, generate_scene, scene_tracklets};
+use trajtrack::tracker::refine::GlobalRule;
 
 /// Arguments of `trajtrack demo`.
 #[derive(clap::Args)]
 pub struct Args {
-    /// Seed of the self-check's random inputs.
-    #[arg(long, default_value_t = 1)]
+    /// Simulated scenes.
+    #[arg(long, default_value_t = 4)]
+    scenes: usize,
+    /// Key frames per scene (2 Hz).
+    #[arg(long, default_value_t = 40)]
+    frames: usize,
+    /// Simulator seed (the shipped weights were trained on other seeds).
+    #[arg(long, default_value_t = 2026)]
     seed: u64,
+    /// Tracklets in flight at once.
+    #[arg(long, default_value_t = 64)]
+    batch: usize,
+    /// Weight files (default: the shipped `assets/lite-<category>.safetensors`).
+    #[arg(long)]
+    weights: Vec<PathBuf>,
+    /// Directory for the PNGs.
+    #[arg(long, default_value = "demo-output")]
+    out: PathBuf,
 }
 
-/// Relative L2 error allowed in the self-check (f32 kernels vs f64 reference).
-const TOLERANCE: f64 = 1e-5;
-
-fn rel_error(out: &[f32], reference: &[f64]) -> f64 {
-    let (mut d, mut n) = (0.0, 0.0);
-    for (&o, &r) in out.iter().zip(reference) {
-        d += (o as f64 - r).powi(2);
-        n += r * r;
-    }
-    if out.iter().any(|v| !v.is_finite()) {
-        f64::INFINITY
-    } else {
-        (d / n.max(f64::MIN_POSITIVE)).sqrt()
-    }
+/// The simulated tracklets of the demo: every car and pedestrian whose
+/// first frame holds a point (the nuScenes `val` rule).
+pub fn demo_tracklets(scenes: usize, frames: usize, seed: u64) -> Vec<Tracklet> {
+    let config = SimConfig {
+        preset: SensorPreset::Nuscenes,
+        difficulty: Difficulty::Standard,
+        frames,
+        seed,
+    };
+    (0..scenes)
+        .flat_map(|i| {
+            let scene = generate_scene(&config, i as u64);
+            scene_tracklets(
+                &scene,
+                &format!("demo-{seed}-{i}"),
+                &[Category::Car, Category::Pedestrian],
+                1,
+            )
+        })
+        .collect()
 }
 
 /// Runs `trajtrack demo`.
 pub fn run(args: Args) -> CliResult {
     let gpu = Gpu::from_env()?;
-    println!("adapter: {} — {}", gpu.describe(), gpu.reason);
-    println!("timestamps inside passes: {}", gpu.timestamps);
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(args.seed);
-    let mut uniform =
-        |n: usize| -> Vec<f32> { (0..n).map(|_| rng.random_range(-1.0f32..1.0)).collect() };
-
-    let conv = Conv2dShape {
-        batch: 2,
-        cin: 16,
-        h: 15,
-        w: 17,
-        cout: 24,
-        ksize: 3,
-        stride: 2,
-        relu: true,
-    };
-    let (ho, wo) = conv.out_hw();
-    let (x, w, bias) = (uniform(2 * 16 * 15 * 17), uniform(24 * 16 * 9), uniform(24));
-    let att = AttentionShape::dense(3, 12, 4, 8, 32);
-    let (q, k, v) = (
-        uniform(3 * 12 * 256),
-        uniform(3 * 4 * 256),
-        uniform(3 * 4 * 256),
-    );
-
-    let mut b = ProgramBuilder::new(&gpu);
-    let (tx, tw, tb) = (
-        b.constant("x", &x),
-        b.constant("w", &pack_weights(&conv, &w)),
-        b.constant("b", &bias),
-    );
-    let ty = b.tensor("y", 2 * 24 * ho * wo);
-    conv2d(&mut b, &conv, tx, tw, tb, ty)?;
-    let (tq, tk, tv, to) = (
-        b.constant("q", &q),
-        b.constant("k", &k),
-        b.constant("v", &v),
-        b.tensor("o", q.len()),
-    );
-    attention(&mut b, &att, tq, tk, tv, to)?;
-    b.read_back(ty);
-    b.read_back(to);
-    let mut p = b.build()?;
-    let start = std::time::Instant::now();
-    p.run()?;
-    let elapsed = start.elapsed();
-    let checks = [
-        (
-            "conv2d 3x3 s2",
-            rel_error(p.read(ty), &conv2d_ref(&conv, &x, &w, &bias)),
-        ),
-        (
-            "attention",
-            rel_error(
-                p.read(to),
-                &attention_ref(&att, &q, &k, &v, &vec![0.0; q.len()]),
-            ),
-        ),
-    ];
+    println!("adapter: {} ({})", gpu.describe(), gpu.reason);
+    let t = std::time::Instant::now();
+    let tracklets = demo_tracklets(args.scenes, args.frames, args.seed);
+    let frames = total_frames(&tracklets);
     println!(
-        "self-check (one submit, {:.1} ms including first-dispatch compilation):",
-        elapsed.as_secs_f64() * 1e3
+        "simulated {} nuScenes-preset scenes × {} frames (seed {}) in {:.1} s: {} car and pedestrian tracklets, {frames} frames",
+        args.scenes,
+        args.frames,
+        args.seed,
+        t.elapsed().as_secs_f64(),
+        tracklets.len(),
     );
-    let mut ok = true;
-    for (name, err) in checks {
-        let pass = err <= TOLERANCE;
-        ok &= pass;
-        println!(
-            "  {name:<16} rel error {err:.2e}  {}",
-            if pass { "ok" } else { "FAILED" }
-        );
-    }
-    if let Some(profile) = p.profile() {
-        for (pass, us) in &profile.passes {
-            println!("  GPU time {pass:<10} {us:8.1} µs");
+    let mut runs: Vec<(String, Vec<SummaryRow>)> = Vec::new();
+    let mut pooled: Vec<(String, SuccessPrecision)> = Vec::new();
+    let mut rates = Vec::new();
+    let mut view = None;
+    for method in [Method::Paper, Method::None, Method::Kalman] {
+        let bar = ProgressBar::new(frames as u64);
+        bar.set_style(ProgressStyle::with_template(
+            "{msg:>8} {bar:40} {pos}/{len} frames {per_sec}",
+        )?);
+        bar.set_message(format!("{method:?}").to_lowercase());
+        let settings = RunSettings {
+            method,
+            lambda: 0.5,
+            global_rule: GlobalRule::default(),
+            batch: args.batch,
+        };
+        let out = run_tracker(
+            Some(&gpu),
+            tracklets.clone(),
+            &settings,
+            &args.weights,
+            &bar,
+        )?;
+        bar.finish_and_clear();
+        rates.push(format!(
+            "{:<42}{:.1} frames/s ({frames} frames in {:.1} s, batch {})",
+            out.label,
+            frames as f64 / out.seconds.max(1e-9),
+            out.seconds,
+            args.batch
+        ));
+        let mut all = SuccessPrecision::default();
+        for acc in summarize(&out.records).values() {
+            all.merge(acc);
         }
+        pooled.push((out.label.clone(), all));
+        if method == Method::Paper {
+            view = Some(tracklet_png(&out, &args.out)?);
+        }
+        runs.push((out.label, summary(&out.records)));
     }
-    if ok {
-        Ok(())
-    } else {
-        Err("GPU self-check failed".into())
+    let table: Vec<(&str, &[SummaryRow])> = runs
+        .iter()
+        .map(|(l, r)| (l.as_str(), r.as_slice()))
+        .collect();
+    print_table(&table);
+    for r in rates {
+        println!("{r}");
     }
+    let curves = args.out.join("curves.png");
+    let series: Vec<(&str, &SuccessPrecision)> =
+        pooled.iter().map(|(l, a)| (l.as_str(), a)).collect();
+    curves_png(&series, &curves)?;
+    println!(
+        "wrote {} and {}",
+        curves.display(),
+        view.unwrap_or_default().display()
+    );
+    println!("adapter: {}", gpu.describe());
+    Ok(())
+}
+
+/// Draws the longest car tracklet of the `paper` run with the points of its
+/// first, middle and last frames; returns the PNG's path.
+fn tracklet_png(run: &RunOutput, dir: &Path) -> Result<PathBuf, Box<dyn std::error::Error>> {
+    std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    let record = run
+        .records
+        .iter()
+        .max_by_key(|r| (r.category == Category::Car.name(), r.frames.len()))
+        .ok_or("no tracklets")?;
+    let n = record.frames.len();
+    let clouds: Vec<(usize, _)> = [0, n / 2, n - 1]
+        .into_iter()
+        .filter_map(|f| Some((f, run.cloud(record, f)?)))
+        .collect();
+    let mean = tracked_mean_iou(record).unwrap_or(0.0);
+    let title = format!("{} {}  mean IoU {mean:.2}", record.category, record.id);
+    let path = dir.join("tracklet.png");
+    save_png(&render_tracklet(record, &clouds, &title)?, &path)?;
+    Ok(path)
 }

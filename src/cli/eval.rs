@@ -16,6 +16,7 @@ use trajtrack::data::kitti::KittiTracking;
 use trajtrack::data::nuscenes::{NuScenes, trajtrack_min_points};
 use trajtrack::data::{Category, Tracklet, total_frames};
 use trajtrack::eval::ope::{TrackletRecord, summarize};
+use trajtrack::eval::plots::write_eval_plots;
 use trajtrack::eval::{CategoryScore, frame_weighted_mean};
 use trajtrack::gpu::Gpu;
 use trajtrack::tracker::refine::GlobalRule;
@@ -30,6 +31,9 @@ pub enum Format {
     /// nuScenes v1.0 (`<version>/*.json`, `samples/LIDAR_TOP/`).
     Nuscenes,
 }
+
+/// Worst tracklets drawn by `--plot`.
+const WORST: usize = 5;
 
 /// How b_global is formed from the IMM's samples (command-line spelling).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -145,7 +149,8 @@ pub struct Results {
     pub summary: Vec<SummaryRow>,
 }
 
-fn summary(records: &[TrackletRecord]) -> Vec<SummaryRow> {
+/// Per-category rows and the frame-weighted mean, from per-frame records.
+pub fn summary(records: &[TrackletRecord]) -> Vec<SummaryRow> {
     let scores: Vec<CategoryScore> = summarize(records)
         .iter()
         .map(|(name, acc)| CategoryScore::of(name, acc))
@@ -163,22 +168,28 @@ fn summary(records: &[TrackletRecord]) -> Vec<SummaryRow> {
         .collect()
 }
 
-/// Prints `rows` like the paper's table: one column per category (and the
-/// frame-weighted mean), Success / Precision in each, frames below.
-pub fn print_table(tracker: &str, rows: &[SummaryRow]) {
+/// Prints runs like the paper's table: one row per tracker, one column per
+/// category (and the frame-weighted mean) with Success / Precision, the
+/// frame counts of the first run in the header.
+pub fn print_table(runs: &[(&str, &[SummaryRow])]) {
+    let Some((_, first)) = runs.first() else {
+        return;
+    };
     let cell = |text: String| format!("{text:>16}");
-    let head: String = rows.iter().map(|r| cell(r.category.clone())).collect();
-    let frames: String = rows
+    let head: String = first.iter().map(|r| cell(r.category.clone())).collect();
+    let frames: String = first
         .iter()
         .map(|r| cell(format!("{} frames", r.frames)))
         .collect();
-    let scores: String = rows
-        .iter()
-        .map(|r| cell(format!("{:.1} / {:.1}", r.success, r.precision)))
-        .collect();
-    println!("{:<34}{head}", "Success / Precision");
-    println!("{:<34}{frames}", "");
-    println!("{tracker:<34}{scores}");
+    println!("{:<42}{head}", "Success / Precision");
+    println!("{:<42}{frames}", "");
+    for (tracker, rows) in runs {
+        let scores: String = rows
+            .iter()
+            .map(|r| cell(format!("{:.1} / {:.1}", r.success, r.precision)))
+            .collect();
+        println!("{tracker:<42}{scores}");
+    }
 }
 
 fn parse_shard(s: &str) -> Result<(usize, usize), String> {
@@ -279,7 +290,7 @@ fn merge(inputs: &[PathBuf], out: &Path) -> CliResult {
         .sort_by(|a, b| (&a.category, &a.id).cmp(&(&b.category, &b.id)));
     m.shard = None;
     m.summary = summary(&m.tracklets);
-    print_table(&m.tracker, &m.summary);
+    print_table(&[(&m.tracker, &m.summary)]);
     write(out, &m)
 }
 
@@ -317,6 +328,11 @@ pub fn run(args: Args) -> CliResult {
     let run = run_tracker(gpu.as_ref(), tracklets, &settings, &args.weights, &bar)?;
     bar.finish_and_clear();
     let frames: usize = run.records.iter().map(|r| r.frames.len()).sum();
+    if let Some(dir) = &args.plot {
+        let written =
+            write_eval_plots(dir, &run.label, &run.records, |r, f| run.cloud(r, f), WORST)?;
+        println!("wrote {} PNGs to {}", written.len(), dir.display());
+    }
     let results = Results {
         command: vec![std::env::args().collect::<Vec<_>>().join(" ")],
         adapter: gpu.as_ref().map_or("cpu".to_string(), Gpu::describe),
@@ -326,7 +342,7 @@ pub fn run(args: Args) -> CliResult {
         summary: summary(&run.records),
         tracklets: run.records,
     };
-    print_table(&results.tracker, &results.summary);
+    print_table(&[(&results.tracker, &results.summary)]);
     println!(
         "{} tracklets, {frames} frames in {:.2} s ({:.1} frames/s, batch {}) on {}",
         results.tracklets.len(),

@@ -25,7 +25,7 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Runs the shipped demo (for now: adapter report and GPU self-check).
+    /// Tracks simulated cars and pedestrians with the shipped weights and prints the table.
     Demo(demo::Args),
     /// Evaluates a tracker (one-pass Success/Precision) on a dataset.
     Eval(eval::Args),

@@ -58,6 +58,24 @@ pub struct RunOutput {
     pub weights: BTreeMap<String, String>,
     /// Wall time of the tracking, seconds (loading excluded).
     pub seconds: f64,
+    /// The tracklets, clouds released (they reload on demand, e.g. for plots).
+    pub tracklets: Vec<Tracklet>,
+}
+
+impl RunOutput {
+    /// The cloud of frame `frame` of the tracklet of `record`, reloaded.
+    pub fn cloud(
+        &self,
+        record: &TrackletRecord,
+        frame: usize,
+    ) -> Option<trajtrack::geometry::PointCloud> {
+        let t = self
+            .tracklets
+            .iter()
+            .find(|t| t.id == record.id && t.category.name() == record.category)?;
+        let cloud = t.frames.get(frame)?.cloud().ok()?.clone();
+        Some(cloud)
+    }
 }
 
 /// The weight file for `category` among `files` (matched on the Stage 1
@@ -125,6 +143,7 @@ pub fn run_tracker(
         label: String::new(),
         weights: BTreeMap::new(),
         seconds: 0.0,
+        tracklets: Vec::new(),
     };
     for (category, mut group) in by_category {
         let batch = settings.batch.max(1).min(group.len().max(1));
@@ -134,6 +153,7 @@ pub fn run_tracker(
             let t = std::time::Instant::now();
             drive(&mut tracker, &mut group, batch, bar, &mut out.records)?;
             out.seconds += t.elapsed().as_secs_f64();
+            out.tracklets.extend(group);
             continue;
         }
         let gpu = gpu.ok_or("this method needs a GPU adapter")?;
@@ -163,6 +183,7 @@ pub fn run_tracker(
             drive(&mut tracker, &mut group, batch, bar, &mut out.records)?;
         }
         out.seconds += t.elapsed().as_secs_f64();
+        out.tracklets.extend(group);
     }
     out.records
         .sort_by(|a, b| (&a.category, &a.id).cmp(&(&b.category, &b.id)));

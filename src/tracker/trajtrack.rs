@@ -492,7 +492,7 @@ impl BatchTracker for TrajTrackBatch<'_> {
         match self.config.refinement {
             Refinement::Paper { lambda } => {
                 format!(
-                    "trajtrack paper (λ = {lambda}, {})",
+                    "trajtrack paper (lambda {lambda}, {})",
                     self.config.global_rule.name()
                 )
             }
