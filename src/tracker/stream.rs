@@ -1,5 +1,30 @@
 //! The streaming API a robot runs: targets added and removed by id, one
 //! cloud per frame shared by all of them, one GPU submit per frame.
+//!
+//! ```no_run
+//! use trajtrack::geometry::{Box3, PointCloud};
+//! use trajtrack::gpu::Gpu;
+//! use trajtrack::tracker::Tracker;
+//! use trajtrack::tracker::trajtrack::{TrajTrackConfig, TrajTrackModel};
+//!
+//! # fn sweep() -> PointCloud { PointCloud::default() }
+//! # fn main() -> Result<(), Box<dyn std::error::Error>> {
+//! let gpu = Gpu::from_env()?;
+//! let model = TrajTrackModel::load("assets/lite-car.safetensors")?;
+//! let config = TrajTrackConfig { capacity: 8, ..Default::default() };
+//! let mut tracker = Tracker::new(&gpu, &model, config)?;
+//! let first = Box3::new([10.0, 2.0, 0.8].into(), [1.9, 4.5, 1.6].into(), 0.0);
+//! tracker.add_target(1, first, &sweep())?;
+//! loop {
+//!     let frame = tracker.step(&sweep())?;
+//!     for t in &frame.targets {
+//!         println!("{}: {:?} ({:?})", t.id, t.pred.center, t.chosen);
+//!     }
+//! #   break;
+//! }
+//! # Ok(())
+//! # }
+//! ```
 
 use super::Chosen;
 use super::trajtrack::{
