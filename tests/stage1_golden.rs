@@ -5,16 +5,24 @@
 mod common;
 mod stage1_common;
 
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
 use common::{assert_close, gpu, poison};
 use glam::DVec3;
-use stage1_common::{clouds, fixture, io_tensor};
+use rand::Rng;
+use safetensors::tensor::TensorView;
+use safetensors::{Dtype, SafeTensors};
+use stage1_common::{clouds, fixture, fixture_paths, io_tensor};
 use trajtrack::geometry::{Box3, PointCloud};
 use trajtrack::gpu::ProgramBuilder;
 use trajtrack::model::stage1::backbone::{capacities, sparse_backbone};
+use trajtrack::model::stage1::config::Stage1Config;
 use trajtrack::model::stage1::dense::dense_tail;
-use trajtrack::model::stage1::load::load_stage1;
+use trajtrack::model::stage1::load::{CONFIG_SECTION, Stage1Weights, load_stage1};
+use trajtrack::model::stage1::names::stage1_tensors;
 use trajtrack::model::stage1::program::Stage1Program;
-use trajtrack::model::weights::WeightFile;
+use trajtrack::model::weights::{WeightFile, WeightsError};
 use trajtrack::ops::voxelize::{CropItem, CropShape, crop};
 
 #[test]
@@ -36,21 +44,23 @@ fn dense_tail_matches_pytorch_reference() {
     let mut p = b.build().unwrap();
     p.write(out, &poison(6)).unwrap();
     p.run().unwrap();
-    assert_close(
-        "tiny-car dense tail vs PyTorch",
-        p.read(out),
-        &expected,
-        1e-4,
-    );
+    assert_close("dense tail vs PyTorch", p.read(out), &expected, 1e-4);
 }
 
-#[test]
-fn sparse_backbone_matches_pytorch_spconv_reference() {
+/// The reference tensor `name` of the fixture, as f64.
+fn reference(io: &WeightFile, name: &str, shape: &[usize]) -> Vec<f64> {
+    io_tensor(io, name, shape)
+        .iter()
+        .map(|&v| v as f64)
+        .collect()
+}
+
+/// The GPU BEV map [2, C·D, 16, 16] of the fixture's two crops under `w`.
+fn backbone_bev(w: &Stage1Weights, io: &WeightFile) -> Vec<f32> {
     // The fixture's crops are already in the reference box frame, so the GPU
     // crop uses the identity box; then voxelize → backbone → dense BEV.
-    let (w, io) = fixture();
     let cfg = &w.config;
-    let (prev, this) = clouds(&io);
+    let (prev, this) = clouds(io);
     let n = (prev.len(), this.len());
     let cloud: Vec<f32> = prev
         .as_flat()
@@ -85,14 +95,16 @@ fn sparse_backbone_matches_pytorch_spconv_reference() {
     for c in counts {
         assert_eq!(p.read::<u32>(c)[2], 0, "a stage overflowed its capacity");
     }
-    let expected: Vec<f64> = io_tensor(&io, "bev", &[2, cfg.bev_in_channels(), 16, 16])
-        .iter()
-        .map(|&v| v as f64)
-        .collect();
+    p.read(out.bev).to_vec()
+}
+
+#[test]
+fn sparse_backbone_matches_pytorch_spconv_reference() {
+    let (w, io) = fixture();
     assert_close(
-        "tiny-car sparse backbone vs spconv",
-        p.read(out.bev),
-        &expected,
+        "sparse backbone vs spconv",
+        &backbone_bev(&w, &io),
+        &reference(&io, "bev", &[2, w.config.bev_in_channels(), 16, 16]),
         1e-4,
     );
 }
@@ -142,12 +154,7 @@ fn a_whole_stage1_step_matches_the_reference_and_moves_the_box() {
         .iter()
         .map(|&v| v as f64)
         .collect();
-    assert_close(
-        "tiny-car Stage 1 step vs PyTorch",
-        &out[0].raw,
-        &expected,
-        1e-3,
-    );
+    assert_close("Stage 1 step vs PyTorch", &out[0].raw, &expected, 1e-3);
     assert_eq!(out[0].raw, out[1].raw, "identical targets in one batch");
     assert_eq!(out[0].crop_points, [prev.len() as u32, this.len() as u32]);
     let d = DVec3::new(
@@ -168,4 +175,171 @@ fn a_whole_stage1_step_matches_the_reference_and_moves_the_box() {
     assert!(step.run(&prev, &this, &[reference; 3]).is_err());
     let big = PointCloud::from_points(vec![[0.0; 4]; 2000]);
     assert!(step.run(&big, &this, &[reference]).is_err());
+}
+
+/// A tensor to serialize: name, dtype, shape, raw little-endian bytes.
+type RawTensor = (String, Dtype, Vec<usize>, Vec<u8>);
+
+/// The tensors and the `config` metadata of a weights file.
+fn raw_tensors(path: &Path) -> (Vec<RawTensor>, String) {
+    let bytes = std::fs::read(path).unwrap();
+    let (_, metadata) = SafeTensors::read_metadata(&bytes).unwrap();
+    let config = metadata.metadata().as_ref().unwrap()["config"].clone();
+    let st = SafeTensors::deserialize(&bytes).unwrap();
+    let tensors = st
+        .iter()
+        .map(|(n, v)| {
+            let raw = (v.dtype(), v.shape().to_vec(), v.data().to_vec());
+            (n.to_string(), raw.0, raw.1, raw.2)
+        })
+        .collect();
+    (tensors, config)
+}
+
+/// Writes `tensors` to a temporary safetensors file named after `tag`.
+fn write_temp(tag: &str, tensors: &[RawTensor], config: &str) -> PathBuf {
+    let views: Vec<(String, TensorView)> = tensors
+        .iter()
+        .map(|(n, d, s, b)| (n.clone(), TensorView::new(*d, s.clone(), b).unwrap()))
+        .collect();
+    let metadata = HashMap::from([("config".to_string(), config.to_string())]);
+    let path = std::env::temp_dir().join(format!(
+        "trajtrack-stage1-{tag}-{}.safetensors",
+        std::process::id()
+    ));
+    safetensors::serialize_to_file(views, Some(metadata), &path).unwrap();
+    path
+}
+
+/// Loads a temporary file and removes it.
+fn load_temp(path: PathBuf) -> Result<Stage1Weights, WeightsError> {
+    let file = WeightFile::open(&path).unwrap();
+    std::fs::remove_file(&path).unwrap();
+    load_stage1(&file)
+}
+
+/// A spconv weight [out, 3, 3, 3, in] rewritten in the legacy layout
+/// [3, 3, 3, in, out]: legacy[k, i, o] = krsc[o, k, i].
+fn to_legacy(t: &mut RawTensor) {
+    let (out, inp) = (t.2[0], t.2[4]);
+    let v: Vec<[u8; 4]> = t.3.chunks_exact(4).map(|c| c.try_into().unwrap()).collect();
+    let mut legacy = Vec::with_capacity(t.3.len());
+    for k in 0..27 {
+        for i in 0..inp {
+            for o in 0..out {
+                legacy.extend(v[(o * 27 + k) * inp + i]);
+            }
+        }
+    }
+    t.2 = vec![3, 3, 3, inp, out];
+    t.3 = legacy;
+}
+
+fn is_spconv(t: &RawTensor) -> bool {
+    t.2.len() == 5
+}
+
+/// Every folded sparse layer's packed weights and bias, in order.
+fn sparse_layers(w: &Stage1Weights) -> Vec<(&[f32], &[f32])> {
+    let bb = &w.backbone;
+    let mut layers = vec![&bb.conv_input];
+    for stage in &bb.stages {
+        layers.extend(&stage.down);
+        for blk in &stage.blocks {
+            layers.extend([&blk.conv1, &blk.conv2]);
+        }
+    }
+    layers
+        .into_iter()
+        .map(|l| (l.w.as_slice(), l.b.as_slice()))
+        .collect()
+}
+
+#[test]
+fn legacy_spconv_layout_is_converted_at_load() {
+    // The fixture rewritten with every spconv weight in the legacy layout
+    // must load to bit-identical folded weights and the same BEV output.
+    let (w, io) = fixture();
+    let (weights, _) = fixture_paths();
+    let (mut tensors, config) = raw_tensors(&weights);
+    tensors
+        .iter_mut()
+        .filter(|t| is_spconv(t))
+        .for_each(to_legacy);
+    let legacy = load_temp(write_temp("legacy", &tensors, &config)).unwrap();
+    assert_eq!(sparse_layers(&legacy), sparse_layers(&w));
+    assert_close(
+        "legacy-layout sparse backbone vs spconv",
+        &backbone_bev(&legacy, &io),
+        &reference(&io, "bev", &[2, w.config.bev_in_channels(), 16, 16]),
+        1e-4,
+    );
+
+    // A wrong shape is still reported by name, in the file's layout.
+    let name = "backbone.backbone.conv2.0.0.weight";
+    let t = tensors.iter_mut().find(|t| t.0 == name).unwrap();
+    t.2.swap(3, 4);
+    let expected = vec![3, 3, 3, t.2[4], t.2[3]];
+    let found = t.2.clone();
+    let err = load_temp(write_temp("legacy-bad", &tensors, &config)).unwrap_err();
+    let WeightsError::Tensors { report, .. } = &err else {
+        panic!("expected a tensor report, got {err}");
+    };
+    let m = &report.mismatched;
+    assert_eq!(m.len(), 1, "{err}");
+    assert_eq!(
+        (m[0].name.as_str(), &m[0].expected, &m[0].found),
+        (name, &expected, &found)
+    );
+    assert!(err.to_string().contains(name), "{err}");
+}
+
+#[test]
+fn one_file_holds_one_spconv_layout() {
+    // conv_input in KRSC but conv2's entry conv in the legacy layout.
+    let (weights, _) = fixture_paths();
+    let (mut tensors, config) = raw_tensors(&weights);
+    let name = "backbone.backbone.conv2.0.0.weight";
+    to_legacy(tensors.iter_mut().find(|t| t.0 == name).unwrap());
+    let err = load_temp(write_temp("mixed", &tensors, &config)).unwrap_err();
+    let WeightsError::MixedLayouts { first, second, .. } = &err else {
+        panic!("expected mixed layouts, got {err}");
+    };
+    assert_eq!(first, "backbone.backbone.conv_input.0.weight");
+    assert_eq!(second, name);
+}
+
+#[test]
+fn square_three_channel_spconv_weights_follow_the_files_layout() {
+    // With in = out = 3 both layouts have the shape [3, 3, 3, 3, 3]; such a
+    // tensor follows the layout the other spconv weights (at least
+    // conv_input, 4 → c0) tell. Random weights for a 3-wide backbone,
+    // written once in KRSC and once in the legacy layout, must fold alike.
+    let mut cfg = Stage1Config::preset("lite-car").unwrap();
+    cfg.backbone_channels = [3; 5];
+    let mut rng = common::rng("square spconv weights");
+    let tensors: Vec<RawTensor> = stage1_tensors(&cfg)
+        .iter()
+        .map(|s| {
+            let v: Vec<f32> = if s.name.ends_with("running_var") {
+                (0..s.numel()).map(|_| rng.random_range(0.5..1.5)).collect()
+            } else {
+                common::uniform(&mut rng, s.numel())
+            };
+            let bytes = v.iter().flat_map(|x| x.to_le_bytes()).collect();
+            (s.name.clone(), Dtype::F32, s.shape.clone(), bytes)
+        })
+        .collect();
+    let config = serde_json::json!({ CONFIG_SECTION: cfg }).to_string();
+    let krsc = load_temp(write_temp("square-krsc", &tensors, &config)).unwrap();
+    let mut legacy_tensors = tensors.clone();
+    legacy_tensors
+        .iter_mut()
+        .filter(|t| is_spconv(t))
+        .for_each(to_legacy);
+    let square = "backbone.backbone.conv1.0.conv1.weight";
+    let square = legacy_tensors.iter().find(|t| t.0 == square).unwrap();
+    assert_eq!(square.2, [3, 3, 3, 3, 3], "a square block conv");
+    let legacy = load_temp(write_temp("square-legacy", &legacy_tensors, &config)).unwrap();
+    assert_eq!(sparse_layers(&legacy), sparse_layers(&krsc));
 }

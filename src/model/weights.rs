@@ -303,6 +303,22 @@ pub enum WeightsError {
         /// All problems found.
         report: Box<TensorReport>,
     },
+    /// Tensors that one file stores in one layout use two.
+    #[error(
+        "{path}: {first} is stored in the {first_layout} layout but {second} in the {second_layout} layout; one file uses one"
+    )]
+    MixedLayouts {
+        /// File path.
+        path: PathBuf,
+        /// A tensor in the first layout.
+        first: String,
+        /// Name of the first layout.
+        first_layout: String,
+        /// A tensor in the second layout.
+        second: String,
+        /// Name of the second layout.
+        second_layout: String,
+    },
     /// A tensor was requested that the check did not cover.
     #[error("{path}: tensor {name} was not among the checked tensors")]
     Unchecked {
@@ -373,6 +389,14 @@ impl WeightFile {
     /// Names of all tensors in the file, sorted.
     pub fn names(&self) -> impl Iterator<Item = &str> {
         self.entries.keys().map(String::as_str)
+    }
+
+    /// Shape of tensor `name` as stored, if the file holds it.
+    pub fn shape(&self, name: &str) -> Option<&[usize]> {
+        self.entries.get(name).map(|e| match e {
+            Entry::Supported(t) => t.shape.as_slice(),
+            Entry::Unsupported { shape, .. } => shape.as_slice(),
+        })
     }
 
     /// The whole `config` metadata as JSON.

@@ -2,21 +2,50 @@
 //! the Stage 1 and frame-program tests.
 #![allow(dead_code)]
 
+use std::path::PathBuf;
+
 use trajtrack::geometry::PointCloud;
 use trajtrack::model::stage1::load::{Stage1Weights, load_stage1};
 use trajtrack::model::weights::{TensorSelection, TensorSpec, WeightFile};
 
+/// The committed tiny-car fixtures.
 const FIXTURES: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/stage1");
 
-/// The tiny-car weights and the fixture's inputs/outputs.
+/// Names another fixture directory, e.g. the full-width one that
+/// `train/make_stage1_fixtures.py --preset nuscenes-car --out DIR` writes.
+pub const FIXTURES_ENV: &str = "TRAJTRACK_STAGE1_FIXTURES";
+
+/// The fixture's weights and io files: the one `<stem>_io.safetensors` of
+/// the directory (`$TRAJTRACK_STAGE1_FIXTURES`, else the committed one) and
+/// its `<stem>.safetensors`.
+pub fn fixture_paths() -> (PathBuf, PathBuf) {
+    let dir = PathBuf::from(std::env::var(FIXTURES_ENV).unwrap_or_else(|_| FIXTURES.to_string()));
+    let io: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .unwrap_or_else(|e| panic!("fixture directory {}: {e}", dir.display()))
+        .filter_map(Result::ok)
+        .map(|e| e.path())
+        .filter(|p| p.to_string_lossy().ends_with("_io.safetensors"))
+        .collect();
+    let [io] = io.as_slice() else {
+        panic!(
+            "{} must hold one *_io.safetensors, found {io:?}",
+            dir.display()
+        );
+    };
+    let weights = io
+        .to_string_lossy()
+        .replace("_io.safetensors", ".safetensors");
+    eprintln!("Stage 1 fixture: {weights}");
+    (PathBuf::from(weights), io.clone())
+}
+
+/// The fixture's weights and inputs/outputs.
 pub fn fixture() -> (Stage1Weights, WeightFile) {
-    let file = WeightFile::open(format!("{FIXTURES}/tiny_car.safetensors")).unwrap();
+    let (weights, io) = fixture_paths();
+    let file = WeightFile::open(weights).unwrap();
     let w = load_stage1(&file).unwrap();
-    assert_eq!(w.config.name, "tiny-car");
-    (
-        w,
-        WeightFile::open(format!("{FIXTURES}/tiny_car_io.safetensors")).unwrap(),
-    )
+    eprintln!("Stage 1 config: {}", w.config.name);
+    (w, WeightFile::open(io).unwrap())
 }
 
 /// One of the fixture's tensors, read (and shape-checked) through the loader.

@@ -5,7 +5,7 @@ use super::config::{BN_EPS, FUSER_STRIDES, Stage1Config};
 use super::dense::{DenseTailWeights, FoldedConv, FoldedLinear};
 use super::fold::{BatchNorm, fold_batch_norm};
 use super::names::{BACKBONE, FUSER, HEAD, stage1_selection, stage1_tensors};
-use crate::model::weights::{WeightFile, WeightsError};
+use crate::model::weights::{TensorSpec, WeightFile, WeightsError};
 use crate::ops::sparse_conv::{SparseConvShape, pack_weights};
 
 /// Member of the weights file's `config` metadata that holds the Stage 1 config.
@@ -154,12 +154,111 @@ pub struct Stage1Weights {
     pub dense: DenseTailWeights,
 }
 
+/// How a file stores its spconv (3×3×3) conv weights.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SpconvLayout {
+    /// spconv 2.x KRSC [out, 3, 3, 3, in] (`ALL_WEIGHT_IS_KRSC`), the loaded layout.
+    Krsc,
+    /// The legacy spconv 1.x layout [3, 3, 3, in, out] (spec §7), converted at load.
+    Legacy,
+}
+
+impl SpconvLayout {
+    fn name(self) -> &'static str {
+        match self {
+            SpconvLayout::Krsc => "KRSC [out, 3, 3, 3, in]",
+            SpconvLayout::Legacy => "legacy [3, 3, 3, in, out]",
+        }
+    }
+
+    /// The shape in this layout of a spconv weight whose KRSC shape is `krsc`.
+    fn shape(self, krsc: &[usize]) -> Vec<usize> {
+        match (self, krsc) {
+            (SpconvLayout::Legacy, &[out, kd, kh, kw, inp]) => vec![kd, kh, kw, inp, out],
+            _ => krsc.to_vec(),
+        }
+    }
+}
+
+/// Whether `spec` is a spconv weight (the only 5-d Stage 1 tensors).
+fn is_spconv(spec: &TensorSpec) -> bool {
+    spec.shape.len() == 5
+}
+
+/// The spconv layout of `file`, a property of the whole file.
+///
+/// Each spconv weight whose stored shape fits exactly one of the two
+/// layouts tells the layout. When both fit (in = out = 3, the only case
+/// where [out,3,3,3,in] = [3,3,3,in,out]) or neither does (a wrong shape,
+/// reported later by the check), the tensor tells nothing. The file is
+/// legacy if any tensor tells legacy, otherwise KRSC; conv_input (4 input
+/// channels) always tells. Tensors telling both layouts are an error.
+pub fn spconv_layout(
+    file: &WeightFile,
+    specs: &[TensorSpec],
+) -> Result<SpconvLayout, WeightsError> {
+    let mut told: [Option<&str>; 2] = [None, None];
+    for spec in specs.iter().filter(|s| is_spconv(s)) {
+        let Some(found) = file.shape(&spec.name) else {
+            continue;
+        };
+        let fits = |l: SpconvLayout| found == l.shape(&spec.shape).as_slice();
+        match (fits(SpconvLayout::Krsc), fits(SpconvLayout::Legacy)) {
+            (true, false) => told[0] = told[0].or(Some(&spec.name)),
+            (false, true) => told[1] = told[1].or(Some(&spec.name)),
+            _ => {}
+        }
+    }
+    match told {
+        [Some(krsc), Some(legacy)] => Err(WeightsError::MixedLayouts {
+            path: file.path().to_path_buf(),
+            first: krsc.to_string(),
+            first_layout: SpconvLayout::Krsc.name().to_string(),
+            second: legacy.to_string(),
+            second_layout: SpconvLayout::Legacy.name().to_string(),
+        }),
+        [_, Some(_)] => Ok(SpconvLayout::Legacy),
+        _ => Ok(SpconvLayout::Krsc),
+    }
+}
+
+/// KRSC [out, 27, in] values from legacy [27, in, out] ones.
+fn krsc_from_legacy(legacy: &[f32], (inp, out): (usize, usize)) -> Vec<f32> {
+    let mut krsc = vec![0.0; legacy.len()];
+    for k in 0..27 {
+        for i in 0..inp {
+            for o in 0..out {
+                krsc[(o * 27 + k) * inp + i] = legacy[(k * inp + i) * out + o];
+            }
+        }
+    }
+    krsc
+}
+
 /// Reads the Stage 1 config (metadata `config` → `stage1`), checks every
 /// Stage 1 tensor of `file` at once and folds batch-norm into all layers.
+///
+/// spconv weights are accepted in KRSC and in the legacy transposed layout
+/// (see [`spconv_layout`]); a wrong shape is reported in the file's layout.
 pub fn load_stage1(file: &WeightFile) -> Result<Stage1Weights, WeightsError> {
     let config: Stage1Config = file.config_section(CONFIG_SECTION)?;
-    let set = file.check(&stage1_tensors(&config), &stage1_selection())?;
-    let get = |name: &str| set.get(name).map(|t| t.to_f32());
+    let mut specs = stage1_tensors(&config);
+    let layout = spconv_layout(file, &specs)?;
+    let mut legacy = Vec::new();
+    for spec in specs.iter_mut().filter(|s| is_spconv(s)) {
+        if layout == SpconvLayout::Legacy {
+            legacy.push((spec.name.clone(), (spec.shape[4], spec.shape[0])));
+        }
+        spec.shape = layout.shape(&spec.shape);
+    }
+    let set = file.check(&specs, &stage1_selection())?;
+    let get = |name: &str| {
+        let values = set.get(name)?.to_f32();
+        Ok(match legacy.iter().find(|(n, _)| n == name) {
+            Some(&(_, dims)) => krsc_from_legacy(&values, dims),
+            None => values,
+        })
+    };
     let backbone = backbone_weights(&config, get)?;
     let dense = dense_tail_weights(&config, get)?;
     Ok(Stage1Weights {
