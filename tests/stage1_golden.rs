@@ -22,7 +22,8 @@ use trajtrack::model::stage1::dense::dense_tail;
 use trajtrack::model::stage1::load::{CONFIG_SECTION, Stage1Weights, load_stage1};
 use trajtrack::model::stage1::names::stage1_tensors;
 use trajtrack::model::stage1::program::Stage1Program;
-use trajtrack::model::weights::{WeightFile, WeightsError};
+use trajtrack::model::weights::{TensorSelection, TensorSpec, WeightFile, WeightsError};
+use trajtrack::ops::sparse::SparseGrid;
 use trajtrack::ops::voxelize::{CropItem, CropShape, crop};
 
 #[test]
@@ -31,10 +32,7 @@ fn dense_tail_matches_pytorch_reference() {
     let cfg = &w.config;
     let bev = io_tensor(&io, "bev", &[2, cfg.bev_in_channels(), 16, 16]);
     let wlh = io_tensor(&io, "wlh", &[1, 3]);
-    let expected: Vec<f64> = io_tensor(&io, "output", &[1, 6])
-        .iter()
-        .map(|&v| v as f64)
-        .collect();
+    let expected = io_reference(&io, "output", &[1, 6]);
 
     let mut b = ProgramBuilder::new(gpu());
     let tb = b.constant("bev", &bev);
@@ -44,19 +42,42 @@ fn dense_tail_matches_pytorch_reference() {
     let mut p = b.build().unwrap();
     p.write(out, &poison(6)).unwrap();
     p.run().unwrap();
-    assert_close("dense tail vs PyTorch", p.read(out), &expected, 1e-4);
+    let got = p.read::<f32>(out);
+    print_max_relative("dense tail output", got, &expected);
+    assert_close("dense tail vs PyTorch", got, &expected, 1e-4);
+    assert_offset_within(got, &expected, OFFSET_TOL_M);
+}
+
+/// Tolerance on the (dx, dy, dz) offset, metres.
+const OFFSET_TOL_M: f64 = 1e-4;
+
+/// Asserts |dx|, |dy|, |dz| errors (the first three outputs) ≤ `tol` metres.
+fn assert_offset_within(out: &[f32], reference: &[f64], tol: f64) {
+    let err = (0..3)
+        .map(|i| (out[i] as f64 - reference[i]).abs())
+        .fold(0.0, f64::max);
+    eprintln!("offset: max abs error {err:.3e} m (tolerance {tol:.0e} m)");
+    assert!(err <= tol, "offset error {err:.3e} m exceeds {tol:.0e} m");
 }
 
 /// The reference tensor `name` of the fixture, as f64.
-fn reference(io: &WeightFile, name: &str, shape: &[usize]) -> Vec<f64> {
+fn io_reference(io: &WeightFile, name: &str, shape: &[usize]) -> Vec<f64> {
     io_tensor(io, name, shape)
         .iter()
         .map(|&v| v as f64)
         .collect()
 }
 
-/// The GPU BEV map [2, C·D, 16, 16] of the fixture's two crops under `w`.
-fn backbone_bev(w: &Stage1Weights, io: &WeightFile) -> Vec<f32> {
+/// One sparse stage's GPU output: site keys and features [sites, C].
+struct StageOutput {
+    grid: SparseGrid,
+    keys: Vec<u32>,
+    features: Vec<f32>,
+}
+
+/// The GPU BEV map [2, C·D, 16, 16] and every sparse stage's output for
+/// the fixture's two crops under `w`.
+fn backbone_outputs(w: &Stage1Weights, io: &WeightFile) -> (Vec<f32>, Vec<StageOutput>) {
     // The fixture's crops are already in the reference box frame, so the GPU
     // crop uses the identity box; then voxelize → backbone → dense BEV.
     let cfg = &w.config;
@@ -86,27 +107,100 @@ fn backbone_bev(w: &Stage1Weights, io: &WeightFile) -> Vec<f32> {
     let out =
         sparse_backbone(&mut b, cfg, &w.backbone, &cropped, capacities(cfg, 2, 4096)).unwrap();
     b.read_back(out.bev);
-    let counts: Vec<_> = out.sets.iter().map(|s| s.count).collect();
-    for &c in &counts {
-        b.read_back(c);
+    for (set, &f) in out.sets.iter().zip(&out.features) {
+        for t in [set.count, set.keys, f] {
+            b.read_back(t);
+        }
     }
     let mut p = b.build().unwrap();
     p.run().unwrap();
-    for c in counts {
-        assert_eq!(p.read::<u32>(c)[2], 0, "a stage overflowed its capacity");
+    let stages = out
+        .sets
+        .iter()
+        .zip(&out.features)
+        .zip(&cfg.backbone_channels[1..])
+        .map(|((set, &f), &c)| {
+            let count = p.read::<u32>(set.count);
+            assert_eq!(count[2], 0, "a stage overflowed its capacity");
+            let sites = count[0] as usize;
+            StageOutput {
+                grid: set.grid,
+                keys: p.read::<u32>(set.keys)[..sites].to_vec(),
+                features: p.read::<f32>(f)[..sites * c].to_vec(),
+            }
+        })
+        .collect();
+    (p.read(out.bev).to_vec(), stages)
+}
+
+/// The GPU BEV map of the fixture's two crops under `w`.
+fn backbone_bev(w: &Stage1Weights, io: &WeightFile) -> Vec<f32> {
+    backbone_outputs(w, io).0
+}
+
+/// Prints max |out − ref| / max |ref|, the per-layer figure of the report.
+fn print_max_relative(what: &str, out: &[f32], reference: &[f64]) {
+    let max_abs = out
+        .iter()
+        .zip(reference)
+        .map(|(&o, &r)| (o as f64 - r).abs())
+        .fold(0.0, f64::max);
+    let scale = reference.iter().map(|r| r.abs()).fold(0.0, f64::max);
+    eprintln!(
+        "{what}: max abs error / max |ref| = {:.3e}",
+        max_abs / scale
+    );
+}
+
+/// The GPU rows of `stage` in the order of spconv's sites of stage `name`
+/// (the fixture's `{name}.coords`); panics if the active sets differ.
+fn rows_in_spconv_order(io: &WeightFile, name: &str, stage: &StageOutput, c: usize) -> Vec<f32> {
+    let sites = stage.keys.len();
+    let spec = TensorSpec::int64(format!("{name}.coords"), &[sites, 4]);
+    let selection = TensorSelection {
+        scope: spec.name.clone(),
+        ..Default::default()
+    };
+    let coords = io
+        .check(std::slice::from_ref(&spec), &selection)
+        .unwrap_or_else(|e| panic!("{name}: the GPU has {sites} sites, spconv not: {e}"))
+        .get(&spec.name)
+        .unwrap()
+        .to_f64();
+    let row_of: HashMap<u32, usize> = stage
+        .keys
+        .iter()
+        .enumerate()
+        .map(|(i, &k)| (k, i))
+        .collect();
+    let mut rows = Vec::with_capacity(sites * c);
+    for site in coords.chunks_exact(4) {
+        let [b, z, y, x] = [0, 1, 2, 3].map(|i| site[i] as usize);
+        let row = row_of
+            .get(&stage.grid.key(b, z, y, x))
+            .unwrap_or_else(|| panic!("{name}: spconv site {site:?} is not active on the GPU"));
+        rows.extend_from_slice(&stage.features[row * c..(row + 1) * c]);
     }
-    p.read(out.bev).to_vec()
+    rows
 }
 
 #[test]
-fn sparse_backbone_matches_pytorch_spconv_reference() {
+fn every_sparse_stage_matches_pytorch_spconv_reference() {
+    // The same active sites (b, z, y, x) as spconv and the same features
+    // site by site, for each stage; then the dense BEV of the last stage.
     let (w, io) = fixture();
-    assert_close(
-        "sparse backbone vs spconv",
-        &backbone_bev(&w, &io),
-        &reference(&io, "bev", &[2, w.config.bev_in_channels(), 16, 16]),
-        1e-4,
-    );
+    let cfg = &w.config;
+    let (bev, stages) = backbone_outputs(&w, &io);
+    for (k, (stage, &c)) in stages.iter().zip(&cfg.backbone_channels[1..]).enumerate() {
+        let name = format!("sparse.conv{}", k + 1);
+        let rows = rows_in_spconv_order(&io, &name, stage, c);
+        let expected = io_reference(&io, &format!("{name}.features"), &[stage.keys.len(), c]);
+        print_max_relative(&name, &rows, &expected);
+        assert_close(&format!("{name} vs spconv"), &rows, &expected, 1e-4);
+    }
+    let expected = io_reference(&io, "bev", &[2, cfg.bev_in_channels(), 16, 16]);
+    print_max_relative("bev", &bev, &expected);
+    assert_close("sparse backbone BEV vs spconv", &bev, &expected, 1e-4);
 }
 
 #[test]
@@ -150,11 +244,9 @@ fn a_whole_stage1_step_matches_the_reference_and_moves_the_box() {
     let mut step = Stage1Program::new(gpu(), &w, 2, 1024).unwrap();
     // Two targets with the same box: batching must not mix them.
     let out = step.run(&prev, &this, &[reference, reference]).unwrap();
-    let expected: Vec<f64> = io_tensor(&io, "output", &[1, 6])
-        .iter()
-        .map(|&v| v as f64)
-        .collect();
+    let expected = io_reference(&io, "output", &[1, 6]);
     assert_close("Stage 1 step vs PyTorch", &out[0].raw, &expected, 1e-3);
+    assert_offset_within(&out[0].raw, &expected, OFFSET_TOL_M);
     assert_eq!(out[0].raw, out[1].raw, "identical targets in one batch");
     assert_eq!(out[0].crop_points, [prev.len() as u32, this.len() as u32]);
     let d = DVec3::new(
@@ -271,7 +363,7 @@ fn legacy_spconv_layout_is_converted_at_load() {
     assert_close(
         "legacy-layout sparse backbone vs spconv",
         &backbone_bev(&legacy, &io),
-        &reference(&io, "bev", &[2, w.config.bev_in_channels(), 16, 16]),
+        &io_reference(&io, "bev", &[2, w.config.bev_in_channels(), 16, 16]),
         1e-4,
     );
 

@@ -1,15 +1,21 @@
-"""Writes the Stage 1 golden fixtures under tests/fixtures/stage1/.
+"""Writes Stage 1 golden fixtures: `<stem>.safetensors` and `<stem>_io.safetensors`
+(stem = the preset name with `_` for `-`).
 
-- `tiny_car.safetensors`: random small-width car weights under the official names
-  (BN statistics included), with the Stage 1 config as JSON under the
-  metadata key `config`, member `stage1`.
-- `tiny_car_io.safetensors`: two crops of a synthetic car (prev, this) in
-  the reference box frame, `wlh`, the per-frame voxel features/coords, the
-  BEV map [2, C·D, 16, 16], the fused feature [1, F] and the head output [1, 6].
+- `<stem>.safetensors`: random weights under the official names (BN
+  statistics included), with the Stage 1 config as JSON under the metadata
+  key `config`, member `stage1`.
+- `<stem>_io.safetensors`: two crops of a synthetic car (prev, this) in
+  the reference box frame, `wlh`, the per-frame voxel features/coords, each
+  sparse stage's output (`sparse.convK.features` [N, C] and
+  `sparse.convK.coords` [N, 4] = (b, z, y, x), int64, K = 1..4), the BEV map
+  [2, C·D, 16, 16], the fused feature [1, F] and the head output [1, 6].
 
-Run (torch + spconv 2.3.8 CPU): python train/make_stage1_fixtures.py [out_dir]
+Run (torch + spconv 2.3.8 CPU):
+  python train/make_stage1_fixtures.py              # tiny-car → tests/fixtures/stage1 (committed)
+  python train/make_stage1_fixtures.py --preset nuscenes-car --out DIR   # full width, not committed
 """
 
+import argparse
 import json
 import math
 import sys
@@ -64,14 +70,40 @@ def car_scan(rng: np.random.Generator, center, yaw, n: int) -> np.ndarray:
     return np.concatenate([world, intensity], 1)
 
 
-def main(out_dir: Path) -> None:
-    out_dir.mkdir(parents=True, exist_ok=True)
-    cfg = Stage1Config(
+# Car-range presets (the Rust `Stage1Config::preset` widths; range, voxel and
+# grid are the car defaults of `Stage1Config`).
+PRESETS = {
+    "tiny-car": Stage1Config(
         name="tiny-car", backbone_channels=[4, 4, 8, 8, 8], bev_channels=8,
-        fuser_channels=[8, 8, 8, 16, 16, 16, 16, 16, 16], head_widths=[16, 8, 8], wlh_hidden=8)
+        fuser_channels=[8, 8, 8, 16, 16, 16, 16, 16, 16], head_widths=[16, 8, 8], wlh_hidden=8),
+    "lite-car": Stage1Config(name="lite-car"),
+    "nuscenes-car": Stage1Config(
+        name="nuscenes-car", backbone_channels=[16, 16, 32, 64, 128], bev_channels=128,
+        fuser_channels=[256, 256, 256, 512, 512, 512, 1024, 1024, 1024], head_widths=[512, 256, 128],
+        wlh_hidden=128),
+}
+
+
+def record_sparse_stages(model: Stage1) -> dict:
+    """Forward hooks that keep each sparse stage's output as (features, coords)."""
+    kept = {}
+    bb = model.backbone.backbone
+    for name in ["conv1", "conv2", "conv3", "conv4"]:
+        def hook(_module, _inputs, out, name=name):
+            kept[f"sparse.{name}.features"] = out.features.contiguous()
+            kept[f"sparse.{name}.coords"] = out.indices.long().contiguous()
+        getattr(bb, name).register_forward_hook(hook)
+    return kept
+
+
+def main(preset: str, out_dir: Path) -> None:
+    out_dir.mkdir(parents=True, exist_ok=True)
+    cfg = PRESETS[preset]
+    stem = preset.replace("-", "_")
     gen = torch.Generator().manual_seed(11)
     model = Stage1(cfg).eval()
     randomize(model, gen)
+    stages = record_sparse_stages(model)
     rng = np.random.default_rng(5)
 
     ref_center, ref_yaw = np.array([20.0, 5.0, 0.8]), 0.4
@@ -90,16 +122,21 @@ def main(out_dir: Path) -> None:
         bev, fused, out = model.forward_voxels(feats, coords, 2, wlh)
 
     state = {k: v.contiguous() for k, v in model.state_dict().items()}
-    save_file(state, str(out_dir / "tiny_car.safetensors"), metadata={"config": json.dumps({"stage1": cfg.to_json_dict()})})
+    save_file(state, str(out_dir / f"{stem}.safetensors"), metadata={"config": json.dumps({"stage1": cfg.to_json_dict()})})
     io = {
         "points_prev": torch.from_numpy(prev), "points_this": torch.from_numpy(this), "wlh": wlh,
         "point_counts": torch.tensor([len(prev), len(this)], dtype=torch.float32),
         "voxel_features": feats, "voxel_coords": coords,
         "bev": bev.contiguous(), "feature": fused.contiguous(), "output": out.contiguous(),
+        **stages,
     }
-    save_file(io, str(out_dir / "tiny_car_io.safetensors"))
+    save_file(io, str(out_dir / f"{stem}_io.safetensors"))
     print(f"prev {len(prev)} pts, this {len(this)} pts, voxels {len(feats)}, output {out.numpy().round(4)}")
 
 
 if __name__ == "__main__":
-    main(Path(sys.argv[1]) if len(sys.argv) > 1 else Path(__file__).resolve().parent.parent / "tests/fixtures/stage1")
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--preset", choices=sorted(PRESETS), default="tiny-car")
+    parser.add_argument("--out", type=Path, default=Path(__file__).resolve().parent.parent / "tests/fixtures/stage1")
+    args = parser.parse_args()
+    main(args.preset, args.out)

@@ -72,6 +72,9 @@ pub struct BackboneOutput {
     pub bev: TensorId,
     /// The active set of every stage (its `count` holds the overflow flag).
     pub sets: Vec<ActiveSet>,
+    /// Each stage's output features [set cap, C] (conv1 .. conv4), rows in
+    /// the order of its set's sorted keys.
+    pub features: Vec<TensorId>,
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -164,6 +167,7 @@ pub fn sparse_backbone(
     )?;
     x = blocks(b, "conv1", &w.stages[0], (&set, nbr), x)?;
     let mut sets = vec![set];
+    let mut features = vec![x];
     const SCOPES: [&str; 3] = ["sparse stage 2", "sparse stage 3", "sparse stage 4"];
     for (i, stage) in w.stages.iter().enumerate().skip(1) {
         b.scope(Some(SCOPES[i - 1]));
@@ -187,6 +191,7 @@ pub fn sparse_backbone(
         nbr = subm_table(b, &name, &set)?;
         x = blocks(b, &name, stage, (&set, nbr), x)?;
         sets.push(set);
+        features.push(x);
     }
     let c4 = cfg.backbone_channels[4];
     let [ds, hs, ws] = cfg.stage_shapes()[3];
@@ -194,5 +199,9 @@ pub fn sparse_backbone(
     b.scope(Some("to_bev"));
     to_dense_bev(b, &set, c4, x, bev)?;
     b.scope(None);
-    Ok(BackboneOutput { bev, sets })
+    Ok(BackboneOutput {
+        bev,
+        sets,
+        features,
+    })
 }
