@@ -10,13 +10,14 @@
 // W [27, cin, cout] (spconv's KRSC [cout, 27, cin] repacked once at load),
 // nbr [27, out_cap] (u32), count[0] = active output sites.
 //
-// Lanes run over output channels; a workgroup owns a tile of 8 consecutive
-// output sites, so every neighbour index and activation load has a uniform
-// address and each lane's one weight load feeds 8 accumulators (the shape
-// that suits lavapipe, as in conv2d.wgsl). Offsets no site of the tile has
-// are skipped.
+// Lanes run over quads of output channels; a workgroup owns a tile of 8
+// consecutive output sites, and each lane keeps its 4 channels' sums for all
+// 8 sites (8 vec4 accumulators). Per input channel a lane loads the 8 sites'
+// activations and its 4 weights and does 32 multiply-adds: lavapipe issues
+// every storage load inside a loop lane by lane, so loads per multiply-add
+// is what sets its speed. Offsets no site of the tile has are skipped.
 
-override LANES: u32 = 64u;
+override LANES: u32 = 16u;
 const NONE: u32 = 0xffffffffu;
 const TILE: u32 = 8u;
 
@@ -50,16 +51,20 @@ fn gather(base: u32, ci: u32, ok: bool) -> f32 {
     return select(0.0, x[base + ci], ok);
 }
 
-// The 8 sums of output channel co over the tile starting at site o0.
-fn accumulate(o0: u32, co: u32, valid: u32) -> array<f32, 8> {
-    var a0 = 0.0;
-    var a1 = 0.0;
-    var a2 = 0.0;
-    var a3 = 0.0;
-    var a4 = 0.0;
-    var a5 = 0.0;
-    var a6 = 0.0;
-    var a7 = 0.0;
+// The 8 sums of output channels 4q .. 4q + 3 over the tile starting at site
+// o0, each summed over k = 0..26, then ci = 0..cin−1. Channels past cout
+// read the last channel's weights; the caller does not store them.
+fn accumulate(o0: u32, q: u32, valid: u32) -> array<vec4<f32>, 8> {
+    var a0 = vec4<f32>(0.0);
+    var a1 = vec4<f32>(0.0);
+    var a2 = vec4<f32>(0.0);
+    var a3 = vec4<f32>(0.0);
+    var a4 = vec4<f32>(0.0);
+    var a5 = vec4<f32>(0.0);
+    var a6 = vec4<f32>(0.0);
+    var a7 = vec4<f32>(0.0);
+    let last = p.cout - 1u;
+    let c = vec4<u32>(min(4u * q, last), min(4u * q + 1u, last), min(4u * q + 2u, last), min(4u * q + 3u, last));
     for (var k = 0u; k < 27u; k++) {
         let n0 = neighbour(k, o0, 0u, valid);
         let n1 = neighbour(k, o0, 1u, valid);
@@ -80,9 +85,10 @@ fn accumulate(o0: u32, co: u32, valid: u32) -> array<f32, 8> {
         let b5 = row(n5);
         let b6 = row(n6);
         let b7 = row(n7);
-        let wbase = k * p.cin * p.cout + co;
+        var w = vec4<u32>(k * p.cin * p.cout) + c;
         for (var ci = 0u; ci < p.cin; ci++) {
-            let wv = wt[wbase + ci * p.cout];
+            let wv = vec4<f32>(wt[w.x], wt[w.y], wt[w.z], wt[w.w]);
+            w += vec4<u32>(p.cout);
             a0 += wv * gather(b0, ci, n0 != NONE);
             a1 += wv * gather(b1, ci, n1 != NONE);
             a2 += wv * gather(b2, ci, n2 != NONE);
@@ -93,7 +99,7 @@ fn accumulate(o0: u32, co: u32, valid: u32) -> array<f32, 8> {
             a7 += wv * gather(b7, ci, n7 != NONE);
         }
     }
-    return array<f32, 8>(a0, a1, a2, a3, a4, a5, a6, a7);
+    return array<vec4<f32>, 8>(a0, a1, a2, a3, a4, a5, a6, a7);
 }
 
 // Epilogue: bias, the optional residual `extra`, ReLU, one store.
@@ -105,6 +111,29 @@ fn store(o: u32, co: u32, acc: f32, extra: f32) {
     y[o * p.cout + co] = v;
 }
 
+// Stores channels 4q .. 4q + 3 (those below cout) of site o, with `extra` added.
+fn store4(o: u32, q: u32, acc: vec4<f32>, extra: vec4<f32>) {
+    for (var e = 0u; e < 4u; e++) {
+        let co = 4u * q + e;
+        if co < p.cout {
+            store(o, co, acc[e], extra[e]);
+        }
+    }
+}
+
+// The residual of channels 4q .. 4q + 3 of site o (0 past cout).
+fn residual4(o: u32, q: u32) -> vec4<f32> {
+    var r = vec4<f32>(0.0);
+    for (var e = 0u; e < 4u; e++) {
+        let co = 4u * q + e;
+        if co < p.cout {
+            r[e] = res[o * p.cout + co];
+        }
+    }
+    return r;
+}
+
+// Each entry point: o0 = first site of the workgroup's tile, lanes over channel quads.
 @compute @workgroup_size(LANES)
 fn conv(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid: vec3<u32>) {
     let o0 = wid.x * TILE;
@@ -113,12 +142,13 @@ fn conv(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid
         return;
     }
     let valid = min(n - o0, TILE);
-    for (var c0 = 0u; c0 < p.cout; c0 += LANES) {
-        let co = c0 + lid.x;
-        let acc = accumulate(o0, min(co, p.cout - 1u), valid);
-        if co < p.cout {
+    let quads = (p.cout + 3u) / 4u;
+    for (var q0 = 0u; q0 < quads; q0 += LANES) {
+        let q = q0 + lid.x;
+        let acc = accumulate(o0, min(q, quads - 1u), valid);
+        if q < quads {
             for (var j = 0u; j < valid; j++) {
-                store(o0 + j, co, acc[j], 0.0);
+                store4(o0 + j, q, acc[j], vec4<f32>(0.0));
             }
         }
     }
@@ -134,13 +164,13 @@ fn conv_residual(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgrou
         return;
     }
     let valid = min(n - o0, TILE);
-    for (var c0 = 0u; c0 < p.cout; c0 += LANES) {
-        let co = c0 + lid.x;
-        let acc = accumulate(o0, min(co, p.cout - 1u), valid);
-        if co < p.cout {
+    let quads = (p.cout + 3u) / 4u;
+    for (var q0 = 0u; q0 < quads; q0 += LANES) {
+        let q = q0 + lid.x;
+        let acc = accumulate(o0, min(q, quads - 1u), valid);
+        if q < quads {
             for (var j = 0u; j < valid; j++) {
-                let o = o0 + j;
-                store(o, co, acc[j], res[o * p.cout + co]);
+                store4(o0 + j, q, acc[j], residual4(o0 + j, q));
             }
         }
     }

@@ -14,8 +14,8 @@ use crate::gpu::{Dispatch, GpuError, ProgramBuilder, TensorId};
 use crate::shader;
 use std::collections::HashMap;
 
-/// Most lanes (output channels) of one conv workgroup.
-const MAX_LANES: usize = 128;
+/// Most lanes (quads of output channels) of one conv workgroup.
+const MAX_LANES: usize = 64;
 
 /// Channels and epilogue of one sparse convolution.
 #[derive(Clone, Copy, Debug)]
@@ -82,7 +82,7 @@ pub fn sparse_conv(
     check_len(b, bias, s.cout, "sparse conv bias")?;
     check_len(b, nbr, TAPS * out.cap, "neighbour table")?;
     check_len(b, y, out.cap * s.cout, "sparse conv output")?;
-    let lanes = s.cout.next_multiple_of(8).min(MAX_LANES);
+    let lanes = s.cout.div_ceil(4).min(MAX_LANES);
     let constants = [("LANES", lanes as f64)];
     let sh = shader!("sparse_conv.wgsl");
     let p = params(&[s.cin as u32, s.cout as u32, out.cap as u32, s.relu as u32]);
