@@ -219,9 +219,14 @@ fn criterion_median_ms(c: &mut Criterion, name: &str, mut run: impl FnMut()) -> 
         })
     });
     g.finish();
-    let mut s = samples.into_inner();
+    median(samples.into_inner()) * 1e3
+}
+
+/// The median of `s` (mean of the middle two for an even count).
+fn median(mut s: Vec<f64>) -> f64 {
     s.sort_by(f64::total_cmp);
-    s[s.len() / 2] * 1e3
+    let n = s.len();
+    (s[(n - 1) / 2] + s[n / 2]) / 2.0
 }
 
 fn stage1(c: &mut Criterion) {
@@ -276,19 +281,18 @@ fn stage1(c: &mut Criterion) {
                     step.run(&prev, &this, refs).expect("run");
                 })
             } else {
-                let mut s: Vec<f64> = (0..SLOW_STEPS)
+                let s: Vec<f64> = (0..SLOW_STEPS)
                     .map(|_| {
                         let t = Instant::now();
                         step.run(&prev, &this, refs).expect("run");
                         t.elapsed().as_secs_f64()
                     })
                     .collect();
-                s.sort_by(f64::total_cmp);
                 println!(
                     "  a step took {:.1} s: timed {SLOW_STEPS} steps instead of 10 criterion samples",
                     warm.as_secs_f64()
                 );
-                s[s.len() / 2] * 1e3
+                median(s) * 1e3
             };
             let load = format!("{load_before} → {}", load_average());
             println!(
