@@ -10,14 +10,17 @@
 // W [27, cin, cout] (spconv's KRSC [cout, 27, cin] repacked once at load),
 // nbr [27, out_cap] (u32), count[0] = active output sites.
 //
-// Lanes run over quads of output channels; a workgroup owns a tile of 8
-// consecutive output sites, and each lane keeps its 4 channels' sums for all
-// 8 sites (8 vec4 accumulators). Per input channel a lane loads the 8 sites'
-// activations and its 4 weights and does 32 multiply-adds: lavapipe issues
-// every storage load inside a loop lane by lane, so loads per multiply-add
-// is what sets its speed. Offsets no site of the tile has are skipped.
+// Lanes run over quads of output channels (pairs of quads when WIDE); a
+// workgroup owns a tile of 8 consecutive output sites, and each lane keeps
+// its channels' sums for all 8 sites (8 or 16 vec4 accumulators). Per input
+// channel a lane loads the 8 sites' activations and its 4 (8) weights and
+// does 32 (64) multiply-adds: lavapipe issues every storage load inside a
+// loop lane by lane, so loads per multiply-add is what sets its speed.
+// Offsets no site of the tile has are skipped.
 
 override LANES: u32 = 16u;
+// Two quads (8 channels) per lane, for wide layers that still fill the lanes.
+override WIDE: bool = false;
 const NONE: u32 = 0xffffffffu;
 const TILE: u32 = 8u;
 
@@ -51,10 +54,17 @@ fn gather(base: u32, ci: u32, ok: bool) -> f32 {
     return select(0.0, x[base + ci], ok);
 }
 
-// The 8 sums of output channels 4q .. 4q + 3 over the tile starting at site
-// o0, each summed over k = 0..26, then ci = 0..cin−1. Channels past cout
-// read the last channel's weights; the caller does not store them.
-fn accumulate(o0: u32, q: u32, valid: u32) -> array<vec4<f32>, 8> {
+// Output channels 4q .. 4q + 3, clamped to cout − 1.
+fn quad(q: u32) -> vec4<u32> {
+    let last = p.cout - 1u;
+    return min(vec4<u32>(4u * q) + vec4<u32>(0u, 1u, 2u, 3u), vec4<u32>(last));
+}
+
+// The sums of output channels 4q .. 4q + 3 (then 4q + 4 .. 4q + 7 when
+// WIDE) over the tile of 8 sites starting at site o0, each summed over
+// k = 0..26, then ci = 0..cin−1. Channels past cout read the last channel's
+// weights; the caller does not store them.
+fn accumulate(o0: u32, q: u32, valid: u32) -> array<vec4<f32>, 16> {
     var a0 = vec4<f32>(0.0);
     var a1 = vec4<f32>(0.0);
     var a2 = vec4<f32>(0.0);
@@ -63,8 +73,14 @@ fn accumulate(o0: u32, q: u32, valid: u32) -> array<vec4<f32>, 8> {
     var a5 = vec4<f32>(0.0);
     var a6 = vec4<f32>(0.0);
     var a7 = vec4<f32>(0.0);
-    let last = p.cout - 1u;
-    let c = vec4<u32>(min(4u * q, last), min(4u * q + 1u, last), min(4u * q + 2u, last), min(4u * q + 3u, last));
+    var b0 = vec4<f32>(0.0);
+    var b1 = vec4<f32>(0.0);
+    var b2 = vec4<f32>(0.0);
+    var b3 = vec4<f32>(0.0);
+    var b4 = vec4<f32>(0.0);
+    var b5 = vec4<f32>(0.0);
+    var b6 = vec4<f32>(0.0);
+    var b7 = vec4<f32>(0.0);
     for (var k = 0u; k < 27u; k++) {
         let n0 = neighbour(k, o0, 0u, valid);
         let n1 = neighbour(k, o0, 1u, valid);
@@ -77,29 +93,50 @@ fn accumulate(o0: u32, q: u32, valid: u32) -> array<vec4<f32>, 8> {
         if (n0 & n1 & n2 & n3 & n4 & n5 & n6 & n7) == NONE {
             continue;
         }
-        let b0 = row(n0);
-        let b1 = row(n1);
-        let b2 = row(n2);
-        let b3 = row(n3);
-        let b4 = row(n4);
-        let b5 = row(n5);
-        let b6 = row(n6);
-        let b7 = row(n7);
-        var w = vec4<u32>(k * p.cin * p.cout) + c;
+        let r0 = row(n0);
+        let r1 = row(n1);
+        let r2 = row(n2);
+        let r3 = row(n3);
+        let r4 = row(n4);
+        let r5 = row(n5);
+        let r6 = row(n6);
+        let r7 = row(n7);
+        var w = vec4<u32>(k * p.cin * p.cout) + quad(q);
+        var w2 = vec4<u32>(k * p.cin * p.cout) + quad(q + 1u);
         for (var ci = 0u; ci < p.cin; ci++) {
+            let x0 = gather(r0, ci, n0 != NONE);
+            let x1 = gather(r1, ci, n1 != NONE);
+            let x2 = gather(r2, ci, n2 != NONE);
+            let x3 = gather(r3, ci, n3 != NONE);
+            let x4 = gather(r4, ci, n4 != NONE);
+            let x5 = gather(r5, ci, n5 != NONE);
+            let x6 = gather(r6, ci, n6 != NONE);
+            let x7 = gather(r7, ci, n7 != NONE);
             let wv = vec4<f32>(wt[w.x], wt[w.y], wt[w.z], wt[w.w]);
             w += vec4<u32>(p.cout);
-            a0 += wv * gather(b0, ci, n0 != NONE);
-            a1 += wv * gather(b1, ci, n1 != NONE);
-            a2 += wv * gather(b2, ci, n2 != NONE);
-            a3 += wv * gather(b3, ci, n3 != NONE);
-            a4 += wv * gather(b4, ci, n4 != NONE);
-            a5 += wv * gather(b5, ci, n5 != NONE);
-            a6 += wv * gather(b6, ci, n6 != NONE);
-            a7 += wv * gather(b7, ci, n7 != NONE);
+            a0 += wv * x0;
+            a1 += wv * x1;
+            a2 += wv * x2;
+            a3 += wv * x3;
+            a4 += wv * x4;
+            a5 += wv * x5;
+            a6 += wv * x6;
+            a7 += wv * x7;
+            if WIDE {
+                let wv2 = vec4<f32>(wt[w2.x], wt[w2.y], wt[w2.z], wt[w2.w]);
+                w2 += vec4<u32>(p.cout);
+                b0 += wv2 * x0;
+                b1 += wv2 * x1;
+                b2 += wv2 * x2;
+                b3 += wv2 * x3;
+                b4 += wv2 * x4;
+                b5 += wv2 * x5;
+                b6 += wv2 * x6;
+                b7 += wv2 * x7;
+            }
         }
     }
-    return array<vec4<f32>, 8>(a0, a1, a2, a3, a4, a5, a6, a7);
+    return array<vec4<f32>, 16>(a0, a1, a2, a3, a4, a5, a6, a7, b0, b1, b2, b3, b4, b5, b6, b7);
 }
 
 // Epilogue: bias, the optional residual `extra`, ReLU, one store.
@@ -134,6 +171,8 @@ fn residual4(o: u32, q: u32) -> vec4<f32> {
 }
 
 // Each entry point: o0 = first site of the workgroup's tile, lanes over channel quads.
+// Each entry point: the tile starts at site o0; lane l takes quad
+// q = (l + i·LANES)·per for i = 0, 1, … (and q + 1 when WIDE).
 @compute @workgroup_size(LANES)
 fn conv(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid: vec3<u32>) {
     let o0 = wid.x * TILE;
@@ -143,12 +182,17 @@ fn conv(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid
     }
     let valid = min(n - o0, TILE);
     let quads = (p.cout + 3u) / 4u;
-    for (var q0 = 0u; q0 < quads; q0 += LANES) {
-        let q = q0 + lid.x;
+    let per = select(1u, 2u, WIDE);
+    let units = (quads + per - 1u) / per;
+    for (var u0 = 0u; u0 < units; u0 += LANES) {
+        let q = (u0 + lid.x) * per;
         let acc = accumulate(o0, min(q, quads - 1u), valid);
         if q < quads {
             for (var j = 0u; j < valid; j++) {
                 store4(o0 + j, q, acc[j], vec4<f32>(0.0));
+                if WIDE {
+                    store4(o0 + j, q + 1u, acc[8u + j], vec4<f32>(0.0));
+                }
             }
         }
     }
@@ -165,12 +209,18 @@ fn conv_residual(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgrou
     }
     let valid = min(n - o0, TILE);
     let quads = (p.cout + 3u) / 4u;
-    for (var q0 = 0u; q0 < quads; q0 += LANES) {
-        let q = q0 + lid.x;
+    let per = select(1u, 2u, WIDE);
+    let units = (quads + per - 1u) / per;
+    for (var u0 = 0u; u0 < units; u0 += LANES) {
+        let q = (u0 + lid.x) * per;
         let acc = accumulate(o0, min(q, quads - 1u), valid);
         if q < quads {
             for (var j = 0u; j < valid; j++) {
-                store4(o0 + j, q, acc[j], residual4(o0 + j, q));
+                let o = o0 + j;
+                store4(o, q, acc[j], residual4(o, q));
+                if WIDE {
+                    store4(o, q + 1u, acc[8u + j], residual4(o, q + 1u));
+                }
             }
         }
     }

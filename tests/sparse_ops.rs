@@ -681,6 +681,7 @@ fn subm_conv_matches_references() {
         (4, 16, true, false),
         (5, 11, true, true),
         (3, 130, false, false),
+        (6, 70, true, true),
     ] {
         let s = SparseConvShape { cin, cout, relu };
         let (input, x) = random_features(&mut r, grid, &keys, cin);

@@ -82,8 +82,11 @@ pub fn sparse_conv(
     check_len(b, bias, s.cout, "sparse conv bias")?;
     check_len(b, nbr, TAPS * out.cap, "neighbour table")?;
     check_len(b, y, out.cap * s.cout, "sparse conv output")?;
-    let lanes = s.cout.div_ceil(4).min(MAX_LANES);
-    let constants = [("LANES", lanes as f64)];
+    // Two quads per lane once that still leaves 8 lanes (a full lavapipe vector).
+    let quads = s.cout.div_ceil(4);
+    let wide = quads >= 16;
+    let lanes = quads.div_ceil(if wide { 2 } else { 1 }).min(MAX_LANES);
+    let constants = [("LANES", lanes as f64), ("WIDE", f64::from(u8::from(wide)))];
     let sh = shader!("sparse_conv.wgsl");
     let p = params(&[s.cin as u32, s.cout as u32, out.cap as u32, s.relu as u32]);
     let mut bind = vec![x, w, bias, nbr, out.count, y];
