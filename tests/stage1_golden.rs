@@ -217,7 +217,7 @@ fn a_stage1_file_missing_tensors_reports_them_all() {
                 .ends_with("_small.safetensors")
         });
     let file = WeightFile::open(any.expect("an IMM fixture").path()).unwrap();
-    let err = load_stage1(&file).err().expect("must fail");
+    let err = load_stage1(&file).expect_err("must fail");
     assert!(err.to_string().contains("stage1"), "{err}");
 }
 

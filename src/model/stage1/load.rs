@@ -6,6 +6,7 @@ use super::dense::{DenseTailWeights, FoldedConv, FoldedLinear};
 use super::fold::{BatchNorm, fold_batch_norm};
 use super::names::{BACKBONE, FUSER, HEAD, stage1_selection, stage1_tensors};
 use crate::model::weights::{TensorSpec, WeightFile, WeightsError};
+use crate::ops::sparse::TAPS;
 use crate::ops::sparse_conv::{SparseConvShape, pack_weights};
 
 /// Member of the weights file's `config` metadata that holds the Stage 1 config.
@@ -225,10 +226,10 @@ pub fn spconv_layout(
 /// KRSC [out, 27, in] values from legacy [27, in, out] ones.
 fn krsc_from_legacy(legacy: &[f32], (inp, out): (usize, usize)) -> Vec<f32> {
     let mut krsc = vec![0.0; legacy.len()];
-    for k in 0..27 {
+    for k in 0..TAPS {
         for i in 0..inp {
             for o in 0..out {
-                krsc[(o * 27 + k) * inp + i] = legacy[(k * inp + i) * out + o];
+                krsc[(o * TAPS + k) * inp + i] = legacy[(k * inp + i) * out + o];
             }
         }
     }
