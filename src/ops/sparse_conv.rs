@@ -14,8 +14,8 @@ use crate::gpu::{Dispatch, GpuError, ProgramBuilder, TensorId};
 use crate::shader;
 use std::collections::HashMap;
 
-/// Most lanes (groups of 4 output channels) of one conv workgroup.
-const MAX_LANES: usize = 32;
+/// Most lanes (quads of output channels) of one conv workgroup.
+const MAX_LANES: usize = 64;
 
 /// Channels and epilogue of one sparse convolution.
 #[derive(Clone, Copy, Debug)]
@@ -35,27 +35,18 @@ impl SparseConvShape {
     }
 }
 
-impl SparseConvShape {
-    /// Output channels padded to a multiple of 4 (the kernel's vec4 weights).
-    pub fn cout_padded(&self) -> usize {
-        self.cout.next_multiple_of(4)
-    }
-}
-
 /// Repacks spconv KRSC weights `[cout, 3, 3, 3, cin]` (= `[cout, 27, cin]`)
-/// into the kernel's `[27, cin, cout_padded]` layout, the padding channels
-/// zero (done once, at load). Returns `None` when `krsc` does not hold
-/// `cout·27·cin` values.
+/// into the kernel's `[27, cin, cout]` layout (done once, at load).
+/// Returns `None` when `krsc` does not hold `cout·27·cin` values.
 pub fn pack_weights(s: &SparseConvShape, krsc: &[f32]) -> Option<Vec<f32>> {
     if krsc.len() != s.cout * TAPS * s.cin {
         return None;
     }
-    let cp = s.cout_padded();
-    let mut packed = vec![0.0; TAPS * s.cin * cp];
+    let mut packed = vec![0.0; krsc.len()];
     for co in 0..s.cout {
         for k in 0..TAPS {
             for ci in 0..s.cin {
-                packed[(k * s.cin + ci) * cp + co] = krsc[(co * TAPS + k) * s.cin + ci];
+                packed[(k * s.cin + ci) * s.cout + co] = krsc[(co * TAPS + k) * s.cin + ci];
             }
         }
     }
@@ -87,12 +78,15 @@ pub fn sparse_conv(
         });
     }
     check_len(b, x, input_cap * s.cin, "sparse conv input")?;
-    check_len(b, w, TAPS * s.cin * s.cout_padded(), "sparse conv weight")?;
+    check_len(b, w, TAPS * s.cin * s.cout, "sparse conv weight")?;
     check_len(b, bias, s.cout, "sparse conv bias")?;
     check_len(b, nbr, TAPS * out.cap, "neighbour table")?;
     check_len(b, y, out.cap * s.cout, "sparse conv output")?;
-    let lanes = (s.cout_padded() / 4).next_multiple_of(4).min(MAX_LANES);
-    let constants = [("LANES", lanes as f64)];
+    // Two quads per lane once that still leaves 8 lanes (a full lavapipe vector).
+    let quads = s.cout.div_ceil(4);
+    let wide = quads >= 16;
+    let lanes = quads.div_ceil(if wide { 2 } else { 1 }).min(MAX_LANES);
+    let constants = [("LANES", lanes as f64), ("WIDE", f64::from(u8::from(wide)))];
     let sh = shader!("sparse_conv.wgsl");
     let p = params(&[s.cin as u32, s.cout as u32, out.cap as u32, s.relu as u32]);
     let mut bind = vec![x, w, bias, nbr, out.count, y];

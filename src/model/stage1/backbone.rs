@@ -5,9 +5,10 @@
 
 use super::config::Stage1Config;
 use crate::gpu::{GpuError, ProgramBuilder, TensorId};
-use crate::ops::sparse::{ActiveSet, SparseGrid, strided_set, subm_table};
+use crate::ops::sparse::{ActiveSet, SparseGrid, TAPS, strided_set, subm_table};
 use crate::ops::sparse_conv::{SparseConvShape, sparse_conv, to_dense_bev};
 use crate::ops::voxelize::{Cropped, VoxelGrid, voxelize};
+use rand::Rng;
 
 /// A folded sparse conv: weights packed [27, cin, cout] (see
 /// [`crate::ops::sparse_conv::pack_weights`]) and the folded bias.
@@ -50,6 +51,46 @@ pub struct BackboneWeights {
     pub stages: [Stage; 4],
 }
 
+impl SparseLayer {
+    /// He-uniform random weights and a small random bias, already packed.
+    fn random(rng: &mut impl Rng, cin: usize, cout: usize) -> Self {
+        let a = (6.0 / (TAPS * cin) as f32).sqrt();
+        let w = (0..TAPS * cin * cout)
+            .map(|_| rng.random_range(-a..a))
+            .collect();
+        let b = (0..cout).map(|_| rng.random_range(-0.1..0.1)).collect();
+        Self { cin, cout, w, b }
+    }
+}
+
+impl BackboneWeights {
+    /// Random weights of the right shapes for `cfg`, for timing and for tests.
+    pub fn random(cfg: &Stage1Config, rng: &mut impl Rng) -> Self {
+        let c = cfg.backbone_channels;
+        let mut stage = |cin: usize, ch: usize, down: bool| {
+            let mut block = || Block {
+                conv1: SparseLayer::random(rng, ch, ch),
+                conv2: SparseLayer::random(rng, ch, ch),
+            };
+            let blocks = [block(), block()];
+            Stage {
+                down: down.then(|| SparseLayer::random(rng, cin, ch)),
+                blocks,
+            }
+        };
+        let stages = [
+            stage(c[0], c[1], false),
+            stage(c[1], c[2], true),
+            stage(c[2], c[3], true),
+            stage(c[3], c[4], true),
+        ];
+        Self {
+            conv_input: SparseLayer::random(rng, 4, c[0]),
+            stages,
+        }
+    }
+}
+
 /// Site capacities per stage for `batch` items (two per target): generous
 /// for stage 0, and sized for the growth a stride-2 conv causes on surface
 /// scenes (spec §12); the last stage is bounded by its grid.
@@ -72,6 +113,9 @@ pub struct BackboneOutput {
     pub bev: TensorId,
     /// The active set of every stage (its `count` holds the overflow flag).
     pub sets: Vec<ActiveSet>,
+    /// Each stage's output features [set cap, C] (conv1 .. conv4), rows in
+    /// the order of its set's sorted keys.
+    pub features: Vec<TensorId>,
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -164,6 +208,7 @@ pub fn sparse_backbone(
     )?;
     x = blocks(b, "conv1", &w.stages[0], (&set, nbr), x)?;
     let mut sets = vec![set];
+    let mut features = vec![x];
     const SCOPES: [&str; 3] = ["sparse stage 2", "sparse stage 3", "sparse stage 4"];
     for (i, stage) in w.stages.iter().enumerate().skip(1) {
         b.scope(Some(SCOPES[i - 1]));
@@ -187,6 +232,7 @@ pub fn sparse_backbone(
         nbr = subm_table(b, &name, &set)?;
         x = blocks(b, &name, stage, (&set, nbr), x)?;
         sets.push(set);
+        features.push(x);
     }
     let c4 = cfg.backbone_channels[4];
     let [ds, hs, ws] = cfg.stage_shapes()[3];
@@ -194,5 +240,9 @@ pub fn sparse_backbone(
     b.scope(Some("to_bev"));
     to_dense_bev(b, &set, c4, x, bev)?;
     b.scope(None);
-    Ok(BackboneOutput { bev, sets })
+    Ok(BackboneOutput {
+        bev,
+        sets,
+        features,
+    })
 }
