@@ -1,5 +1,6 @@
 //! Command-line front end: one module per subcommand.
 
+mod bench;
 mod demo;
 mod eval;
 mod render;
@@ -26,6 +27,8 @@ struct Cli {
 enum Command {
     /// Runs the shipped demo (for now: adapter report and GPU self-check).
     Demo(demo::Args),
+    /// Times the tracker end to end (headless): lite and full, batches of targets.
+    Bench(bench::Args),
     /// Evaluates a tracker (one-pass Success/Precision) on a dataset.
     Eval(eval::Args),
     /// Generates a simulated LiDAR dataset on disk.
@@ -40,6 +43,7 @@ pub fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Demo(args) => demo::run(args),
+        Command::Bench(args) => bench::run(args),
         Command::Eval(args) => eval::run(args),
         Command::Simulate(args) => simulate::run(args),
         Command::Render(args) => render::run(args),

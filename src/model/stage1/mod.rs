@@ -8,5 +8,6 @@ pub mod fold;
 pub mod load;
 pub mod names;
 pub mod program;
+pub mod random;
 
 pub use config::Stage1Config;

@@ -1,0 +1,710 @@
+//! `trajtrack bench`: headless end-to-end timing of the tracker.
+//!
+//! Inputs: one simulated nuScenes-preset scene (HDL-32E, `standard`
+//! difficulty), generated in memory. Target i follows car i of the scene
+//! (the cars seen in every frame, most points first; with more targets than
+//! cars, cars repeat). All targets of a frame share that frame's whole
+//! sweep in the global frame, as on a robot; each target's crop is cut from
+//! it around its own reference box. Frames play forwards then backwards
+//! (0 … F−1 … 1 …), so motion stays continuous for any frame count.
+//!
+//! Random weights give meaningless boxes, which would walk the crops off
+//! the cars. So each frame runs exactly the tracker's work (cut, pack,
+//! upload, one GPU submit for Stage 1 and the IMM, read-back, box update,
+//! refinement, commit), but the box committed as the next reference is the
+//! ground truth: the crops stay as full as a working tracker's.
+//!
+//! GFLOP/s counts model work: Stage 1 from
+//! [`Stage1Config::macs_reference_scene`] (the spec's reference car scene,
+//! not the measured active sets), plus the IMM's literal schedule of spec
+//! imm-trajformer.md §11 scaled to the config ([`imm_macs`]); the GPU runs
+//! exact shortcuts that skip part of that IMM work.
+
+use super::CliResult;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::time::Instant;
+use trajtrack::geometry::{Box3, PointCloud};
+use trajtrack::gpu::Gpu;
+use trajtrack::model::imm::{ImmConfig, ImmReference, ImmVariant};
+use trajtrack::model::stage1::Stage1Config;
+use trajtrack::model::stage1::load::Stage1Weights;
+use trajtrack::sim::{self, AgentKind, Difficulty, SensorPreset, SimConfig};
+use trajtrack::tracker::refine::decide;
+use trajtrack::tracker::trajtrack::{TrajTrackBatch, TrajTrackConfig, TrajTrackModel};
+
+/// Which model configurations to time.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum ConfigArg {
+    /// `lite-car` Stage 1 and a small IMM (d 64, ff 128, 4 heads).
+    Lite,
+    /// `nuscenes-car` Stage 1 and the released IMM.
+    Full,
+    /// Lite, then full.
+    All,
+}
+
+/// Arguments of `trajtrack bench`.
+#[derive(clap::Args)]
+pub struct Args {
+    /// Configurations to time.
+    #[arg(long, value_enum, default_value = "all")]
+    config: ConfigArg,
+    /// Batch sizes (targets per frame), comma-separated.
+    #[arg(long, value_delimiter = ',', default_values_t = [1, 8, 64])]
+    batch: Vec<usize>,
+    /// Timed frames per configuration and batch (default: lite 8, full 3,
+    /// sized for lavapipe on 2 cores).
+    #[arg(long)]
+    frames: Option<usize>,
+    /// Untimed frames first (the first dispatch compiles the shaders).
+    #[arg(long, default_value_t = 1)]
+    warmup: usize,
+    /// Print one JSON document instead of the table.
+    #[arg(long)]
+    json: bool,
+    /// A weights file (Stage 1 + IMM) that replaces the lite
+    /// configuration's random weights.
+    #[arg(long)]
+    weights: Option<PathBuf>,
+    /// Instead of the table: a steady-state run of this many frames (lite,
+    /// the first --batch), sampling host RSS and GPU memory.
+    #[arg(long)]
+    soak: Option<usize>,
+    /// Seed of the random weights and of the simulated scene.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+}
+
+/// Key frames in the simulated scene (5 s at 2 Hz).
+const SCENE_FRAMES: usize = 10;
+
+/// The lite configuration's IMM: the released layout at a quarter width.
+pub fn lite_imm() -> ImmConfig {
+    ImmConfig {
+        model_dim: 64,
+        ff_dim: 128,
+        num_heads: 4,
+        out_mlp_dims: vec![128, 64],
+        ..ImmConfig::released()
+    }
+}
+
+/// A [`TrajTrackModel`] with random weights: Stage 1 of `stage1_preset`
+/// (see [`Stage1Weights::random`]) and an IMM of `imm` (see
+/// [`ImmReference::random`]), both from `seed`.
+pub fn random_model(
+    stage1_preset: &str,
+    imm: ImmConfig,
+    seed: u64,
+) -> Result<TrajTrackModel, Box<dyn std::error::Error>> {
+    let cfg = Stage1Config::preset(stage1_preset)
+        .ok_or_else(|| format!("unknown Stage 1 preset `{stage1_preset}`"))?;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    Ok(TrajTrackModel {
+        stage1: Stage1Weights::random(&cfg, &mut rng),
+        imm: ImmReference::random(imm, &mut rng)?,
+        weights_hash: format!("random:{stage1_preset}:seed{seed}"),
+    })
+}
+
+/// Multiply-accumulates of one IMM call for one target with `samples`
+/// trajectory samples, on the literal schedule of spec imm-trajformer.md
+/// §11 (past encoder once, p_z_net per sample, 12 full decoder passes with
+/// the cross-attention K/V re-projected each pass); `None` for the MLP
+/// variant, which §11 does not cover.
+pub fn imm_macs(c: &ImmConfig, samples: usize) -> Option<f64> {
+    if c.variant != ImmVariant::Trajformer {
+        return None;
+    }
+    let (d, ff, tp, tf) = (
+        c.model_dim as f64,
+        c.ff_dim as f64,
+        c.history_len as f64,
+        c.horizon as f64,
+    );
+    let (le, ld, k) = (
+        c.encoder_layers as f64,
+        c.decoder_layers as f64,
+        samples as f64,
+    );
+    let encoder = tp * 6.0 * d
+        + tp * 2.0 * d * d
+        + le * (tp * (4.0 * d * d + 2.0 * d * ff) + 2.0 * tp * tp * d);
+    let prior = k * d * 2.0 * c.nz as f64;
+    let mut head = 0.0;
+    let mut width = d;
+    for &m in &c.out_mlp_dims {
+        head += width * m as f64;
+        width = m as f64;
+    }
+    head += width * 2.0;
+    let per_token =
+        c.decoder_input_dim() as f64 * d + 2.0 * d * d + ld * (6.0 * d * d + 2.0 * d * ff) + head;
+    let sum_l = tf * (tf + 1.0) / 2.0;
+    let sum_l2 = tf * (tf + 1.0) * (2.0 * tf + 1.0) / 6.0;
+    let cross_kv = tf * ld * 2.0 * tp * d * d;
+    let attention = ld * (2.0 * d * sum_l2 + 2.0 * tp * d * sum_l);
+    Some(encoder + prior + k * (sum_l * per_token + cross_kv + attention))
+}
+
+/// Host resident set size from /proc/self/status (0 where unavailable).
+fn rss_bytes() -> u64 {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find_map(|l| l.strip_prefix("VmRSS:"))
+                .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<u64>().ok())
+        })
+        .map_or(0, |kb| kb * 1024)
+}
+
+/// The frames and tracked cars every configuration runs on.
+struct Inputs {
+    /// Each frame's whole sweep in the global frame.
+    clouds: Vec<PointCloud>,
+    /// `cars[j][f]`: car j's ground-truth box in frame f.
+    cars: Vec<Vec<Box3>>,
+    /// Mean points per sweep.
+    mean_points: usize,
+}
+
+impl Inputs {
+    fn simulate(seed: u64) -> Result<Self, Box<dyn std::error::Error>> {
+        let config = SimConfig {
+            preset: SensorPreset::Nuscenes,
+            difficulty: Difficulty::Standard,
+            frames: SCENE_FRAMES,
+            seed,
+        };
+        let scene = sim::generate_scene(&config, 0);
+        let clouds: Vec<PointCloud> = (0..scene.frames.len())
+            .map(|f| {
+                let mut c = scene.frames[f].points.clone();
+                c.transform(&scene.sensor_to_global(f));
+                c
+            })
+            .collect();
+        let mut first: Vec<(u32, u32)> = scene.frames[0]
+            .objects
+            .iter()
+            .filter(|o| o.kind == AgentKind::Car && o.num_lidar_pts > 0)
+            .map(|o| (o.instance, o.num_lidar_pts))
+            .collect();
+        first.sort_by(|a, b| b.1.cmp(&a.1).then(a.0.cmp(&b.0)));
+        let cars: Vec<Vec<Box3>> = first
+            .iter()
+            .filter_map(|&(id, _)| {
+                scene
+                    .frames
+                    .iter()
+                    .map(|fr| {
+                        fr.objects
+                            .iter()
+                            .find(|o| o.instance == id)
+                            .map(|o| o.global_box)
+                    })
+                    .collect::<Option<Vec<Box3>>>()
+            })
+            .collect();
+        if cars.is_empty() {
+            return Err(
+                format!("simulated scene (seed {seed}) has no car seen in every frame").into(),
+            );
+        }
+        let mean_points = clouds.iter().map(PointCloud::len).sum::<usize>() / clouds.len();
+        Ok(Self {
+            clouds,
+            cars,
+            mean_points,
+        })
+    }
+
+    /// Scene frame of step `k` (forwards, then backwards, and so on).
+    fn frame(&self, k: usize) -> usize {
+        let n = self.clouds.len();
+        if n < 2 {
+            return 0;
+        }
+        let period = 2 * (n - 1);
+        let p = k % period;
+        if p < n { p } else { period - p }
+    }
+}
+
+/// One configuration's model and name.
+struct Setup {
+    name: String,
+    model: TrajTrackModel,
+}
+
+/// Measured numbers of one configuration and batch (the JSON schema).
+#[derive(Serialize)]
+struct ConfigReport {
+    name: String,
+    stage1: String,
+    imm: String,
+    weights: String,
+    batch: usize,
+    frames: usize,
+    warmup: usize,
+    imm_samples: usize,
+    latency_ms: Latency,
+    fps: f64,
+    target_fps: f64,
+    /// Mean GPU time per frame and pass group; empty without timestamps.
+    passes_ms: BTreeMap<String, f64>,
+    gflop_per_frame: f64,
+    gflops: f64,
+    gpu_bytes: u64,
+    rss_bytes: u64,
+    mean_crop_points: f64,
+}
+
+#[derive(Serialize)]
+struct Latency {
+    median: f64,
+    p99: f64,
+    mean: f64,
+}
+
+#[derive(Serialize)]
+struct Report {
+    adapter: String,
+    timestamps: bool,
+    scene: String,
+    configs: Vec<ConfigReport>,
+}
+
+/// The group a pass of [`trajtrack::tracker::trajtrack::StageTimings`] belongs to.
+fn pass_group(pass: &str) -> &'static str {
+    match pass {
+        "crop" | "voxelize" => "voxelize",
+        p if p.starts_with("sparse stage") => "sparse",
+        "to_bev" | "conv_out" => "to_bev+conv_out",
+        "fuser" => "fuser",
+        "head" => "head",
+        p if p.starts_with("imm") => "imm",
+        _ => "other",
+    }
+}
+
+/// The q-quantile of sorted `v` (nearest rank).
+fn quantile(v: &[f64], q: f64) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    let i = ((q * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1;
+    v[i]
+}
+
+/// A running tracker batch over the bench inputs.
+struct Run<'g, 'i> {
+    batch: TrajTrackBatch<'g>,
+    inputs: &'i Inputs,
+    targets: usize,
+    step: usize,
+    crop_points: u64,
+}
+
+impl<'g, 'i> Run<'g, 'i> {
+    fn new(
+        gpu: &'g Gpu,
+        model: &TrajTrackModel,
+        inputs: &'i Inputs,
+        targets: usize,
+    ) -> Result<Self, Box<dyn std::error::Error>> {
+        let config = TrajTrackConfig {
+            capacity: targets,
+            ..TrajTrackConfig::default()
+        };
+        let mut batch = TrajTrackBatch::new(gpu, model, config)?;
+        for slot in 0..targets {
+            let car = &inputs.cars[slot % inputs.cars.len()];
+            batch.start_slot(slot, slot as u64, &car[0], &inputs.clouds[0])?;
+        }
+        Ok(Self {
+            batch,
+            inputs,
+            targets,
+            step: 0,
+            crop_points: 0,
+        })
+    }
+
+    /// One tracker frame; returns its end-to-end time in milliseconds.
+    fn frame(&mut self) -> Result<f64, Box<dyn std::error::Error>> {
+        self.step += 1;
+        let f = self.inputs.frame(self.step);
+        let cloud = &self.inputs.clouds[f];
+        let inputs: Vec<(usize, &PointCloud)> = (0..self.targets).map(|s| (s, cloud)).collect();
+        let start = Instant::now();
+        let proposals = self.batch.propose(&inputs)?;
+        let refinement = self.batch.config().refinement;
+        let mut boxes = Vec::with_capacity(self.targets);
+        for (slot, p) in proposals.iter().enumerate() {
+            let d = decide(refinement, &p.local, &p.global, p.crop_points[1]);
+            boxes.push(d.pred);
+            let truth = self.inputs.cars[slot % self.inputs.cars.len()][f];
+            self.batch.commit(slot, truth, cloud, p.crop_points[1])?;
+            self.crop_points += u64::from(p.crop_points[1]);
+        }
+        let ms = start.elapsed().as_secs_f64() * 1e3;
+        if boxes.iter().any(|b| !b.center.is_finite()) {
+            return Err("the tracker returned a non-finite box".into());
+        }
+        Ok(ms)
+    }
+}
+
+fn lite_setup(args: &Args) -> Result<Setup, Box<dyn std::error::Error>> {
+    let model = match &args.weights {
+        Some(path) => TrajTrackModel::load(path)?,
+        None => random_model("lite-car", lite_imm(), args.seed)?,
+    };
+    Ok(Setup {
+        name: "lite".into(),
+        model,
+    })
+}
+
+fn setups(args: &Args) -> Result<Vec<Setup>, Box<dyn std::error::Error>> {
+    let mut out = Vec::new();
+    if matches!(args.config, ConfigArg::Lite | ConfigArg::All) {
+        out.push(lite_setup(args)?);
+    }
+    if matches!(args.config, ConfigArg::Full | ConfigArg::All) {
+        out.push(Setup {
+            name: "full".into(),
+            model: random_model("nuscenes-car", ImmConfig::released(), args.seed)?,
+        });
+    }
+    Ok(out)
+}
+
+fn imm_label(c: &ImmConfig) -> String {
+    format!(
+        "{:?} d{} ff{} h{} L{}+{}",
+        c.variant, c.model_dim, c.ff_dim, c.num_heads, c.encoder_layers, c.decoder_layers
+    )
+    .to_lowercase()
+}
+
+fn measure(
+    gpu: &Gpu,
+    setup: &Setup,
+    inputs: &Inputs,
+    targets: usize,
+    frames: usize,
+    warmup: usize,
+) -> Result<ConfigReport, Box<dyn std::error::Error>> {
+    let mut run = Run::new(gpu, &setup.model, inputs, targets)?;
+    for _ in 0..warmup {
+        run.frame()?;
+    }
+    run.crop_points = 0;
+    let mut latencies = Vec::with_capacity(frames);
+    let mut passes: BTreeMap<String, f64> = BTreeMap::new();
+    for _ in 0..frames {
+        latencies.push(run.frame()?);
+        for (name, us) in &run.batch.timings().passes {
+            *passes.entry(pass_group(name).to_string()).or_default() += us / 1e3 / frames as f64;
+        }
+    }
+    let total_ms: f64 = latencies.iter().sum();
+    let mean = total_ms / frames as f64;
+    latencies.sort_by(f64::total_cmp);
+    let imm_config = setup.model.imm.config();
+    let samples = TrajTrackConfig::default()
+        .global_rule
+        .latent()
+        .sample_count(imm_config);
+    let per_target = setup.model.stage1.config.macs_reference_scene()
+        + imm_macs(imm_config, samples).unwrap_or(0.0);
+    let gflop_per_frame = 2.0 * per_target * targets as f64 / 1e9;
+    let fps = 1e3 * frames as f64 / total_ms;
+    Ok(ConfigReport {
+        name: setup.name.clone(),
+        stage1: setup.model.stage1.config.name.clone(),
+        imm: imm_label(imm_config),
+        weights: setup.model.weights_hash.clone(),
+        batch: targets,
+        frames,
+        warmup,
+        imm_samples: samples,
+        latency_ms: Latency {
+            median: quantile(&latencies, 0.5),
+            p99: quantile(&latencies, 0.99),
+            mean,
+        },
+        fps,
+        target_fps: fps * targets as f64,
+        passes_ms: passes,
+        gflop_per_frame,
+        gflops: gflop_per_frame * fps,
+        gpu_bytes: run.batch.allocated_bytes(),
+        rss_bytes: rss_bytes(),
+        mean_crop_points: run.crop_points as f64 / (frames * targets) as f64,
+    })
+}
+
+fn print_table(report: &Report) {
+    println!(
+        "adapter: {} (timestamps: {})",
+        report.adapter, report.timestamps
+    );
+    println!("inputs: {}", report.scene);
+    println!(
+        "{:<5} {:>5} {:>6} {:>10} {:>10} {:>9} {:>12} {:>8} {:>8} {:>8}",
+        "model",
+        "batch",
+        "frames",
+        "median ms",
+        "p99 ms",
+        "frames/s",
+        "target-fr/s",
+        "GFLOP/s",
+        "GPU MB",
+        "RSS MB"
+    );
+    for c in &report.configs {
+        println!(
+            "{:<5} {:>5} {:>6} {:>10.2} {:>10.2} {:>9.2} {:>12.2} {:>8.2} {:>8.1} {:>8.1}",
+            c.name,
+            c.batch,
+            c.frames,
+            c.latency_ms.median,
+            c.latency_ms.p99,
+            c.fps,
+            c.target_fps,
+            c.gflops,
+            c.gpu_bytes as f64 / 1e6,
+            c.rss_bytes as f64 / 1e6
+        );
+    }
+    println!("GPU time per frame (timestamps), ms:");
+    for c in &report.configs {
+        let parts: Vec<String> = c
+            .passes_ms
+            .iter()
+            .map(|(k, v)| format!("{k} {v:.2}"))
+            .collect();
+        let parts = if parts.is_empty() {
+            "no timestamps on this adapter".to_string()
+        } else {
+            parts.join(", ")
+        };
+        println!("  {} batch {}: {parts}", c.name, c.batch);
+    }
+    if let Some(c) = report.configs.first() {
+        println!(
+            "GFLOP/s: Stage 1 MACs of the spec's reference car scene + IMM literal §11 MACs ({} sample(s)), per target; {} ({}) mean crop points {:.0}",
+            c.imm_samples, c.name, c.stage1, c.mean_crop_points
+        );
+    }
+}
+
+/// One sample of the soak's memory.
+#[derive(Serialize)]
+struct SoakSample {
+    frame: usize,
+    rss_bytes: u64,
+    gpu_bytes: u64,
+}
+
+#[derive(Serialize)]
+struct Span {
+    first: u64,
+    last: u64,
+    max: u64,
+}
+
+impl Span {
+    fn of(v: impl Iterator<Item = u64> + Clone) -> Self {
+        Self {
+            first: v.clone().next().unwrap_or(0),
+            last: v.clone().last().unwrap_or(0),
+            max: v.max().unwrap_or(0),
+        }
+    }
+}
+
+#[derive(Serialize)]
+struct SoakReport {
+    adapter: String,
+    config: String,
+    batch: usize,
+    frames: usize,
+    fps: f64,
+    rss_bytes: Span,
+    gpu_bytes: Span,
+    samples: Vec<SoakSample>,
+}
+
+fn soak(args: &Args, gpu: &Gpu, inputs: &Inputs, frames: usize) -> CliResult {
+    let setup = lite_setup(args)?;
+    let targets = args.batch.first().copied().unwrap_or(1);
+    let mut run = Run::new(gpu, &setup.model, inputs, targets)?;
+    for _ in 0..args.warmup {
+        run.frame()?;
+    }
+    let every = (frames / 100).max(1);
+    let mut samples = Vec::new();
+    let start = Instant::now();
+    for k in 0..frames {
+        if k % every == 0 || k + 1 == frames {
+            let s = SoakSample {
+                frame: k,
+                rss_bytes: rss_bytes(),
+                gpu_bytes: run.batch.allocated_bytes(),
+            };
+            eprintln!(
+                "soak frame {k}/{frames}: RSS {} B, GPU {} B, {:.1} s",
+                s.rss_bytes,
+                s.gpu_bytes,
+                start.elapsed().as_secs_f64()
+            );
+            samples.push(s);
+        }
+        run.frame()?;
+    }
+    let report = SoakReport {
+        adapter: gpu.describe(),
+        config: setup.name,
+        batch: targets,
+        frames,
+        fps: frames as f64 / start.elapsed().as_secs_f64(),
+        rss_bytes: Span::of(samples.iter().map(|s| s.rss_bytes)),
+        gpu_bytes: Span::of(samples.iter().map(|s| s.gpu_bytes)),
+        samples,
+    };
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        println!("adapter: {}", report.adapter);
+        println!(
+            "soak: {} batch {}, {} frames at {:.2} frames/s",
+            report.config, report.batch, report.frames, report.fps
+        );
+        for (what, s) in [
+            ("host RSS", &report.rss_bytes),
+            ("GPU allocated", &report.gpu_bytes),
+        ] {
+            println!(
+                "  {what:<13} first {} B, last {} B, max {} B",
+                s.first, s.last, s.max
+            );
+        }
+    }
+    Ok(())
+}
+
+/// Runs `trajtrack bench`.
+pub fn run(args: Args) -> CliResult {
+    if args.batch.is_empty() || args.batch.contains(&0) {
+        return Err("--batch needs positive target counts".into());
+    }
+    if args.frames == Some(0) || args.soak == Some(0) {
+        return Err("--frames and --soak must be at least 1".into());
+    }
+    let gpu = Gpu::from_env()?;
+    let inputs = Inputs::simulate(args.seed)?;
+    if let Some(frames) = args.soak {
+        return soak(&args, &gpu, &inputs, frames);
+    }
+    let mut configs = Vec::new();
+    for setup in setups(&args)? {
+        let frames = args
+            .frames
+            .unwrap_or(if setup.name == "full" { 3 } else { 8 });
+        for &targets in &args.batch {
+            log::info!(
+                "timing {} batch {targets}: {} + {frames} frames",
+                setup.name,
+                args.warmup
+            );
+            configs.push(measure(
+                &gpu,
+                &setup,
+                &inputs,
+                targets,
+                frames,
+                args.warmup,
+            )?);
+        }
+    }
+    let report = Report {
+        adapter: gpu.describe(),
+        timestamps: gpu.timestamps,
+        scene: format!(
+            "simulated nuScenes-preset scene (standard, seed {}), {} key frames played back and forth, {} cars seen in every frame, {} points per sweep; all targets share each sweep",
+            args.seed,
+            inputs.clouds.len(),
+            inputs.cars.len(),
+            inputs.mean_points
+        ),
+        configs,
+    };
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        print_table(&report);
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn imm_macs_match_the_spec_for_the_released_config() {
+        // Spec imm-trajformer.md §11: about 741 M MACs for K = 5, of which
+        // the past encoder is 4.74 M and p_z_net on 5 copies 0.08 M.
+        let c = ImmConfig::released();
+        let total = imm_macs(&c, 5).unwrap();
+        assert!((total / 741e6 - 1.0).abs() < 0.005, "{total}");
+        let decoder = imm_macs(&c, 1).unwrap() - imm_macs(&c, 0).unwrap();
+        assert!((decoder * 5.0 / 736.2e6 - 1.0).abs() < 0.005, "{decoder}");
+        let encoder = imm_macs(&c, 0).unwrap();
+        assert!((encoder / 4.74e6 - 1.0).abs() < 0.005, "{encoder}");
+        assert!(imm_macs(&lite_imm(), 5).unwrap() < total / 10.0);
+    }
+
+    #[test]
+    fn quantiles_and_playback() {
+        let v: Vec<f64> = (1..=100).map(f64::from).collect();
+        assert_eq!(quantile(&v, 0.5), 50.0);
+        assert_eq!(quantile(&v, 0.99), 99.0);
+        assert_eq!(quantile(&[3.0], 0.99), 3.0);
+        assert!(quantile(&[], 0.5).is_nan());
+        let inputs = Inputs {
+            clouds: vec![PointCloud::zero_point(); 4],
+            cars: Vec::new(),
+            mean_points: 1,
+        };
+        let seq: Vec<usize> = (0..9).map(|k| inputs.frame(k)).collect();
+        assert_eq!(seq, [0, 1, 2, 3, 2, 1, 0, 1, 2]);
+    }
+
+    #[test]
+    fn pass_groups_cover_the_stage_names() {
+        assert_eq!(pass_group("crop"), "voxelize");
+        assert_eq!(pass_group("sparse stage 3"), "sparse");
+        assert_eq!(pass_group("conv_out"), "to_bev+conv_out");
+        assert_eq!(pass_group("imm.decoder"), "imm");
+        assert_eq!(pass_group("fuser"), "fuser");
+    }
+
+    #[test]
+    fn lite_imm_is_valid_and_random_models_build() {
+        lite_imm().validate().unwrap();
+        let m = random_model("lite-car", lite_imm(), 1).unwrap();
+        assert_eq!(m.stage1.config.name, "lite-car");
+        assert!(random_model("no-such-preset", lite_imm(), 1).is_err());
+    }
+}
