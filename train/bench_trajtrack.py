@@ -275,9 +275,10 @@ def measure(name, s1cfg, immcfg, batch, frames, warmup, device, threads, seed):
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--config", choices=["lite", "full", "all"], default="all")
-    ap.add_argument("--batch", default="1,8,64")
-    ap.add_argument("--frames", type=int, default=None, help="default: lite 8, full 3 on the CPU; 50 on CUDA")
-    ap.add_argument("--warmup", type=int, default=1)
+    ap.add_argument("--batch", default=None,
+                    help="default: 1,8,64 on CUDA; on the CPU lite 1,8 and full 1 (as trajtrack bench on lavapipe)")
+    ap.add_argument("--frames", type=int, default=None, help="default: 50 on CUDA, 3 on the CPU")
+    ap.add_argument("--warmup", type=int, default=None, help="default: 5 on CUDA, 1 on the CPU")
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--threads", type=int, default=os.cpu_count() or 1)
     ap.add_argument("--seed", type=int, default=0)
@@ -285,9 +286,11 @@ def main() -> None:
     args = ap.parse_args()
     device = torch.device(args.device)
     torch.set_num_threads(args.threads)
-    batches = [int(b) for b in args.batch.split(",") if b]
-    if not batches or min(batches) < 1:
+    cuda = device.type == "cuda"
+    given = [int(b) for b in args.batch.split(",") if b] if args.batch is not None else None
+    if given is not None and (not given or min(given) < 1):
         ap.error("--batch needs positive target counts")
+    warmup = args.warmup if args.warmup is not None else (5 if cuda else 1)
     configs = []
     if args.config in ("lite", "all"):
         configs.append(("lite", Stage1Config(), lite_imm()))
@@ -295,10 +298,11 @@ def main() -> None:
         configs.append(("full", full_stage1(), ImmConfig()))
     results = []
     for name, s1, im in configs:
-        frames = args.frames or (50 if device.type == "cuda" else (3 if name == "full" else 8))
+        frames = args.frames or (50 if cuda else 3)
+        batches = given or ([1, 8, 64] if cuda else ([1] if name == "full" else [1, 8]))
         for b in batches:
-            print(f"timing torch {name} batch {b}: {args.warmup} + {frames} frames", file=sys.stderr)
-            results.append(measure(name, s1, im, b, frames, args.warmup, device, args.threads, args.seed))
+            print(f"timing torch {name} batch {b}: {warmup} + {frames} frames", file=sys.stderr)
+            results.append(measure(name, s1, im, b, frames, warmup, device, args.threads, args.seed))
     adapter = (torch.cuda.get_device_name(device) if device.type == "cuda"
                else f"{platform.processor() or platform.machine()} CPU, {args.threads} threads")
     report = {

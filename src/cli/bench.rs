@@ -53,16 +53,18 @@ pub struct Args {
     /// Configurations to time.
     #[arg(long, value_enum, default_value = "all")]
     config: ConfigArg,
-    /// Batch sizes (targets per frame), comma-separated.
-    #[arg(long, value_delimiter = ',', default_values_t = [1, 8, 64])]
-    batch: Vec<usize>,
-    /// Timed frames per configuration and batch (default: lite 8, full 3,
-    /// sized for lavapipe on 2 cores).
+    /// Batch sizes (targets per frame), comma-separated (default: 1,8,64 on
+    /// a hardware adapter; on a software one lite 1,8 and full 1).
+    #[arg(long, value_delimiter = ',')]
+    batch: Option<Vec<usize>>,
+    /// Timed frames per configuration and batch (default: 200 on a hardware
+    /// adapter, 3 on a software one).
     #[arg(long)]
     frames: Option<usize>,
-    /// Untimed frames first (the first dispatch compiles the shaders).
-    #[arg(long, default_value_t = 1)]
-    warmup: usize,
+    /// Untimed frames first, excluded: the first dispatch compiles the
+    /// shaders (default: 10 on a hardware adapter, 1 on a software one).
+    #[arg(long)]
+    warmup: Option<usize>,
     /// Print one JSON document instead of the table.
     #[arg(long)]
     json: bool,
@@ -77,6 +79,34 @@ pub struct Args {
     /// Seed of the random weights and of the simulated scene.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+}
+
+/// What one configuration runs where the command line does not say.
+#[derive(Clone, Debug, PartialEq)]
+struct Plan {
+    batches: Vec<usize>,
+    frames: usize,
+    warmup: usize,
+}
+
+impl Plan {
+    /// Defaults for configuration `name`: on a hardware adapter batches 1,
+    /// 8 and 64 with 10 + 200 frames; on a software one (lavapipe, where a
+    /// frame takes seconds) what keeps the whole default run near 10
+    /// minutes on 2 cores: lite at 1 and 8 targets, full at 1, each 1 + 3
+    /// frames. Command-line values win.
+    fn new(args: &Args, name: &str, software: bool) -> Self {
+        let (batches, frames, warmup) = match (software, name) {
+            (false, _) => (vec![1, 8, 64], 200, 10),
+            (true, "full") => (vec![1], 3, 1),
+            (true, _) => (vec![1, 8], 3, 1),
+        };
+        Self {
+            batches: args.batch.clone().unwrap_or(batches),
+            frames: args.frames.unwrap_or(frames),
+            warmup: args.warmup.unwrap_or(warmup),
+        }
+    }
 }
 
 /// Key frames in the simulated scene (5 s at 2 Hz).
@@ -547,9 +577,13 @@ struct SoakReport {
 
 fn soak(args: &Args, gpu: &Gpu, inputs: &Inputs, frames: usize) -> CliResult {
     let setup = lite_setup(args)?;
-    let targets = args.batch.first().copied().unwrap_or(1);
+    let targets = args
+        .batch
+        .as_ref()
+        .and_then(|b| b.first().copied())
+        .unwrap_or(1);
     let mut run = Run::new(gpu, &setup.model, inputs, targets)?;
-    for _ in 0..args.warmup {
+    for _ in 0..args.warmup.unwrap_or(1) {
         run.frame()?;
     }
     let every = (frames / 100).max(1);
@@ -605,7 +639,11 @@ fn soak(args: &Args, gpu: &Gpu, inputs: &Inputs, frames: usize) -> CliResult {
 
 /// Runs `trajtrack bench`.
 pub fn run(args: Args) -> CliResult {
-    if args.batch.is_empty() || args.batch.contains(&0) {
+    if args
+        .batch
+        .as_ref()
+        .is_some_and(|b| b.is_empty() || b.contains(&0))
+    {
         return Err("--batch needs positive target counts".into());
     }
     if args.frames == Some(0) || args.soak == Some(0) {
@@ -616,24 +654,24 @@ pub fn run(args: Args) -> CliResult {
     if let Some(frames) = args.soak {
         return soak(&args, &gpu, &inputs, frames);
     }
+    let software = gpu.info.device_type == wgpu::DeviceType::Cpu;
     let mut configs = Vec::new();
     for setup in setups(&args)? {
-        let frames = args
-            .frames
-            .unwrap_or(if setup.name == "full" { 3 } else { 8 });
-        for &targets in &args.batch {
+        let plan = Plan::new(&args, &setup.name, software);
+        for &targets in &plan.batches {
             log::info!(
-                "timing {} batch {targets}: {} + {frames} frames",
+                "timing {} batch {targets}: {} + {} frames",
                 setup.name,
-                args.warmup
+                plan.warmup,
+                plan.frames
             );
             configs.push(measure(
                 &gpu,
                 &setup,
                 &inputs,
                 targets,
-                frames,
-                args.warmup,
+                plan.frames,
+                plan.warmup,
             )?);
         }
     }
@@ -689,6 +727,24 @@ mod tests {
         };
         let seq: Vec<usize> = (0..9).map(|k| inputs.frame(k)).collect();
         assert_eq!(seq, [0, 1, 2, 3, 2, 1, 0, 1, 2]);
+    }
+
+    #[test]
+    fn plans_default_by_adapter_and_yield_to_the_command_line() {
+        use clap::Parser;
+        #[derive(Parser)]
+        struct Cli {
+            #[command(flatten)]
+            args: Args,
+        }
+        let parse = |a: &[&str]| Cli::parse_from([&["bench"], a].concat()).args;
+        let none = parse(&[]);
+        assert_eq!(Plan::new(&none, "full", false).batches, [1, 8, 64]);
+        assert_eq!(Plan::new(&none, "full", true).batches, [1]);
+        assert_eq!(Plan::new(&none, "lite", true).batches, [1, 8]);
+        let given = parse(&["--batch", "2,64", "--frames", "5", "--warmup", "0"]);
+        let p = Plan::new(&given, "full", true);
+        assert_eq!((p.batches, p.frames, p.warmup), (vec![2, 64], 5, 0));
     }
 
     #[test]
