@@ -12,7 +12,7 @@ BN with its default statistics), float32, torch.no_grad.
 
 Inputs: for each target, two crops (previous and current frame) already in
 the reference box's frame, from an analytic 32-beam ring LiDAR (the HDL-32E
-elevations, 1/3° azimuth steps, as in spec stage1-backbone.md §9) 8-25 m from
+elevations, 1/3° azimuth steps, as in spec stage1-backbone.md §9) 7-20 m from
 a 4.6 × 1.9 × 1.7 m car on a ground plane; the car moves up to 3 m between
 the frames. The Rust bench cuts its crops from simulated sweeps instead; both
 print their mean crop points. The crop itself is not timed here (the inputs
@@ -142,7 +142,7 @@ def make_inputs(targets: int, seed: int):
     rng = np.random.default_rng(seed)
     items = []
     for _ in range(targets):
-        dist, bearing = rng.uniform(8, 25), rng.uniform(-math.pi, math.pi)
+        dist, bearing = rng.uniform(7, 20), rng.uniform(-math.pi, math.pi)
         sensor = np.array([dist * math.cos(bearing), dist * math.sin(bearing), 1.84 - 0.85])
         move = rng.uniform(0, 3)
         prev = ring_crop(rng, np.zeros(3), sensor)
@@ -308,7 +308,7 @@ def main() -> None:
     report = {
         "adapter": f"torch {torch.__version__} on {adapter}",
         "timestamps": False,
-        "scene": "analytic 32-beam ring LiDAR crops of a car 8-25 m away (see the script's docstring)",
+        "scene": "analytic 32-beam ring LiDAR crops of a car 7-20 m away (see the script's docstring)",
         "configs": results,
     }
     if args.json:
