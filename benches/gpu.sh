@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # One prepared benchmark for a machine with a real GPU (about 5 minutes):
 #   1. builds trajtrack in release;
-#   2. runs `trajtrack bench` for full and lite at batch 1 and 64 (JSON);
+#   2. runs `trajtrack bench` for full and lite at batch 1 and 64 (one JSON
+#      per run, each under its own time limit);
 #   3. runs the PyTorch reference (train/bench_trajtrack.py --device cuda)
 #      on the same GPU if torch with CUDA is importable;
 #   4. prints one short table (and keeps the JSON in $OUT_DIR).
@@ -9,7 +10,7 @@
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT_DIR=${1:-${OUT:-target/gpu-bench}}
-FRAMES=${FRAMES:-200}
+FRAMES=${FRAMES:-100}
 WARMUP=${WARMUP:-10}
 BATCH=${BATCH:-1,64}
 PYTHON=${PYTHON:-python3}
@@ -21,10 +22,16 @@ if ! timeout 240 cargo build --release --bin trajtrack >"$OUT_DIR/build.log" 2>&
   tail -20 "$OUT_DIR/build.log"; echo "build failed"; exit 1
 fi
 
-echo "== trajtrack bench (full, lite; batch $BATCH; $WARMUP + $FRAMES frames)"
-timeout 150 ./target/release/trajtrack bench --config all --batch "$BATCH" \
-  --frames "$FRAMES" --warmup "$WARMUP" --json >"$OUT_DIR/trajtrack.json" 2>"$OUT_DIR/trajtrack.log" \
-  || { tail -20 "$OUT_DIR/trajtrack.log"; echo "trajtrack bench failed"; }
+echo "== trajtrack bench (full, lite; batch $BATCH; $WARMUP + $FRAMES frames; one run each)"
+rm -f "$OUT_DIR"/trajtrack-*.json
+for config in full lite; do
+  for b in ${BATCH//,/ }; do
+    timeout 45 ./target/release/trajtrack bench --config "$config" --batch "$b" --frames "$FRAMES" \
+      --warmup "$WARMUP" --json >"$OUT_DIR/trajtrack-$config-$b.json" 2>"$OUT_DIR/trajtrack-$config-$b.log" \
+      || { tail -3 "$OUT_DIR/trajtrack-$config-$b.log"; echo "trajtrack bench $config batch $b failed or timed out"; \
+           rm -f "$OUT_DIR/trajtrack-$config-$b.json"; }
+  done
+done
 
 if "$PYTHON" -c 'import torch, spconv, sys; sys.exit(0 if torch.cuda.is_available() else 1)' 2>/dev/null; then
   echo "== PyTorch reference (cuda)"
@@ -35,15 +42,18 @@ else
   echo "== PyTorch reference skipped (no torch+spconv with CUDA for $PYTHON)"
 fi
 
-"$PYTHON" - "$OUT_DIR" <<'PY' || cat "$OUT_DIR/trajtrack.json"
+"$PYTHON" - "$OUT_DIR" <<'PY' || cat "$OUT_DIR"/trajtrack-*.json
 import json, sys, os
 d = sys.argv[1]
 def load(name):
     p = os.path.join(d, name)
     return json.load(open(p)) if os.path.exists(p) and os.path.getsize(p) else None
-rust, torch = load("trajtrack.json"), load("torch.json")
-if rust is None:
+runs = [load(f) for f in sorted(os.listdir(d)) if f.startswith("trajtrack-") and f.endswith(".json")]
+runs = [r for r in runs if r]
+if not runs:
     sys.exit("no trajtrack result")
+rust = dict(runs[0], configs=[c for r in runs for c in r["configs"]])
+torch = load("torch.json")
 ref = {(c["name"], c["batch"]): c for c in (torch or {}).get("configs", [])}
 print(f"trajtrack on {rust['adapter']}")
 if torch:
