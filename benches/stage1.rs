@@ -31,7 +31,6 @@ use safetensors::tensor::TensorView;
 use trajtrack::geometry::{Box3, PointCloud};
 use trajtrack::gpu::Gpu;
 use trajtrack::model::stage1::Stage1Config;
-use trajtrack::model::stage1::backbone::BackboneWeights;
 use trajtrack::model::stage1::config::FUSER_STRIDES;
 use trajtrack::model::stage1::dense::DenseTailWeights;
 use trajtrack::model::stage1::load::Stage1Weights;
@@ -245,11 +244,7 @@ fn stage1(c: &mut Criterion) {
     for preset in presets.split(',') {
         let config = Stage1Config::preset(preset).expect("preset");
         let mut rng = ChaCha8Rng::seed_from_u64(3);
-        let w = Stage1Weights {
-            backbone: BackboneWeights::random(&config, &mut rng),
-            dense: DenseTailWeights::random(&config, &mut rng),
-            config,
-        };
+        let w = Stage1Weights::random(&config, &mut rng);
         for batch in [1, TARGETS] {
             let refs = &refs[..batch];
             let mut step = Stage1Program::new(&gpu, &w, batch, max_points).expect("build");

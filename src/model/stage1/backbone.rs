@@ -5,10 +5,9 @@
 
 use super::config::Stage1Config;
 use crate::gpu::{GpuError, ProgramBuilder, TensorId};
-use crate::ops::sparse::{ActiveSet, SparseGrid, TAPS, strided_set, subm_table};
+use crate::ops::sparse::{ActiveSet, SparseGrid, strided_set, subm_table};
 use crate::ops::sparse_conv::{SparseConvShape, sparse_conv, to_dense_bev};
 use crate::ops::voxelize::{Cropped, VoxelGrid, voxelize};
-use rand::Rng;
 
 /// A folded sparse conv: weights packed [27, cin, cout] (see
 /// [`crate::ops::sparse_conv::pack_weights`]) and the folded bias.
@@ -49,46 +48,6 @@ pub struct BackboneWeights {
     pub conv_input: SparseLayer,
     /// conv1 .. conv4.
     pub stages: [Stage; 4],
-}
-
-impl SparseLayer {
-    /// He-uniform random weights and a small random bias, already packed.
-    fn random(rng: &mut impl Rng, cin: usize, cout: usize) -> Self {
-        let a = (6.0 / (TAPS * cin) as f32).sqrt();
-        let w = (0..TAPS * cin * cout)
-            .map(|_| rng.random_range(-a..a))
-            .collect();
-        let b = (0..cout).map(|_| rng.random_range(-0.1..0.1)).collect();
-        Self { cin, cout, w, b }
-    }
-}
-
-impl BackboneWeights {
-    /// Random weights of the right shapes for `cfg`, for timing and for tests.
-    pub fn random(cfg: &Stage1Config, rng: &mut impl Rng) -> Self {
-        let c = cfg.backbone_channels;
-        let mut stage = |cin: usize, ch: usize, down: bool| {
-            let mut block = || Block {
-                conv1: SparseLayer::random(rng, ch, ch),
-                conv2: SparseLayer::random(rng, ch, ch),
-            };
-            let blocks = [block(), block()];
-            Stage {
-                down: down.then(|| SparseLayer::random(rng, cin, ch)),
-                blocks,
-            }
-        };
-        let stages = [
-            stage(c[0], c[1], false),
-            stage(c[1], c[2], true),
-            stage(c[2], c[3], true),
-            stage(c[3], c[4], true),
-        ];
-        Self {
-            conv_input: SparseLayer::random(rng, 4, c[0]),
-            stages,
-        }
-    }
 }
 
 /// Site capacities per stage for `batch` items (two per target): generous
