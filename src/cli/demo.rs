@@ -22,11 +22,12 @@ use trajtrack::tracker::refine::GlobalRule;
 /// Arguments of `trajtrack demo`.
 #[derive(clap::Args)]
 pub struct Args {
-    /// Simulated scenes.
-    #[arg(long, default_value_t = 4)]
+    /// Simulated scenes (the default fits about two minutes on a 2-core
+    /// machine's lavapipe; raise it on a real GPU).
+    #[arg(long, default_value_t = 1)]
     scenes: usize,
     /// Key frames per scene (2 Hz).
-    #[arg(long, default_value_t = 40)]
+    #[arg(long, default_value_t = 8)]
     frames: usize,
     /// Simulator seed (the shipped weights were trained on other seeds).
     #[arg(long, default_value_t = 2026)]
