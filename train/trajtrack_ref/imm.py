@@ -462,9 +462,14 @@ class IMM(nn.Module):
         dec_motion = seq_out + data["scene_orig"].unsqueeze(2)
         return dec_motion.transpose(1, 2).contiguous()
 
-    def losses(self, pre_motion, heading, fut_motion, fut_mask, sample_k=5):
-        """Training losses of spec §8.2/§8.4 (weights 1): `mse`, the
-        released all-pairs `kld` clipped below at 2, and best-of-K `sample`."""
+    def losses(self, pre_motion, heading, fut_motion, fut_mask, sample_k=5, kl_pairing="one_to_one"):
+        """Training losses of spec §8.2/§8.4 (weights 1): `mse`, the KL
+        clipped below at 2, and best-of-K `sample`. `kl_pairing` is
+        "one_to_one" (each posterior with its own prior, the intended
+        AgentFormer loss; used by train.py) or "all_pairs" (the released
+        broadcast of every posterior against every prior)."""
+        from .losses import imm_losses  # losses.py does not import this module
+
         data = prepare(pre_motion, heading, fut_motion)
         self.encoder(data)
         self.future_encoder(data)
@@ -473,15 +478,14 @@ class IMM(nn.Module):
         seq_train = self.decoder.decode(data, data["q_z_samp"].view(b, 1, -1), 1)
         train_motion = (seq_train + data["scene_orig"].unsqueeze(2)).squeeze(-2)
         infer_motion = self.infer(pre_motion, heading, sample_num=sample_k)
-        mask = fut_mask.to(pre_motion.dtype).unsqueeze(-1)
-        mse = ((fut_motion - train_motion) * mask).pow(2).sum() / b
-        # q has μ [B, nz], p has μ [B, 1, nz]: the released KL broadcasts to
-        # [B, B, nz], i.e. every posterior against every prior.
-        kld = data["q_z_dist"].kl(data["p_z_dist"]).sum() / b
-        kld = kld.clamp_min(2.0)
-        diff = (infer_motion - fut_motion.unsqueeze(1)) * mask.unsqueeze(1)
-        sample = diff.pow(2).sum(dim=(-1, -2)).min(dim=1)[0].mean()
-        return {"mse_loss": mse, "kld_loss": kld, "sample_loss": sample}
+        out = imm_losses(fut_motion, fut_mask, train_motion, infer_motion, data["q_z_dist"], data["p_z_dist"])
+        if kl_pairing == "all_pairs":
+            # q has μ [B, nz], p has μ [B, 1, nz]: the released KL broadcasts
+            # to [B, B, nz], i.e. every posterior against every prior.
+            out["kld_loss"] = (data["q_z_dist"].kl(data["p_z_dist"]).sum() / b).clamp_min(2.0)
+        elif kl_pairing != "one_to_one":
+            raise ValueError(f"unknown kl_pairing {kl_pairing!r}")
+        return out
 
     def inference_state_dict(self):
         """The state dict under the official `imm.*` names."""

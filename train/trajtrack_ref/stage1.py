@@ -19,6 +19,21 @@ from torch import nn
 import spconv.pytorch as spconv
 
 BN_EPS = 1e-3
+
+
+def _patch_cpu_backward() -> None:
+    """spconv 2.3.8's CPU backward asks for the current CUDA stream (unused
+    on the CPU path), which fails on machines without a CUDA driver. Return
+    stream 0 there; with CUDA present nothing changes."""
+    import spconv.pytorch.ops as ops
+
+    if torch.cuda.is_available() or getattr(ops, "_trajtrack_patched", False):
+        return
+    ops.get_current_stream = lambda: 0
+    ops._trajtrack_patched = True
+
+
+_patch_cpu_backward()
 BN_MOMENTUM = 0.01
 FUSER_STRIDES = [1, 1, 1, 2, 1, 1, 2, 1, 1]
 
@@ -46,6 +61,41 @@ class Stage1Config:
         for _ in range(3):
             d = (d + 2 - 3) // 2 + 1
         return d
+
+
+CAR_RANGE = [-4.8, -4.8, -1.5, 4.8, 4.8, 1.5]
+PED_RANGE = [-1.92, -1.92, -1.5, 1.92, 1.92, 1.5]
+BIG_RANGE = [-9.6, -9.6, -3.0, 9.6, 9.6, 3.0]
+
+
+def preset(name: str) -> Stage1Config:
+    """The Rust `Stage1Config::preset`: `nuscenes-{car,pedestrian,truck,
+    trailer,bus}`, `kitti-car`, or `lite-<category>` (narrower, same names)."""
+    if name.startswith("lite-"):
+        cfg = preset("nuscenes-" + name[len("lite-"):])
+        cfg.name = name
+        cfg.backbone_channels = [8, 8, 16, 32, 32]
+        cfg.bev_channels = 64
+        cfg.fuser_channels = [64, 64, 64, 128, 128, 128, 256, 256, 256]
+        cfg.head_widths = [128, 64, 32]
+        cfg.wlh_hidden = 32
+        return cfg
+    table = {
+        "nuscenes-car": (CAR_RANGE, [0.075, 0.075, 0.15], True),
+        "nuscenes-pedestrian": (PED_RANGE, [0.03, 0.03, 0.15], False),
+        "nuscenes-truck": (BIG_RANGE, [0.15, 0.15, 0.3], True),
+        "nuscenes-trailer": (BIG_RANGE, [0.15, 0.15, 0.3], True),
+        "nuscenes-bus": (BIG_RANGE, [0.15, 0.15, 0.3], True),
+        "kitti-car": (CAR_RANGE, [0.075, 0.075, 0.15], True),
+    }
+    if name not in table:
+        raise ValueError(f"unknown Stage 1 preset {name!r}")
+    rng, voxel, box_aware = table[name]
+    return Stage1Config(
+        name=name, point_cloud_range=list(rng), voxel_size=list(voxel), grid_size=[21, 128, 128],
+        backbone_channels=[16, 16, 32, 64, 128], bev_channels=128,
+        fuser_channels=[256, 256, 256, 512, 512, 512, 1024, 1024, 1024], head_widths=[512, 256, 128],
+        wlh_hidden=128, box_aware=box_aware, use_rot=False)
 
 
 def bn1d(c: int) -> nn.BatchNorm1d:

@@ -1,0 +1,267 @@
+"""Trains TrajTrack (Stage 1 + IMM) on a nuScenes-format directory and
+exports the weights as one safetensors file per category.
+
+    python train/train.py --data /work/data/sim-train --category car \\
+        --stage1-preset lite-car --imm lite --max-minutes 60 \\
+        --checkpoint runs/car.pt --export assets/lite-car.safetensors
+
+- The models are the reference definitions of `trajtrack_ref` (one each).
+- Loss: RLE (Stage 1) + mse + one-to-one KL (clip 2) + best-of-K (IMM), λ = 1.
+- AdamW, lr 1e-3, weight decay 1e-5 (none on biases and norms), global
+  gradient-norm clip 35, constant LR (imm-trajformer.md §8.5).
+- `--resume` continues from `--checkpoint` (model, optimizer, step, RNG).
+- `torchrun --nproc_per_node N train/train.py ...` trains with
+  DistributedDataParallel (each rank samples its own shard of the indices).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.distributed as dist
+from safetensors.torch import save_file
+from torch import nn
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from trajtrack_ref.data import TrainSampler, load_dataset  # noqa: E402
+from trajtrack_ref.imm import IMM, IMM_SCOPE, ImmConfig  # noqa: E402
+from trajtrack_ref.losses import RLELoss, total_loss  # noqa: E402
+from trajtrack_ref.stage1 import Stage1, preset, voxelize  # noqa: E402
+
+#: The lite IMM: a quarter of the released width (256 → 64), same depth,
+#: history, horizon and sample count (see README: cost on lavapipe).
+IMM_PRESETS = {
+    "lite": dict(variant="trajformer", history_len=4, horizon=12, model_dim=64, ff_dim=128, num_heads=4, nz=32,
+                 encoder_layers=2, decoder_layers=2, future_encoder_layers=2, out_mlp_dims=[128, 64],
+                 pe_len=200, num_samples=5, seed=0, alignment={"current_future_index": 3}),
+    "released": {},
+}
+LOSS_KEYS = ["regression_loss", "mse_loss", "kld_loss", "sample_loss", "total"]
+
+
+class TrajTrackTrain(nn.Module):
+    """Stage 1, its RLE criterion and the IMM, trained jointly."""
+
+    def __init__(self, stage1_cfg, imm_cfg):
+        super().__init__()
+        self.stage1 = Stage1(stage1_cfg)
+        self.criterion = RLELoss(3)
+        self.imm = IMM(imm_cfg)
+
+    def forward(self, batch, imm_weight: float = 1.0, imm_batch: int | None = None):
+        """Losses of one batch; the IMM sees the first `imm_batch` items only
+        (its targets are GT trajectories, so a subset is an unbiased sample)."""
+        _, _, out = self.stage1.forward_voxels(batch["voxel_features"], batch["voxel_coords"],
+                                               batch["batch_size"], batch["wlh"])
+        losses = {"regression_loss": self.criterion(out[:, :3], out[:, 3:6], batch["box_label"])}
+        n = imm_batch or len(batch["heading"])
+        losses.update(self.imm.losses(batch["history"][:n], batch["heading"][:n], batch["future"][:n],
+                                      batch["future_mask"][:n], sample_k=self.imm.cfg.num_samples))
+        losses["total"] = total_loss(losses, imm_weight)
+        return losses
+
+
+def collate(samples, cfg, device):
+    """Voxelises each pair as batch items (2i = prev, 2i+1 = this) and stacks the rest."""
+    feats, coords = [], []
+    for i, s in enumerate(samples):
+        for j, pts in enumerate((s["prev_points"], s["this_points"])):
+            f, c = voxelize(pts, cfg)
+            if len(f) == 0:  # every point fell outside the grid: the centre sentinel
+                f, c = voxelize(np.zeros((1, 4), np.float32), cfg)
+            feats.append(f)
+            coords.append(np.concatenate([np.full((len(c), 1), 2 * i + j, np.int32), c], 1))
+    stack = lambda k: torch.from_numpy(np.stack([s[k] for s in samples])).to(device)
+    return {
+        "voxel_features": torch.from_numpy(np.concatenate(feats)).to(device),
+        "voxel_coords": torch.from_numpy(np.concatenate(coords)).to(device),
+        "batch_size": 2 * len(samples),
+        "wlh": stack("wlh"), "box_label": stack("box_label"), "history": stack("history"),
+        "future": stack("future"), "future_mask": stack("future_mask"),
+        "heading": torch.tensor([float(s["heading"]) for s in samples], device=device),
+    }
+
+
+def param_groups(model, weight_decay):
+    """Weight decay on weight matrices only (none on biases and norms)."""
+    decay, no_decay = [], []
+    for name, p in model.named_parameters():
+        if not p.requires_grad:
+            continue
+        is_norm = ".bn" in name or ".norm" in name or p.ndim == 1
+        (no_decay if is_norm or name.endswith("bias") else decay).append(p)
+    return [{"params": decay, "weight_decay": weight_decay}, {"params": no_decay, "weight_decay": 0.0}]
+
+
+def export_state(model: TrajTrackTrain) -> tuple[dict, dict]:
+    """Official names: Stage 1 unprefixed (BN statistics included), the IMM
+    under `imm.` (future encoder included); the RLE flow is dropped. Returns
+    (tensors, metadata)."""
+    state = {k: v.detach().cpu().contiguous() for k, v in model.stage1.state_dict().items()}
+    for k, v in model.imm.inference_state_dict().items():
+        state[k] = v.detach().float().cpu().contiguous()
+    config = {"stage1": model.stage1.cfg.to_json_dict(), "imm": model.imm.cfg.to_json_dict()}
+    return state, {"config": json.dumps(config)}
+
+
+def export(model: TrajTrackTrain, path: Path, extra_meta: dict | None = None) -> None:
+    state, meta = export_state(model)
+    if extra_meta:
+        meta.update({k: json.dumps(v) for k, v in extra_meta.items()})
+    path.parent.mkdir(parents=True, exist_ok=True)
+    save_file(state, str(path), metadata=meta)
+
+
+def save_checkpoint(path: Path, model, optim, state: dict) -> None:
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    torch.save({"model": model.state_dict(), "optimizer": optim.state_dict(), **state}, tmp)
+    os.replace(tmp, path)
+
+
+def parse_args(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--data", required=True, help="nuScenes dataroot or KITTI tracking root (holding training/)")
+    p.add_argument("--split", default="train", help="split of trajtrack-sim.json (all scenes without it)")
+    p.add_argument("--category", default="car")
+    p.add_argument("--stage1-preset", default=None, help="Stage 1 preset (default lite-<category>)")
+    p.add_argument("--imm", default="lite", choices=sorted(IMM_PRESETS))
+    p.add_argument("--batch-size", type=int, default=16)
+    p.add_argument("--lr", type=float, default=1e-3)
+    p.add_argument("--weight-decay", type=float, default=1e-5)
+    p.add_argument("--grad-clip", type=float, default=35.0)
+    p.add_argument("--imm-batch", type=int, default=None, help="IMM loss on this many items of each batch")
+    p.add_argument("--imm-weight", type=float, default=1.0, help="λ of the joint objective")
+    p.add_argument("--max-minutes", type=float, default=None, help="wall-clock budget of this run")
+    p.add_argument("--max-steps", type=int, default=None)
+    p.add_argument("--epochs", type=float, default=40.0, help="passes over the sampler (released: 40)")
+    p.add_argument("--checkpoint", type=Path, default=None)
+    p.add_argument("--checkpoint-minutes", type=float, default=5.0)
+    p.add_argument("--resume", action="store_true")
+    p.add_argument("--export", type=Path, default=None)
+    p.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
+    p.add_argument("--threads", type=int, default=1, help="torch threads (spconv CPU needs 1)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--log-every", type=int, default=10)
+    p.add_argument("--log-file", type=Path, default=None, help="append JSON lines of the losses here")
+    return p.parse_args(argv)
+
+
+def main(argv=None) -> dict:
+    args = parse_args(argv)
+    torch.set_num_threads(args.threads)
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    rank = int(os.environ.get("RANK", "0"))
+    distributed = "WORLD_SIZE" in os.environ
+    if distributed:
+        dist.init_process_group("nccl" if args.device == "cuda" else "gloo")
+    device = torch.device(args.device)
+    if args.device == "cuda":
+        local = int(os.environ.get("LOCAL_RANK", "0"))
+        torch.cuda.set_device(local)
+        device = torch.device("cuda", local)
+    torch.manual_seed(args.seed + rank)
+
+    s1cfg = preset(args.stage1_preset or f"lite-{args.category}")
+    imm_cfg = ImmConfig(**IMM_PRESETS[args.imm])
+    tracklets, store = load_dataset(args.data, args.category, args.split)
+    sampler = TrainSampler(tracklets, store, s1cfg.point_cloud_range, history_len=imm_cfg.history_len,
+                           horizon=imm_cfg.horizon,
+                           current_future_index=imm_cfg.alignment["current_future_index"],
+                           seed=args.seed * 1000 + rank)
+    if len(sampler) == 0:
+        raise SystemExit(f"no {args.category} tracklets in {args.data} split {args.split}")
+    model = TrajTrackTrain(s1cfg, imm_cfg).to(device)
+    optim = torch.optim.AdamW(param_groups(model, args.weight_decay), lr=args.lr)
+    state = {"step": 0, "samples": 0, "elapsed_s": 0.0, "history": []}
+    if args.resume and args.checkpoint and args.checkpoint.exists():
+        ck = torch.load(args.checkpoint, map_location=device, weights_only=False)
+        model.load_state_dict(ck["model"])
+        optim.load_state_dict(ck["optimizer"])
+        state = {k: ck[k] for k in state}
+        sampler.rng = np.random.default_rng(ck["sampler_seed"] + state["step"])
+        torch.set_rng_state(ck["torch_rng"])
+        if rank == 0:
+            print(f"resumed {args.checkpoint} at step {state['step']}", flush=True)
+    net = model
+    if distributed:
+        net = nn.parallel.DistributedDataParallel(
+            model, device_ids=[device.index] if args.device == "cuda" else None,
+            find_unused_parameters=imm_cfg.variant == "mlp")  # the ablation builds unused stacks
+    if rank == 0:
+        n = sum(p.numel() for p in model.stage1.parameters())
+        print(f"{args.category}: {len(tracklets)} tracklets, {len(sampler)} sampler items, "
+              f"Stage 1 {s1cfg.name} {n:,} params, IMM {args.imm} "
+              f"{sum(p.numel() for p in model.imm.parameters()):,} params, world {world}", flush=True)
+
+    total_steps = int(args.epochs * len(sampler) / (args.batch_size * world))
+    if args.max_steps is not None:
+        total_steps = min(total_steps, args.max_steps)
+    start = time.time()
+    last_ck = last_log = start
+    sums = {k: 0.0 for k in LOSS_KEYS}
+    count = 0
+    model.train()
+    while state["step"] < total_steps:
+        if args.max_minutes is not None and time.time() - start > 60 * args.max_minutes:
+            break
+        # Each rank draws from its own shard of the sampler's indices.
+        idx = sampler.rng.integers(len(sampler) // world, size=args.batch_size) * world + rank
+        batch = collate([sampler[int(i)] for i in idx], s1cfg, device)
+        losses = net(batch, args.imm_weight, args.imm_batch)
+        optim.zero_grad(set_to_none=True)
+        losses["total"].backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), args.grad_clip)
+        optim.step()
+        state["step"] += 1
+        state["samples"] += args.batch_size * world
+        for k in LOSS_KEYS:
+            sums[k] += float(losses[k])
+        count += 1
+        if rank == 0 and (state["step"] % args.log_every == 0 or state["step"] == total_steps):
+            el = state["elapsed_s"] + time.time() - start
+            avg = {k: sums[k] / count for k in LOSS_KEYS}
+            state["history"].append({"step": state["step"], "elapsed_s": round(el, 1), **avg})
+            rate = count * args.batch_size / max(time.time() - last_log, 1e-9)
+            last_log = time.time()
+            print(f"step {state['step']}/{total_steps} {el / 60:6.1f} min {rate:5.1f} samples/s | "
+                  + " ".join(f"{k.replace('_loss', '')} {v:8.4f}" for k, v in avg.items()), flush=True)
+            if args.log_file:
+                with open(args.log_file, "a") as f:
+                    f.write(json.dumps(state["history"][-1]) + "\n")
+            sums = {k: 0.0 for k in LOSS_KEYS}
+            count = 0
+        if rank == 0 and args.checkpoint and time.time() - last_ck > 60 * args.checkpoint_minutes:
+            save_checkpoint(args.checkpoint, model, optim, checkpoint_state(state, start, args, sampler))
+            last_ck = time.time()
+    if rank == 0:
+        final = checkpoint_state(state, start, args, sampler)
+        if args.checkpoint:
+            save_checkpoint(args.checkpoint, model, optim, final)
+        if args.export:
+            model.eval()
+            export(model, args.export)
+            print(f"exported {args.export} ({args.export.stat().st_size / 1e6:.2f} MB)", flush=True)
+    if distributed:
+        dist.destroy_process_group()
+    return state
+
+
+def checkpoint_state(state, start, args, sampler) -> dict:
+    out = dict(state)
+    out["elapsed_s"] = state["elapsed_s"] + time.time() - start
+    out["sampler_seed"] = args.seed * 1000
+    out["torch_rng"] = torch.get_rng_state()
+    out["args"] = vars(args)
+    return out
+
+
+if __name__ == "__main__":
+    main()
