@@ -9,29 +9,11 @@ use glam::DVec3;
 use serde_json::Value;
 use std::path::Path;
 use std::process::Command;
-use tracker_common::joined_weights;
+use tracker_common::{joined_weights, surface};
 use trajtrack::data::nuscenes::write_dataset;
 use trajtrack::data::{AnnotatedBox, Category, FrameInput, SceneInput};
 use trajtrack::eval::SuccessPrecision;
 use trajtrack::geometry::{Box3, PointCloud, Pose};
-
-/// Points on the two visible sides of a box, in the sensor frame at the origin.
-fn surface_points(b: &Box3) -> PointCloud {
-    let mut pts = Vec::new();
-    for i in 0..12 {
-        for k in 0..4 {
-            let (u, v) = (i as f64 / 11.0 - 0.5, k as f64 / 3.0 - 0.5);
-            for local in [
-                DVec3::new(u * b.l(), -b.w() / 2.0, v * b.h()),
-                DVec3::new(-b.l() / 2.0, u * b.w(), v * b.h()),
-            ] {
-                let p = b.to_parent(local);
-                pts.push([p.x as f32, p.y as f32, p.z as f32, 50.0]);
-            }
-        }
-    }
-    PointCloud::from_points(pts)
-}
 
 fn dataset(root: &Path) {
     let scenes: Vec<SceneInput> = ["scene-0003", "scene-0012", "scene-0013"]
@@ -50,8 +32,8 @@ fn dataset(root: &Path) {
                         DVec3::new(0.7, 0.7, 1.8),
                         1.57,
                     );
-                    let mut points = surface_points(&car).into_points();
-                    points.extend(surface_points(&ped).into_points());
+                    let mut points = surface(&car);
+                    points.extend(surface(&ped));
                     FrameInput {
                         timestamp_us: 1_000_000 + 500_000 * t as u64,
                         points: PointCloud::from_points(points),
