@@ -35,27 +35,6 @@ pub enum Format {
 /// Worst tracklets drawn by `--plot`.
 const WORST: usize = 5;
 
-/// How b_global is formed from the IMM's samples (command-line spelling).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum GlobalArg {
-    /// The mean of the K sampled positions.
-    Mean,
-    /// The sampled position nearest b_local.
-    NearestLocal,
-    /// One trajectory from the prior mean (z = μ).
-    PriorMean,
-}
-
-impl From<GlobalArg> for GlobalRule {
-    fn from(g: GlobalArg) -> Self {
-        match g {
-            GlobalArg::Mean => GlobalRule::Mean,
-            GlobalArg::NearestLocal => GlobalRule::NearestLocal,
-            GlobalArg::PriorMean => GlobalRule::PriorMean,
-        }
-    }
-}
-
 /// Arguments of `trajtrack eval`.
 #[derive(clap::Args)]
 #[command(args_conflicts_with_subcommands = true)]
@@ -88,8 +67,8 @@ pub struct Args {
     #[arg(long, default_value_t = 0.5)]
     lambda: f64,
     /// How b_global is formed from the IMM's samples.
-    #[arg(long, value_enum, default_value_t = GlobalArg::PriorMean)]
-    global_rule: GlobalArg,
+    #[arg(long, value_enum, default_value_t = GlobalRule::PriorMean)]
+    global_rule: GlobalRule,
     /// Writes success/precision curves and bird's-eye views of the worst tracklets here.
     #[arg(long)]
     plot: Option<PathBuf>,
@@ -322,7 +301,7 @@ pub fn run(args: Args) -> CliResult {
     let settings = RunSettings {
         method: args.refine,
         lambda: args.lambda,
-        global_rule: args.global_rule.into(),
+        global_rule: args.global_rule,
         batch: args.batch,
     };
     let run = run_tracker(gpu.as_ref(), tracklets, &settings, &args.weights, &bar)?;

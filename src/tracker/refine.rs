@@ -28,7 +28,17 @@ impl Default for Refinement {
 }
 
 /// How one b_global is formed from the IMM's samples for the current frame.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    Default,
+    PartialEq,
+    Eq,
+    serde::Serialize,
+    serde::Deserialize,
+    clap::ValueEnum,
+)]
 #[serde(rename_all = "kebab-case")]
 pub enum GlobalRule {
     /// The mean of the K sampled positions.

@@ -271,13 +271,9 @@ impl<'g> TrajTrackBatch<'g> {
             return Err(TrackerError::InvalidBox(*first));
         }
         check_cloud(cloud)?;
-        let keep = self.imm_config.history_len + self.imm_config.alignment.current_future_index + 1;
-        let mut history = VecDeque::with_capacity(keep);
+        let mut history = VecDeque::with_capacity(self.history_keep());
         history.push_back(*first);
-        let (prev, _) = subsample(
-            near_box(cloud.points(), first, &self.range),
-            self.config.max_points,
-        );
+        let (prev, _) = self.cut(cloud, first);
         self.slots[slot] = Some(Slot {
             key,
             history,
@@ -301,6 +297,20 @@ impl<'g> TrajTrackBatch<'g> {
             .get(slot)
             .and_then(Option::as_ref)
             .is_some_and(|s| s.empty_streak >= self.config.lost_after)
+    }
+
+    /// Outputs a slot must keep: the IMM window's span.
+    fn history_keep(&self) -> usize {
+        self.imm_config.history_len + self.imm_config.alignment.current_future_index + 1
+    }
+
+    /// The points of `cloud` near `reference` (exact cut, [`near_box`]),
+    /// subsampled to `max_points`; with the number dropped.
+    fn cut(&self, cloud: &PointCloud, reference: &Box3) -> (Vec<[f32; 4]>, usize) {
+        subsample(
+            near_box(cloud.points(), reference, &self.range),
+            self.config.max_points,
+        )
     }
 
     fn check_slot(&self, slot: usize, running: bool) -> Result<(), TrackerError> {
@@ -333,10 +343,7 @@ impl<'g> TrajTrackBatch<'g> {
             let s = self.slots[slot].as_ref().expect("checked");
             let reference = s.last();
             refs.push(reference);
-            currents.push(subsample(
-                near_box(cloud.points(), &reference, &self.range),
-                self.config.max_points,
-            ));
+            currents.push(self.cut(cloud, &reference));
             let window = self.imm_config.window(s.frames).expect("frame ≥ 1");
             let history = window
                 .frames
@@ -420,11 +427,8 @@ impl<'g> TrajTrackBatch<'g> {
         current_points: u32,
     ) -> Result<(), TrackerError> {
         self.check_slot(slot, true)?;
-        let keep = self.imm_config.history_len + self.imm_config.alignment.current_future_index + 1;
-        let (prev, _) = subsample(
-            near_box(current.points(), &pred, &self.range),
-            self.config.max_points,
-        );
+        let keep = self.history_keep();
+        let (prev, _) = self.cut(current, &pred);
         let s = self.slots[slot].as_mut().expect("checked");
         s.history.push_back(pred);
         while s.history.len() > keep {
