@@ -5,14 +5,17 @@
 #      per run, each under its own time limit);
 #   3. runs the PyTorch reference (train/bench_trajtrack.py --device cuda)
 #      on the same GPU if torch with CUDA is importable;
-#   4. prints one short table (and keeps the JSON in $OUT_DIR).
-# Usage: benches/gpu.sh [OUT_DIR]   (env: FRAMES, WARMUP, BATCH, PYTHON)
+#   4. runs a steady-state soak (lite, batch 1, $SOAK frames) and prints its
+#      host RSS and GPU memory, first / last / max;
+#   5. prints one short table (and keeps the JSON in $OUT_DIR).
+# Usage: benches/gpu.sh [OUT_DIR]   (env: FRAMES, WARMUP, BATCH, SOAK, PYTHON)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT_DIR=${1:-${OUT:-target/gpu-bench}}
 FRAMES=${FRAMES:-100}
 WARMUP=${WARMUP:-10}
 BATCH=${BATCH:-1,64}
+SOAK=${SOAK:-10000}
 PYTHON=${PYTHON:-python3}
 mkdir -p "$OUT_DIR"
 nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader 2>/dev/null | sed 's/^/gpu: /'
@@ -41,6 +44,12 @@ if "$PYTHON" -c 'import torch, spconv, sys; sys.exit(0 if torch.cuda.is_availabl
 else
   echo "== PyTorch reference skipped (no torch+spconv with CUDA for $PYTHON)"
 fi
+
+echo "== soak (lite, batch 1, $SOAK frames)"
+timeout 60 ./target/release/trajtrack bench --soak "$SOAK" --batch 1 --warmup "$WARMUP" \
+  >"$OUT_DIR/soak.txt" 2>"$OUT_DIR/soak.log" \
+  && grep -E "soak:|host RSS|GPU allocated" "$OUT_DIR/soak.txt" \
+  || { tail -2 "$OUT_DIR/soak.log"; echo "soak failed or timed out (last sample above)"; }
 
 "$PYTHON" - "$OUT_DIR" <<'PY' || cat "$OUT_DIR"/trajtrack-*.json
 import json, sys, os

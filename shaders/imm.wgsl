@@ -2,7 +2,7 @@
 // not cover: a time mean, the latent z = μ + σ·ε, appending the fed-back
 // token of the autoregressive decoder, a row-broadcast add, and a fused
 // residual add + layer-norm with a strided residual input. Every entry
-// point uses its own bindings (uniform at 0, storage buffers from 1).
+// point uses its own bindings (parameters at 0, tensors from 1).
 
 struct Params {
     a: u32,
@@ -13,7 +13,7 @@ struct Params {
 
 // mean_rows: y[g, c] = mean over t < len of x[(g·len + t)·width + c].
 // a = groups, b = len, c = width.
-@group(0) @binding(0) var<uniform> pm: Params;
+@group(0) @binding(0) var<storage, read> pm: Params;
 @group(0) @binding(1) var<storage, read> mean_x: array<f32>;
 @group(0) @binding(2) var<storage, read_write> mean_y: array<f32>;
 
@@ -34,7 +34,7 @@ fn mean_rows(@builtin(global_invocation_id) gid: vec3<u32>) {
 
 // latent: zh[r] = [μ + exp(0.5·logvar)·ε (nz), heading (2)] with
 // prior[r] = [μ (nz), logvar (nz)]. a = rows, b = nz.
-@group(0) @binding(0) var<uniform> pl: Params;
+@group(0) @binding(0) var<storage, read> pl: Params;
 @group(0) @binding(1) var<storage, read> lat_prior: array<f32>;
 @group(0) @binding(2) var<storage, read> lat_eps: array<f32>;
 @group(0) @binding(3) var<storage, read> lat_heading: array<f32>;
@@ -62,7 +62,7 @@ fn latent(@builtin(global_invocation_id) gid: vec3<u32>) {
 // for j < len − 1; row len − 1 is [y[r, y_len − 1] (2), zh[r] (width − 2)],
 // with position (0, 0) when len = 1; y holds y_len rows per r.
 // a = rows, b = len, c = width, d = y_len.
-@group(0) @binding(0) var<uniform> pa: Params;
+@group(0) @binding(0) var<storage, read> pa: Params;
 @group(0) @binding(1) var<storage, read> app_prev: array<f32>;
 @group(0) @binding(2) var<storage, read> app_y: array<f32>;
 @group(0) @binding(3) var<storage, read> app_zh: array<f32>;
@@ -93,7 +93,7 @@ fn append_token(@builtin(global_invocation_id) gid: vec3<u32>) {
 
 // add_rows: y[row, c] = x[row, c] + t[((row / group) % period)·width + c].
 // a = rows, b = width, c = group, d = period.
-@group(0) @binding(0) var<uniform> pr: Params;
+@group(0) @binding(0) var<storage, read> pr: Params;
 @group(0) @binding(1) var<storage, read> add_x: array<f32>;
 @group(0) @binding(2) var<storage, read> add_t: array<f32>;
 @group(0) @binding(3) var<storage, read_write> add_y: array<f32>;
@@ -114,7 +114,7 @@ fn add_rows(@builtin(global_invocation_id) gid: vec3<u32>) {
 // and its post-norm in one pass; x_stride/x_offset (in rows) pick e.g. the
 // last position of each sequence. a = rows, b = d, c = x_stride, d = x_offset.
 const LN_EPS: f32 = 1e-5;
-@group(0) @binding(0) var<uniform> pn: Params;
+@group(0) @binding(0) var<storage, read> pn: Params;
 @group(0) @binding(1) var<storage, read> ln_x: array<f32>;
 @group(0) @binding(2) var<storage, read> ln_u: array<f32>;
 @group(0) @binding(3) var<storage, read> ln_gamma: array<f32>;

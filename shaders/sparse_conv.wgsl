@@ -31,7 +31,7 @@ struct Params {
     relu: u32,
 }
 
-@group(0) @binding(0) var<uniform> p: Params;
+@group(0) @binding(0) var<storage, read> p: Params;
 @group(0) @binding(1) var<storage, read> x: array<f32>;
 @group(0) @binding(2) var<storage, read> wt: array<f32>;
 @group(0) @binding(3) var<storage, read> bias: array<f32>;
@@ -170,7 +170,6 @@ fn residual4(o: u32, q: u32) -> vec4<f32> {
     return r;
 }
 
-// Each entry point: o0 = first site of the workgroup's tile, lanes over channel quads.
 // Each entry point: the tile starts at site o0; lane l takes quad
 // q = (l + i·LANES)·per for i = 0, 1, … (and q + 1 when WIDE).
 @compute @workgroup_size(LANES)
@@ -239,7 +238,7 @@ struct Bev {
     _pad1: u32,
 }
 
-@group(0) @binding(0) var<uniform> bev: Bev;
+@group(0) @binding(0) var<storage, read> bev: Bev;
 @group(0) @binding(1) var<storage, read_write> bev_out: array<f32>;
 @group(0) @binding(1) var<storage, read> bev_feat: array<f32>;
 @group(0) @binding(2) var<storage, read> bev_keys: array<u32>;

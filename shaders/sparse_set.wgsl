@@ -27,7 +27,7 @@ struct Grid {
     _pad: u32,
 }
 
-@group(0) @binding(0) var<uniform> g: Grid;
+@group(0) @binding(0) var<storage, read> g: Grid;
 
 // ---- clear: bits = 0 --------------------------------------------------------
 
@@ -126,7 +126,7 @@ struct Tables {
     _pad2: u32,
 }
 
-@group(0) @binding(0) var<uniform> t: Tables;
+@group(0) @binding(0) var<storage, read> t: Tables;
 @group(0) @binding(1) var<storage, read> tb_bits: array<u32>;
 @group(0) @binding(2) var<storage, read> tb_prefix: array<u32>;
 @group(0) @binding(3) var<storage, read> tb_out_keys: array<u32>;

@@ -38,7 +38,7 @@ struct Crop {
     _pad2: u32,
 }
 
-@group(0) @binding(0) var<uniform> c: Crop;
+@group(0) @binding(0) var<storage, read> c: Crop;
 @group(0) @binding(1) var<storage, read_write> cr_counts: array<atomic<u32>>;
 @group(0) @binding(1) var<storage, read> cr_cloud: array<f32>;
 @group(0) @binding(2) var<storage, read> cr_items: array<CropItem>;
@@ -124,7 +124,7 @@ struct Vox {
     _pad: u32,
 }
 
-@group(0) @binding(0) var<uniform> v: Vox;
+@group(0) @binding(0) var<storage, read> v: Vox;
 @group(0) @binding(1) var<storage, read> vx_pts: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read> vx_keep: array<u32>;
 @group(0) @binding(3) var<storage, read_write> vx_bits: array<atomic<u32>>;

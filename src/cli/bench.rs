@@ -28,7 +28,7 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::time::Instant;
 use trajtrack::geometry::{Box3, PointCloud};
-use trajtrack::gpu::Gpu;
+use trajtrack::gpu::{Gpu, host_rss_bytes};
 use trajtrack::model::imm::{ImmConfig, ImmReference, ImmVariant};
 use trajtrack::model::stage1::Stage1Config;
 use trajtrack::model::stage1::load::Stage1Weights;
@@ -69,11 +69,11 @@ pub struct Args {
     #[arg(long)]
     json: bool,
     /// A weights file (Stage 1 + IMM) that replaces the lite
-    /// configuration's random weights.
+    /// configuration's random weights; reports name it after the file.
     #[arg(long)]
     weights: Option<PathBuf>,
-    /// Instead of the table: a steady-state run of this many frames (lite,
-    /// the first --batch), sampling host RSS and GPU memory.
+    /// Instead of the table: a steady-state run of this many frames (lite
+    /// or --weights, the first --batch), sampling host RSS and GPU memory.
     #[arg(long)]
     soak: Option<usize>,
     /// Seed of the random weights and of the simulated scene.
@@ -179,18 +179,6 @@ pub fn imm_macs(c: &ImmConfig, samples: usize) -> Option<f64> {
     let cross_kv = tf * ld * 2.0 * tp * d * d;
     let attention = ld * (2.0 * d * sum_l2 + 2.0 * tp * d * sum_l);
     Some(encoder + prior + k * (sum_l * per_token + cross_kv + attention))
-}
-
-/// Host resident set size from /proc/self/status (0 where unavailable).
-fn rss_bytes() -> u64 {
-    std::fs::read_to_string("/proc/self/status")
-        .ok()
-        .and_then(|s| {
-            s.lines()
-                .find_map(|l| l.strip_prefix("VmRSS:"))
-                .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<u64>().ok())
-        })
-        .map_or(0, |kb| kb * 1024)
 }
 
 /// The frames and tracked cars every configuration runs on.
@@ -392,14 +380,20 @@ impl<'g, 'i> Run<'g, 'i> {
 }
 
 fn lite_setup(args: &Args) -> Result<Setup, Box<dyn std::error::Error>> {
-    let model = match &args.weights {
-        Some(path) => TrajTrackModel::load(path)?,
-        None => random_model("lite-car", lite_imm(), args.seed)?,
+    // A weights file names the configuration after itself, so no report
+    // passes its numbers off as the lite preset's.
+    let (name, model) = match &args.weights {
+        Some(path) => (
+            path.file_stem()
+                .map_or_else(|| "weights".into(), |s| s.to_string_lossy().into_owned()),
+            TrajTrackModel::load(path)?,
+        ),
+        None => (
+            "lite".into(),
+            random_model("lite-car", lite_imm(), args.seed)?,
+        ),
     };
-    Ok(Setup {
-        name: "lite".into(),
-        model,
-    })
+    Ok(Setup { name, model })
 }
 
 fn setups(args: &Args) -> Result<Vec<Setup>, Box<dyn std::error::Error>> {
@@ -477,7 +471,7 @@ fn measure(
         gflop_per_frame,
         gflops: gflop_per_frame * fps,
         gpu_bytes: run.batch.allocated_bytes(),
-        rss_bytes: rss_bytes(),
+        rss_bytes: host_rss_bytes().unwrap_or(0),
         mean_crop_points: run.crop_points as f64 / (frames * targets) as f64,
     })
 }
@@ -593,7 +587,7 @@ fn soak(args: &Args, gpu: &Gpu, inputs: &Inputs, frames: usize) -> CliResult {
         if k % every == 0 || k + 1 == frames {
             let s = SoakSample {
                 frame: k,
-                rss_bytes: rss_bytes(),
+                rss_bytes: host_rss_bytes().unwrap_or(0),
                 gpu_bytes: run.batch.allocated_bytes(),
             };
             eprintln!(

@@ -1,9 +1,11 @@
 //! The GPU runtime: device context, shaders, programs and profiling.
 //!
 //! Modelled on ratchet's executable: a [`Program`] is compiled once (buffers
-//! at their maximum size, pipelines, bind groups, one uniform buffer holding
+//! at their maximum size, pipelines, bind groups, one parameter buffer holding
 //! every step's parameters), then each run records one command encoder with
-//! one compute pass, submits once and reads back once.
+//! one compute pass, submits once and reads back once. The parameters sit in a
+//! read-only storage buffer rather than a uniform one (see [`ProgramBuilder::build`]
+//! for the lavapipe behaviour that rules out uniforms).
 
 mod device;
 mod error;
@@ -13,6 +15,6 @@ mod shader;
 
 pub use device::{ADAPTER_ENV, AdapterRequest, Gpu};
 pub use error::GpuError;
-pub use profile::Profile;
+pub use profile::{Profile, host_rss_bytes};
 pub use program::{Dispatch, Program, ProgramBuilder, TensorId};
 pub use shader::Shader;

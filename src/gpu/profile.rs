@@ -1,4 +1,4 @@
-//! Per-pass GPU timings from timestamp queries.
+//! Per-pass GPU timings from timestamp queries, and the process's host memory.
 
 /// GPU time per pass name, in microseconds, in the order passes first ran.
 ///
@@ -29,4 +29,19 @@ impl Profile {
     pub fn total_us(&self) -> f64 {
         self.passes.iter().map(|(_, t)| t).sum()
     }
+}
+
+/// The process's resident host memory in bytes (`VmRSS`), where the system
+/// reports it (Linux `/proc`); `None` elsewhere.
+pub fn host_rss_bytes() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let kb = status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmRSS:"))?
+        .trim()
+        .trim_end_matches("kB")
+        .trim()
+        .parse::<u64>()
+        .ok()?;
+    Some(kb * 1024)
 }

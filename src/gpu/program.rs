@@ -111,9 +111,9 @@ impl<'g> ProgramBuilder<'g> {
         }
     }
 
-    /// Appends a step: `pipeline` bound with `params` as a uniform at
-    /// binding 0 (skipped when empty) and `bindings` as storage buffers at
-    /// bindings 1.., in group 0.
+    /// Appends a step: `pipeline` bound with `params` at binding 0 (a
+    /// read-only storage slice of the program's one parameter buffer; skipped
+    /// when empty) and `bindings` as storage buffers at bindings 1.., in group 0.
     pub fn step(
         &mut self,
         label: &'static str,
@@ -133,6 +133,14 @@ impl<'g> ProgramBuilder<'g> {
 
     /// Allocates all buffers at their declared size, writes the parameters
     /// and creates the bind groups.
+    ///
+    /// The parameters live in a read-only storage buffer, not a uniform one:
+    /// lavapipe (Mesa 22.3) specialises a shader on the uniform values that
+    /// bound its loops and, when that shrinks the shader enough, recompiles it
+    /// at every dispatch, keeping each copy until the pipeline is dropped:
+    /// host memory grew by about 690 KB per frame for one sparse conv with 4
+    /// input channels. Storage loads are never inlined, so every step runs the
+    /// pipeline compiled once.
     pub fn build(self) -> Result<Program<'g>, GpuError> {
         let device = &self.gpu.device;
         let usage = wgpu::BufferUsages::STORAGE
@@ -162,21 +170,21 @@ impl<'g> ProgramBuilder<'g> {
             }
             buffers.push(buffer);
         }
-        let align = device.limits().min_uniform_buffer_offset_alignment as usize;
-        let mut uniform_bytes = Vec::new();
+        let align = device.limits().min_storage_buffer_offset_alignment as usize;
+        let mut param_bytes = Vec::new();
         let mut offsets = Vec::with_capacity(self.steps.len());
         for s in &self.steps {
-            offsets.push(uniform_bytes.len());
-            uniform_bytes.extend_from_slice(&s.params);
-            uniform_bytes.resize(uniform_bytes.len().next_multiple_of(align), 0);
+            offsets.push(param_bytes.len());
+            param_bytes.extend_from_slice(&s.params);
+            param_bytes.resize(param_bytes.len().next_multiple_of(align), 0);
         }
-        let uniform = device.create_buffer(&wgpu::BufferDescriptor {
+        let param_buffer = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("params"),
-            size: uniform_bytes.len().max(align) as u64,
-            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            size: param_bytes.len().max(align) as u64,
+            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });
-        self.gpu.queue.write_buffer(&uniform, 0, &uniform_bytes);
+        self.gpu.queue.write_buffer(&param_buffer, 0, &param_bytes);
         let mut steps = Vec::with_capacity(self.steps.len());
         for (s, &off) in self.steps.into_iter().zip(&offsets) {
             let mut entries = Vec::new();
@@ -184,7 +192,7 @@ impl<'g> ProgramBuilder<'g> {
                 entries.push(wgpu::BindGroupEntry {
                     binding: 0,
                     resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
-                        buffer: &uniform,
+                        buffer: &param_buffer,
                         offset: off as u64,
                         size: wgpu::BufferSize::new(s.params.len() as u64),
                     }),
@@ -253,7 +261,7 @@ impl<'g> ProgramBuilder<'g> {
             gpu: self.gpu,
             tensors: self.tensors,
             buffers,
-            _uniform: uniform,
+            _params: param_buffer,
             steps,
             readback: self.readback,
             staging,
@@ -285,7 +293,7 @@ pub struct Program<'g> {
     gpu: &'g Gpu,
     tensors: Vec<TensorDesc>,
     buffers: Vec<wgpu::Buffer>,
-    _uniform: wgpu::Buffer,
+    _params: wgpu::Buffer,
     steps: Vec<Step>,
     readback: Vec<TensorId>,
     staging: wgpu::Buffer,
@@ -300,7 +308,7 @@ impl Program<'_> {
     pub fn write<T: Pod>(&self, t: TensorId, data: &[T]) -> Result<(), GpuError> {
         let bytes: &[u8] = bytemuck::cast_slice(data);
         let desc = &self.tensors[t.0];
-        if bytes.len() > desc.len * 4 || bytes.len() % 4 != 0 {
+        if bytes.len() > desc.len * 4 || !bytes.len().is_multiple_of(4) {
             return Err(GpuError::Shape {
                 tensor: desc.label.clone(),
                 message: format!("{} bytes do not fit {} elements", bytes.len(), desc.len),

@@ -39,7 +39,7 @@ pub(crate) fn check_len(
     Ok(())
 }
 
-/// Packs u32 parameters into uniform bytes.
+/// Packs u32 parameters into the bytes of a step's parameter slot.
 pub(crate) fn params(words: &[u32]) -> Vec<u8> {
     bytemuck::cast_slice(words).to_vec()
 }

@@ -166,7 +166,7 @@ impl ActiveSet {
         }
     }
 
-    fn uniform(&self) -> Vec<u8> {
+    fn grid_params(&self) -> Vec<u8> {
         let g = &self.grid;
         let words = g.words();
         params(&[
@@ -188,7 +188,7 @@ impl ActiveSet {
         b.step(
             "set_clear",
             k,
-            &self.uniform(),
+            &self.grid_params(),
             &[self.bits],
             Dispatch::Direct(grid),
         );
@@ -199,7 +199,7 @@ impl ActiveSet {
     /// list, the count, the overflow flag and the indirect arguments.
     pub fn finish(&self, b: &mut ProgramBuilder) -> Result<(), GpuError> {
         let sh = shader!("sparse_set.wgsl");
-        let u = self.uniform();
+        let u = self.grid_params();
         let words = self.grid.words();
         let k = b.gpu().kernel(&sh, "scan_chunks", &[])?;
         let chunks = words.div_ceil(CHUNK);
@@ -237,8 +237,8 @@ impl ActiveSet {
     }
 }
 
-/// Uniform of the table and proposal kernels: input grid, output grid, stride.
-fn tables_uniform(input: &ActiveSet, output: &ActiveSet, stride: u32) -> Vec<u8> {
+/// Parameters of the table and proposal kernels: input grid, output grid, stride.
+fn tables_params(input: &ActiveSet, output: &ActiveSet, stride: u32) -> Vec<u8> {
     let (i, o) = (&input.grid, &output.grid);
     params(&[
         i.d as u32,
@@ -270,7 +270,7 @@ fn neighbour_table(
 ) -> Result<(), GpuError> {
     check_len(b, nbr, TAPS * output.cap, "neighbour table")?;
     let k = b.gpu().kernel(&shader!("sparse_set.wgsl"), "table", &[])?;
-    let u = tables_uniform(input, output, stride);
+    let u = tables_params(input, output, stride);
     let bind = [input.bits, input.prefix, output.keys, output.count, nbr];
     b.step("rulebook", k, &u, &bind, output.per_site());
     Ok(())
@@ -305,7 +305,7 @@ pub fn strided_set(
     let k = b
         .gpu()
         .kernel(&shader!("sparse_set.wgsl"), "propose", &[])?;
-    let u = tables_uniform(input, &out, 2);
+    let u = tables_params(input, &out, 2);
     let bind = [input.keys, input.count, out.bits];
     b.step("set_propose", k, &u, &bind, input.per_site());
     out.finish(b)?;
