@@ -171,26 +171,30 @@ fn residual4(o: u32, q: u32) -> vec4<f32> {
 }
 
 // Each entry point: the tile starts at site o0; lane l takes quad
-// q = (l + i·LANES)·per for i = 0, 1, … (and q + 1 when WIDE).
+// q = (l + i·LANES)·per for i = 0, 1, … (and q + 1 when WIDE). A dispatch
+// holds at most 65,535 workgroups, so workgroup g takes tiles g, g + groups,
+// g + 2·groups, … (one tile each when the sites fit one dispatch).
 @compute @workgroup_size(LANES)
-fn conv(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid: vec3<u32>) {
-    let o0 = wid.x * TILE;
+fn conv(
+    @builtin(local_invocation_id) lid: vec3<u32>,
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(num_workgroups) groups: vec3<u32>,
+) {
     let n = count[0];
-    if o0 >= n {
-        return;
-    }
-    let valid = min(n - o0, TILE);
     let quads = (p.cout + 3u) / 4u;
     let per = select(1u, 2u, WIDE);
     let units = (quads + per - 1u) / per;
-    for (var u0 = 0u; u0 < units; u0 += LANES) {
-        let q = (u0 + lid.x) * per;
-        let acc = accumulate(o0, min(q, quads - 1u), valid);
-        if q < quads {
-            for (var j = 0u; j < valid; j++) {
-                store4(o0 + j, q, acc[j], vec4<f32>(0.0));
-                if WIDE {
-                    store4(o0 + j, q + 1u, acc[8u + j], vec4<f32>(0.0));
+    for (var o0 = wid.x * TILE; o0 < n; o0 += groups.x * TILE) {
+        let valid = min(n - o0, TILE);
+        for (var u0 = 0u; u0 < units; u0 += LANES) {
+            let q = (u0 + lid.x) * per;
+            let acc = accumulate(o0, min(q, quads - 1u), valid);
+            if q < quads {
+                for (var j = 0u; j < valid; j++) {
+                    store4(o0 + j, q, acc[j], vec4<f32>(0.0));
+                    if WIDE {
+                        store4(o0 + j, q + 1u, acc[8u + j], vec4<f32>(0.0));
+                    }
                 }
             }
         }
@@ -200,25 +204,27 @@ fn conv(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid
 // Same as `conv` plus the residual: a separate entry point because a binding
 // an entry point merely references becomes part of its bind-group layout.
 @compute @workgroup_size(LANES)
-fn conv_residual(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid: vec3<u32>) {
-    let o0 = wid.x * TILE;
+fn conv_residual(
+    @builtin(local_invocation_id) lid: vec3<u32>,
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(num_workgroups) groups: vec3<u32>,
+) {
     let n = count[0];
-    if o0 >= n {
-        return;
-    }
-    let valid = min(n - o0, TILE);
     let quads = (p.cout + 3u) / 4u;
     let per = select(1u, 2u, WIDE);
     let units = (quads + per - 1u) / per;
-    for (var u0 = 0u; u0 < units; u0 += LANES) {
-        let q = (u0 + lid.x) * per;
-        let acc = accumulate(o0, min(q, quads - 1u), valid);
-        if q < quads {
-            for (var j = 0u; j < valid; j++) {
-                let o = o0 + j;
-                store4(o, q, acc[j], residual4(o, q));
-                if WIDE {
-                    store4(o, q + 1u, acc[8u + j], residual4(o, q + 1u));
+    for (var o0 = wid.x * TILE; o0 < n; o0 += groups.x * TILE) {
+        let valid = min(n - o0, TILE);
+        for (var u0 = 0u; u0 < units; u0 += LANES) {
+            let q = (u0 + lid.x) * per;
+            let acc = accumulate(o0, min(q, quads - 1u), valid);
+            if q < quads {
+                for (var j = 0u; j < valid; j++) {
+                    let o = o0 + j;
+                    store4(o, q, acc[j], residual4(o, q));
+                    if WIDE {
+                        store4(o, q + 1u, acc[8u + j], residual4(o, q + 1u));
+                    }
                 }
             }
         }
@@ -245,10 +251,15 @@ struct Bev {
 @group(0) @binding(3) var<storage, read> bev_count: array<u32>;
 @group(0) @binding(4) var<storage, read_write> bev_dense: array<f32>;
 
+// Strides by the dispatch's invocations: a large BEV has more elements than
+// one dispatch has workgroups of 64.
 @compute @workgroup_size(64)
-fn bev_zero(@builtin(global_invocation_id) gid: vec3<u32>) {
-    if gid.x < bev.total {
-        bev_out[gid.x] = 0.0;
+fn bev_zero(
+    @builtin(global_invocation_id) gid: vec3<u32>,
+    @builtin(num_workgroups) groups: vec3<u32>,
+) {
+    for (var i = gid.x; i < bev.total; i += groups.x * 64u) {
+        bev_out[i] = 0.0;
     }
 }
 

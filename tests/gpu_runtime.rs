@@ -2,7 +2,7 @@
 
 mod common;
 
-use trajtrack::gpu::{AdapterRequest, Gpu, GpuError, Shader};
+use trajtrack::gpu::{AdapterRequest, Dispatch, Gpu, GpuError, ProgramBuilder, Shader};
 
 #[test]
 fn a_filter_matching_nothing_is_a_typed_error() {
@@ -62,4 +62,27 @@ fn a_missing_entry_point_is_a_typed_error() {
         Err(GpuError::Shader { .. })
     ));
     assert!(common::gpu().kernel(&ok, "main", &[]).is_ok());
+}
+
+#[test]
+fn a_dispatch_over_the_adapter_limit_is_a_typed_error() {
+    let gpu = common::gpu();
+    let ok = Shader {
+        file: "ok.wgsl",
+        source: "@compute @workgroup_size(1)\nfn main() {}\n",
+    };
+    let limit = gpu.device.limits().max_compute_workgroups_per_dimension;
+    let mut b = ProgramBuilder::new(gpu);
+    let k = gpu.kernel(&ok, "main", &[]).unwrap();
+    b.step("too_wide", k, &[], &[], Dispatch::Direct([1, limit + 1, 1]));
+    match b.build() {
+        Err(GpuError::Dispatch {
+            step,
+            groups,
+            limit: l,
+        }) => {
+            assert_eq!((step, groups, l), ("too_wide", [1, limit + 1, 1], limit));
+        }
+        other => panic!("expected a dispatch error, got {:?}", other.map(|_| ())),
+    }
 }

@@ -715,6 +715,43 @@ fn subm_conv_matches_references() {
     }
 }
 
+/// More output tiles than one dispatch holds workgroups (65,535 × 8 sites):
+/// the conv's workgroups stride over the rest, and every site, the last
+/// ones included (NaN-poisoned before the run), matches the reference.
+#[test]
+fn subm_conv_covers_more_tiles_than_one_dispatch() {
+    let mut r = rng("subm conv past one dispatch");
+    let grid = SparseGrid {
+        batch: 2,
+        d: 9,
+        h: 181,
+        w: 197,
+    };
+    let keys = random_keys(&mut r, &grid, 0.9);
+    assert!(
+        keys.len() > 65_535 * 8,
+        "{} sites fit one dispatch",
+        keys.len()
+    );
+    let s = SparseConvShape {
+        cin: 4,
+        cout: 5,
+        relu: true,
+    };
+    let (input, x) = random_features(&mut r, grid, &keys, s.cin);
+    let w = uniform(&mut r, s.cout * TAPS * s.cin);
+    let bias = uniform(&mut r, s.cout);
+    let run = run_conv(grid, &keys, &s, &x, &w, &bias, None, None);
+    assert_eq!(run.p.read::<u32>(run.set.count)[0] as usize, keys.len());
+    let reference = sparse_conv_ref(&s, ConvKind::Submanifold, &input, &keys, &w, &bias, None);
+    assert_close(
+        &format!("subm {s:?}, {} sites", keys.len()),
+        &rows(&run.p, &run.set, run.y, s.cout),
+        &flatten(&reference),
+        TOL,
+    );
+}
+
 #[test]
 fn strided_conv_matches_references() {
     let mut r = rng("strided conv");

@@ -39,6 +39,16 @@ pub enum GpuError {
     /// Waiting for the device failed or timed out.
     #[error("waiting for the GPU failed: {0}")]
     Poll(#[from] wgpu::PollError),
+    /// A step's fixed workgroup count exceeds what the adapter dispatches.
+    #[error("step `{step}`: {groups:?} workgroups exceed the adapter's {limit} per dimension")]
+    Dispatch {
+        /// The step's label.
+        step: &'static str,
+        /// The workgroup counts it asked for.
+        groups: [u32; 3],
+        /// The adapter's `max_compute_workgroups_per_dimension`.
+        limit: u32,
+    },
     /// A program was given data that does not fit what it was built for.
     #[error("tensor `{tensor}`: {message}")]
     Shape {

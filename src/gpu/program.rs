@@ -132,7 +132,8 @@ impl<'g> ProgramBuilder<'g> {
     }
 
     /// Allocates all buffers at their declared size, writes the parameters
-    /// and creates the bind groups.
+    /// and creates the bind groups. A tensor over the adapter's binding size
+    /// or a fixed workgroup count over its dispatch limit is a typed error.
     ///
     /// The parameters live in a read-only storage buffer, not a uniform one:
     /// lavapipe (Mesa 22.3) specialises a shader on the uniform values that
@@ -147,6 +148,18 @@ impl<'g> ProgramBuilder<'g> {
             | wgpu::BufferUsages::COPY_DST
             | wgpu::BufferUsages::COPY_SRC
             | wgpu::BufferUsages::INDIRECT;
+        let limit = device.limits().max_compute_workgroups_per_dimension;
+        for s in &self.steps {
+            if let Dispatch::Direct(groups) = s.dispatch
+                && groups.iter().any(|&g| g > limit)
+            {
+                return Err(GpuError::Dispatch {
+                    step: s.label,
+                    groups,
+                    limit,
+                });
+            }
+        }
         let max_binding = device.limits().max_storage_buffer_binding_size;
         let mut buffers = Vec::with_capacity(self.tensors.len());
         for t in &self.tensors {

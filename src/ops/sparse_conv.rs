@@ -8,7 +8,7 @@
 //! [`strided_set`](super::sparse::strided_set) for the strided ones. The conv
 //! is dispatched indirectly from the output set's GPU-side count.
 
-use super::sparse::{ActiveSet, CONV_TILE, SparseGrid, SparseRef, TAPS};
+use super::sparse::{ActiveSet, CONV_TILE, MAX_GROUPS, SparseGrid, SparseRef, TAPS};
 use super::{check_len, groups, params};
 use crate::gpu::{Dispatch, GpuError, ProgramBuilder, TensorId};
 use crate::shader;
@@ -192,10 +192,10 @@ pub fn to_dense_bev(
     let total = g.keys() * channels;
     check_len(b, feat, set.cap * channels, "BEV input features")?;
     check_len(b, dense, total, "dense BEV")?;
-    if groups(total, 64) > 65_535 {
+    if u32::try_from(total).is_err() {
         return Err(GpuError::Shape {
             tensor: b.label(dense).to_string(),
-            message: format!("{total} BEV elements exceed one dispatch"),
+            message: format!("{total} BEV elements do not fit a u32 index"),
         });
     }
     let sh = shader!("sparse_conv.wgsl");
@@ -210,7 +210,8 @@ pub fn to_dense_bev(
         0,
     ]);
     let k = b.gpu().kernel(&sh, "bev_zero", &[])?;
-    let grid = Dispatch::Direct([groups(total, 64), 1, 1]);
+    // At most one dispatch of workgroups; `bev_zero` strides over the rest.
+    let grid = Dispatch::Direct([groups(total, 64).min(MAX_GROUPS as u32), 1, 1]);
     b.step("to_bev", k, &p, &[dense], grid);
     let k = b.gpu().kernel(&sh, "bev_scatter", &[])?;
     let bind = [feat, set.keys, set.count, dense];

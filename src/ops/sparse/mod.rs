@@ -33,8 +33,8 @@ pub const CONV_TILE: usize = 8;
 pub const SITE_GROUP: usize = 64;
 /// Bitmap words scanned by one invocation (CHUNK in `sparse_set.wgsl`).
 const CHUNK: usize = 64;
-/// Largest workgroup count of one dispatch dimension.
-const MAX_GROUPS: usize = 65_535;
+/// Largest workgroup count of one dispatch dimension (WebGPU's default limit).
+pub const MAX_GROUPS: usize = 65_535;
 
 /// Spatial shape [D, H, W] = [z, y, x] of one stage, for `batch` items.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -117,7 +117,7 @@ pub struct ActiveSet {
     pub count: TensorId,
     /// Indirect arguments: one invocation per site, [`SITE_GROUP`] per workgroup.
     pub site_args: TensorId,
-    /// Indirect arguments: [`CONV_TILE`] sites per workgroup.
+    /// Indirect arguments: [`CONV_TILE`] sites per workgroup, capped at one dispatch.
     pub tile_args: TensorId,
 }
 
@@ -130,7 +130,7 @@ impl ActiveSet {
         cap: usize,
     ) -> Result<Self, GpuError> {
         grid.check(name)?;
-        if cap == 0 || cap.div_ceil(CONV_TILE) > MAX_GROUPS {
+        if cap == 0 || cap.div_ceil(SITE_GROUP) > MAX_GROUPS {
             return Err(GpuError::Shape {
                 tensor: name.to_string(),
                 message: format!("site capacity {cap} is 0 or exceeds one dispatch"),
@@ -158,7 +158,8 @@ impl ActiveSet {
         }
     }
 
-    /// Dispatch with one workgroup per [`CONV_TILE`] active sites.
+    /// Dispatch with one workgroup per [`CONV_TILE`] active sites, at most
+    /// 65,535 workgroups (kernels stride over the remaining tiles).
     pub fn per_tile(&self) -> Dispatch {
         Dispatch::Indirect {
             args: self.tile_args,
@@ -218,7 +219,9 @@ impl ActiveSet {
         let grid = [groups(words, SITE_GROUP), 1, 1];
         let emit = [self.bits, self.prefix, self.chunks, self.keys];
         b.step("set_emit", k, &u, &emit, Dispatch::Direct(grid));
-        let cap_groups = |per: usize| self.cap.div_ceil(per);
+        // Per-tile kernels take their tiles in strides past one dispatch's
+        // workgroups (`sparse_conv.wgsl`); per-site ones fit by `declare`.
+        let cap_groups = |per: usize| self.cap.div_ceil(per).min(MAX_GROUPS);
         dispatch_args(
             b,
             self.count,
