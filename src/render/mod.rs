@@ -237,16 +237,24 @@ fn draw_box(pixmap: &mut Pixmap, view: &BevView, b: &BevBox) {
 }
 
 fn draw_track(pixmap: &mut Pixmap, view: &BevView, t: &BevTrack) {
+    // Consecutive centres on the same pixel add nothing; a track that never
+    // leaves its first pixel has no line to stroke (tiny-skia would warn).
     let mut pb = PathBuilder::new();
-    for (k, c) in t.centers.iter().enumerate() {
+    let mut last: Option<(f32, f32)> = None;
+    let mut moved = false;
+    for c in &t.centers {
         let (x, y) = view.to_image(*c);
-        if k == 0 {
-            pb.move_to(x, y);
-        } else {
-            pb.line_to(x, y);
+        match last {
+            None => pb.move_to(x, y),
+            Some(p) if p == (x, y) => continue,
+            Some(_) => {
+                pb.line_to(x, y);
+                moved = true;
+            }
         }
+        last = Some((x, y));
     }
-    if let Some(path) = pb.finish() {
+    if let Some(path) = pb.finish().filter(|_| moved) {
         let stroke = Stroke {
             width: 2.0,
             ..Stroke::default()
