@@ -96,7 +96,10 @@ fn conv(
         .map(|_| rng.random_range(-scale..scale) * 2.0)
         .collect();
     let bias: Vec<f32> = (0..s.cout).map(|_| rng.random_range(-0.1..0.1)).collect();
-    let (tw, tb) = (b.tensor("w", krsc.len()), b.tensor("b", s.cout));
+    let (tw, tb) = (
+        b.tensor("w", TAPS * s.cin * s.padded_cout()),
+        b.tensor("b", s.cout),
+    );
     let y = b.tensor("y", set.cap * s.cout);
     sparse_conv(b, &s, in_cap, set, nbr, x, tw, tb, residual, y).expect("conv");
     wts.tensors

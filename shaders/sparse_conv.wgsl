@@ -7,7 +7,8 @@
 // invocation, so the result is bitwise reproducible.
 //
 // Layouts: x [in_cap, cin], y and res [out_cap, cout] (row-major, row = site),
-// W [27, cin, cout] (spconv's KRSC [cout, 27, cin] repacked once at load),
+// W [27, cin, cout4] as vec4s, cout4 = cout rounded up to 4 with zero
+// weights (spconv's KRSC [cout, 27, cin] repacked once at load),
 // nbr [27, out_cap] (u32), count[0] = active output sites.
 //
 // Lanes run over quads of output channels (pairs of quads when WIDE); a
@@ -33,7 +34,7 @@ struct Params {
 
 @group(0) @binding(0) var<storage, read> p: Params;
 @group(0) @binding(1) var<storage, read> x: array<f32>;
-@group(0) @binding(2) var<storage, read> wt: array<f32>;
+@group(0) @binding(2) var<storage, read> wt: array<vec4<f32>>;
 @group(0) @binding(3) var<storage, read> bias: array<f32>;
 @group(0) @binding(4) var<storage, read> nbr: array<u32>;
 @group(0) @binding(5) var<storage, read> count: array<u32>;
@@ -54,16 +55,11 @@ fn gather(base: u32, ci: u32, ok: bool) -> f32 {
     return select(0.0, x[base + ci], ok);
 }
 
-// Output channels 4q .. 4q + 3, clamped to cout − 1.
-fn quad(q: u32) -> vec4<u32> {
-    let last = p.cout - 1u;
-    return min(vec4<u32>(4u * q) + vec4<u32>(0u, 1u, 2u, 3u), vec4<u32>(last));
-}
-
 // The sums of output channels 4q .. 4q + 3 (then 4q + 4 .. 4q + 7 when
 // WIDE) over the tile of 8 sites starting at site o0, each summed over
-// k = 0..26, then ci = 0..cin−1. Channels past cout read the last channel's
-// weights; the caller does not store them.
+// k = 0..26, then ci = 0..cin−1. Channels past cout have zero weights (or,
+// for a second quad past the last, the last quad's); the caller does not
+// store them.
 fn accumulate(o0: u32, q: u32, valid: u32) -> array<vec4<f32>, 16> {
     var a0 = vec4<f32>(0.0);
     var a1 = vec4<f32>(0.0);
@@ -101,8 +97,10 @@ fn accumulate(o0: u32, q: u32, valid: u32) -> array<vec4<f32>, 16> {
         let r5 = row(n5);
         let r6 = row(n6);
         let r7 = row(n7);
-        var w = vec4<u32>(k * p.cin * p.cout) + quad(q);
-        var w2 = vec4<u32>(k * p.cin * p.cout) + quad(q + 1u);
+        let cq = (p.cout + 3u) / 4u;
+        // Quad q + 1 of the last quad reads quad q: its sums are not stored.
+        var w = k * p.cin * cq + q;
+        var w2 = k * p.cin * cq + min(q + 1u, cq - 1u);
         for (var ci = 0u; ci < p.cin; ci++) {
             let x0 = gather(r0, ci, n0 != NONE);
             let x1 = gather(r1, ci, n1 != NONE);
@@ -112,8 +110,8 @@ fn accumulate(o0: u32, q: u32, valid: u32) -> array<vec4<f32>, 16> {
             let x5 = gather(r5, ci, n5 != NONE);
             let x6 = gather(r6, ci, n6 != NONE);
             let x7 = gather(r7, ci, n7 != NONE);
-            let wv = vec4<f32>(wt[w.x], wt[w.y], wt[w.z], wt[w.w]);
-            w += vec4<u32>(p.cout);
+            let wv = wt[w];
+            w += cq;
             a0 += wv * x0;
             a1 += wv * x1;
             a2 += wv * x2;
@@ -123,8 +121,8 @@ fn accumulate(o0: u32, q: u32, valid: u32) -> array<vec4<f32>, 16> {
             a6 += wv * x6;
             a7 += wv * x7;
             if WIDE {
-                let wv2 = vec4<f32>(wt[w2.x], wt[w2.y], wt[w2.z], wt[w2.w]);
-                w2 += vec4<u32>(p.cout);
+                let wv2 = wt[w2];
+                w2 += cq;
                 b0 += wv2 * x0;
                 b1 += wv2 * x1;
                 b2 += wv2 * x2;

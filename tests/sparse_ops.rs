@@ -641,7 +641,7 @@ fn run_conv(
     };
     let (tx, tw, tb) = (
         b.tensor("x", cap * s.cin),
-        b.tensor("w", krsc.len()),
+        b.tensor("w", TAPS * s.cin * s.padded_cout()),
         b.tensor("bias", s.cout),
     );
     let (tr, y) = (
@@ -851,8 +851,11 @@ fn pack_weights_rejects_wrong_sizes() {
     assert!(pack_weights(&s, &[0.0; 161]).is_none());
     let w: Vec<f32> = (0..162).map(|v| v as f32).collect();
     let packed = pack_weights(&s, &w).unwrap();
-    // W[co=2, k=26, ci=1] sits at [(26·2 + 1)·3 + 2].
-    assert_eq!(packed[(26 * 2 + 1) * 3 + 2], w[(2 * 27 + 26) * 2 + 1]);
+    // Rows of cout4 = 4: W[co=2, k=26, ci=1] sits at [(26·2 + 1)·4 + 2], and
+    // the padding channel 3 is zero.
+    assert_eq!(packed.len(), 27 * 2 * 4);
+    assert_eq!(packed[(26 * 2 + 1) * 4 + 2], w[(2 * 27 + 26) * 2 + 1]);
+    assert!(packed.iter().skip(3).step_by(4).all(|&v| v == 0.0));
 }
 
 // ---- dense BEV -----------------------------------------------------------------
@@ -903,7 +906,10 @@ fn chain_conv(
     residual: Option<TensorId>,
     (krsc, bias): (&[f32], &[f32]),
 ) -> TensorId {
-    let (tw, tb) = (b.tensor("w", krsc.len()), b.tensor("b", s.cout));
+    let (tw, tb) = (
+        b.tensor("w", TAPS * s.cin * s.padded_cout()),
+        b.tensor("b", s.cout),
+    );
     let y = b.tensor("y", set.cap * s.cout);
     sparse_conv(b, s, in_cap, set, nbr, x, tw, tb, residual, y).unwrap();
     uploads.push((tw, pack_weights(s, krsc).unwrap()));

@@ -29,6 +29,11 @@ pub struct SparseConvShape {
 }
 
 impl SparseConvShape {
+    /// Output channels rounded up to a multiple of 4 (the packed weights' row).
+    pub fn padded_cout(&self) -> usize {
+        self.cout.next_multiple_of(4)
+    }
+
     /// Multiply-accumulates for `pairs` (input, output) neighbour pairs.
     pub fn macs(&self, pairs: usize) -> f64 {
         (pairs * self.cin * self.cout) as f64
@@ -36,17 +41,20 @@ impl SparseConvShape {
 }
 
 /// Repacks spconv KRSC weights `[cout, 3, 3, 3, cin]` (= `[cout, 27, cin]`)
-/// into the kernel's `[27, cin, cout]` layout (done once, at load).
-/// Returns `None` when `krsc` does not hold `cout·27·cin` values.
+/// into the kernel's `[27, cin, cout4]` layout, `cout4` = cout rounded up to
+/// a multiple of 4 with zeros, so that each lane loads its 4 output channels'
+/// weights as one `vec4` (done once, at load). Returns `None` when `krsc`
+/// does not hold `cout·27·cin` values.
 pub fn pack_weights(s: &SparseConvShape, krsc: &[f32]) -> Option<Vec<f32>> {
     if krsc.len() != s.cout * TAPS * s.cin {
         return None;
     }
-    let mut packed = vec![0.0; krsc.len()];
+    let cout4 = s.padded_cout();
+    let mut packed = vec![0.0; TAPS * s.cin * cout4];
     for co in 0..s.cout {
         for k in 0..TAPS {
             for ci in 0..s.cin {
-                packed[(k * s.cin + ci) * s.cout + co] = krsc[(co * TAPS + k) * s.cin + ci];
+                packed[(k * s.cin + ci) * cout4 + co] = krsc[(co * TAPS + k) * s.cin + ci];
             }
         }
     }
@@ -78,7 +86,7 @@ pub fn sparse_conv(
         });
     }
     check_len(b, x, input_cap * s.cin, "sparse conv input")?;
-    check_len(b, w, TAPS * s.cin * s.cout, "sparse conv weight")?;
+    check_len(b, w, TAPS * s.cin * s.padded_cout(), "sparse conv weight")?;
     check_len(b, bias, s.cout, "sparse conv bias")?;
     check_len(b, nbr, TAPS * out.cap, "neighbour table")?;
     check_len(b, y, out.cap * s.cout, "sparse conv output")?;
