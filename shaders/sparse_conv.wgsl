@@ -30,6 +30,8 @@ struct Params {
     cout: u32,
     out_cap: u32,
     relu: u32,
+    // 1: add `res`; 0: `res` is a placeholder binding that is never read.
+    residual: u32,
 }
 
 @group(0) @binding(0) var<storage, read> p: Params;
@@ -156,9 +158,13 @@ fn store4(o: u32, q: u32, acc: vec4<f32>, extra: vec4<f32>) {
     }
 }
 
-// The residual of channels 4q .. 4q + 3 of site o (0 past cout).
+// The residual of channels 4q .. 4q + 3 of site o (0 past cout, or
+// without a residual).
 fn residual4(o: u32, q: u32) -> vec4<f32> {
     var r = vec4<f32>(0.0);
+    if p.residual == 0u {
+        return r;
+    }
     for (var e = 0u; e < 4u; e++) {
         let co = 4u * q + e;
         if co < p.cout {
@@ -168,41 +174,12 @@ fn residual4(o: u32, q: u32) -> vec4<f32> {
     return r;
 }
 
-// Each entry point: the tile starts at site o0; lane l takes quad
-// q = (l + i·LANES)·per for i = 0, 1, … (and q + 1 when WIDE). A dispatch
-// holds at most 65,535 workgroups, so workgroup g takes tiles g, g + groups,
-// g + 2·groups, … (one tile each when the sites fit one dispatch).
+// The tile starts at site o0; lane l takes quad q = (l + i·LANES)·per for
+// i = 0, 1, … (and q + 1 when WIDE). A dispatch holds at most 65,535
+// workgroups, so workgroup g takes tiles g, g + groups, g + 2·groups, … (one
+// tile each when the sites fit one dispatch).
 @compute @workgroup_size(LANES)
 fn conv(
-    @builtin(local_invocation_id) lid: vec3<u32>,
-    @builtin(workgroup_id) wid: vec3<u32>,
-    @builtin(num_workgroups) groups: vec3<u32>,
-) {
-    let n = count[0];
-    let quads = (p.cout + 3u) / 4u;
-    let per = select(1u, 2u, WIDE);
-    let units = (quads + per - 1u) / per;
-    for (var o0 = wid.x * TILE; o0 < n; o0 += groups.x * TILE) {
-        let valid = min(n - o0, TILE);
-        for (var u0 = 0u; u0 < units; u0 += LANES) {
-            let q = (u0 + lid.x) * per;
-            let acc = accumulate(o0, min(q, quads - 1u), valid);
-            if q < quads {
-                for (var j = 0u; j < valid; j++) {
-                    store4(o0 + j, q, acc[j], vec4<f32>(0.0));
-                    if WIDE {
-                        store4(o0 + j, q + 1u, acc[8u + j], vec4<f32>(0.0));
-                    }
-                }
-            }
-        }
-    }
-}
-
-// Same as `conv` plus the residual: a separate entry point because a binding
-// an entry point merely references becomes part of its bind-group layout.
-@compute @workgroup_size(LANES)
-fn conv_residual(
     @builtin(local_invocation_id) lid: vec3<u32>,
     @builtin(workgroup_id) wid: vec3<u32>,
     @builtin(num_workgroups) groups: vec3<u32>,

@@ -96,17 +96,19 @@ pub fn sparse_conv(
     let lanes = quads.div_ceil(if wide { 2 } else { 1 }).min(MAX_LANES);
     let constants = [("LANES", lanes as f64), ("WIDE", f64::from(u8::from(wide)))];
     let sh = shader!("sparse_conv.wgsl");
-    let p = params(&[s.cin as u32, s.cout as u32, out.cap as u32, s.relu as u32]);
-    let mut bind = vec![x, w, bias, nbr, out.count, y];
-    let entry = match residual {
-        Some(r) => {
-            check_len(b, r, out.cap * s.cout, "sparse conv residual")?;
-            bind.push(r);
-            "conv_residual"
-        }
-        None => "conv",
-    };
-    let k = b.gpu().kernel(&sh, entry, &constants)?;
+    if let Some(r) = residual {
+        check_len(b, r, out.cap * s.cout, "sparse conv residual")?;
+    }
+    let p = params(&[
+        s.cin as u32,
+        s.cout as u32,
+        out.cap as u32,
+        s.relu as u32,
+        residual.is_some() as u32,
+    ]);
+    // Without a residual the bias fills its binding (read-only, never read).
+    let bind = [x, w, bias, nbr, out.count, y, residual.unwrap_or(bias)];
+    let k = b.gpu().kernel(&sh, "conv", &constants)?;
     b.step("sparse_conv", k, &p, &bind, out.per_tile());
     debug_assert_eq!(CONV_TILE, 8, "TILE in sparse_conv.wgsl");
     Ok(())
