@@ -86,3 +86,28 @@ fn a_dispatch_over_the_adapter_limit_is_a_typed_error() {
         other => panic!("expected a dispatch error, got {:?}", other.map(|_| ())),
     }
 }
+
+#[test]
+fn an_error_wgpu_reports_is_a_typed_error_not_a_panic() {
+    // A device of its own: the error slot is per device, and the shared one
+    // serves the other tests of this binary at the same time.
+    let gpu = Gpu::new(&AdapterRequest::from_env()).unwrap();
+    let one_buffer = Shader {
+        file: "one_buffer.wgsl",
+        source: "@group(0) @binding(1) var<storage, read_write> y: array<f32>;\n\
+                 @compute @workgroup_size(1)\nfn main() { y[0] = 1.0; }\n",
+    };
+    let k = gpu.kernel(&one_buffer, "main", &[]).unwrap();
+    let mut b = ProgramBuilder::new(&gpu);
+    let (y, extra) = (b.tensor("y", 1), b.tensor("extra", 1));
+    // Two tensors where the layout has one binding: wgpu rejects the bind group.
+    b.step("mismatch", k, &[], &[y, extra], Dispatch::Direct([1, 1, 1]));
+    match b.build() {
+        Err(GpuError::Device(message)) => {
+            assert!(message.contains("mismatch"), "{message}");
+        }
+        other => panic!("expected a device error, got {:?}", other.map(|_| ())),
+    }
+    // Taken once: the device goes on.
+    assert!(gpu.take_device_error().is_ok());
+}

@@ -2,7 +2,7 @@
 
 use super::GpuError;
 use std::collections::HashMap;
-use std::sync::Mutex;
+use std::sync::{Arc, Mutex};
 
 /// Environment variable that overrides the adapter choice.
 ///
@@ -44,6 +44,9 @@ pub struct Gpu {
     pub timestamps: bool,
     /// Compiled pipelines by shader file, entry point and constants.
     pub(super) kernels: Mutex<HashMap<String, wgpu::ComputePipeline>>,
+    /// The first wgpu error no error scope caught since it was last taken
+    /// (wgpu's default would panic).
+    uncaptured: Arc<Mutex<Option<String>>>,
 }
 
 /// Preference rank of a device type: hardware first, then the software adapter.
@@ -136,6 +139,12 @@ impl Gpu {
                 adapter: info.name.clone(),
                 source,
             })?;
+        let uncaptured = Arc::new(Mutex::new(None));
+        let slot = Arc::clone(&uncaptured);
+        device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
+            let mut first = slot.lock().unwrap_or_else(|p| p.into_inner());
+            first.get_or_insert_with(|| e.to_string());
+        }));
         Ok(Self {
             device,
             queue,
@@ -143,7 +152,19 @@ impl Gpu {
             reason,
             timestamps,
             kernels: Mutex::default(),
+            uncaptured,
         })
+    }
+
+    /// Fails with the first wgpu error that no error scope caught since the
+    /// last call, and clears it. The device is shared, so the call that
+    /// reports an error may be a later one than the call that caused it.
+    pub fn take_device_error(&self) -> Result<(), GpuError> {
+        let mut first = self.uncaptured.lock().unwrap_or_else(|p| p.into_inner());
+        match first.take() {
+            Some(message) => Err(GpuError::Device(message)),
+            None => Ok(()),
+        }
     }
 
     /// One line naming the adapter, for reports next to every number.

@@ -33,6 +33,10 @@ pub enum GpuError {
         /// wgpu/naga's message, with the source around the error.
         message: String,
     },
+    /// wgpu reported an error outside any error scope (validation, out of
+    /// memory, a lost device).
+    #[error("the GPU device reported an error: {0}")]
+    Device(String),
     /// A buffer could not be mapped for readback.
     #[error("reading back GPU results failed: {0}")]
     Readback(String),

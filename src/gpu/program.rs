@@ -133,14 +133,17 @@ impl<'g> ProgramBuilder<'g> {
 
     /// Allocates all buffers at their declared size, writes the parameters
     /// and creates the bind groups. A tensor over the adapter's binding size
-    /// or a fixed workgroup count over its dispatch limit is a typed error.
+    /// or a fixed workgroup count over its dispatch limit is a typed error,
+    /// and so is anything wgpu rejects ([`GpuError::Device`]).
     ///
-    /// The parameters live in a read-only storage buffer, not a uniform one:
-    /// lavapipe (Mesa 22.3) specialises a shader on the uniform values that
-    /// bound its loops and, when that shrinks the shader enough, recompiles it
-    /// at every dispatch, keeping each copy until the pipeline is dropped:
-    /// host memory grew by about 690 KB per frame for one sparse conv with 4
-    /// input channels. Storage loads are never inlined, so every step runs the
+    /// The parameters live in a read-only storage buffer, not a uniform one.
+    /// With uniforms, lavapipe (Mesa 22.3) grew the host heap by about 690 KB
+    /// at every dispatch of a sparse conv whose channel loop ran 1 to 6 times
+    /// (not 7 or more), whatever the number of sites, and freed it only at
+    /// teardown; reading the same loop bound from a storage buffer stopped
+    /// it. This fits lavapipe's inlining of uniform values that bound loops
+    /// (a specialised shader compiled per dispatch when unrolling shrinks it
+    /// enough); storage values are never inlined, so every step runs the
     /// pipeline compiled once.
     pub fn build(self) -> Result<Program<'g>, GpuError> {
         let device = &self.gpu.device;
@@ -270,6 +273,7 @@ impl<'g> ProgramBuilder<'g> {
             .iter()
             .map(|t| vec![0u8; buffers[t.0].size() as usize])
             .collect();
+        self.gpu.take_device_error()?;
         Ok(Program {
             gpu: self.gpu,
             tensors: self.tensors,
@@ -386,6 +390,7 @@ impl Program<'_> {
             submission_index: Some(index),
             timeout: None,
         })?;
+        self.gpu.take_device_error()?;
         rx.recv()
             .map_err(|e| GpuError::Readback(e.to_string()))?
             .map_err(|e| GpuError::Readback(e.to_string()))?;
