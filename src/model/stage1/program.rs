@@ -165,7 +165,7 @@ impl Stage1Tensors {
         this: &PointCloud,
         refs: &[Box3],
     ) -> Result<(), Stage1Error> {
-        let cuts: Vec<(Vec<[f32; 4]>, Vec<[f32; 4]>)> = refs
+        let cuts: Vec<(Vec<_>, Vec<_>)> = refs
             .iter()
             .map(|r| {
                 (
