@@ -7,7 +7,7 @@
 //! `[b·pcap, (b+1)·pcap)` in source order, with a keep mask, so nothing is
 //! compacted and the voxel sums run in a fixed order.
 
-use super::sparse::{ActiveSet, SITE_GROUP, SparseGrid, SparseRef};
+use super::sparse::{ActiveSet, MAX_GROUPS, SITE_GROUP, SparseGrid, SparseRef};
 use super::{check_len, groups, params};
 use crate::gpu::{Dispatch, GpuError, ProgramBuilder, TensorId};
 use crate::shader;
@@ -81,7 +81,7 @@ pub fn crop(
     cloud: TensorId,
     items: TensorId,
 ) -> Result<Cropped, GpuError> {
-    if s.batch == 0 || s.pcap == 0 || s.pcap.div_ceil(64) > 65_535 || s.batch > 65_535 {
+    if s.batch == 0 || s.pcap == 0 || s.pcap.div_ceil(64) > MAX_GROUPS || s.batch > MAX_GROUPS {
         return Err(GpuError::Shape {
             tensor: b.label(items).to_string(),
             message: format!(
