@@ -30,7 +30,7 @@ from safetensors.torch import save_file
 from torch import nn
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from trajtrack_ref.data import TrainSampler, load_dataset  # noqa: E402
+from trajtrack_ref.data import TrainSampler, load_dataset, pool_datasets  # noqa: E402
 from trajtrack_ref.imm import IMM, IMM_SCOPE, ImmConfig  # noqa: E402
 from trajtrack_ref.losses import RLELoss, total_loss  # noqa: E402
 from trajtrack_ref.stage1 import Stage1, preset, voxelize  # noqa: E402
@@ -61,32 +61,57 @@ class TrajTrackTrain(nn.Module):
         _, _, out = self.stage1.forward_voxels(batch["voxel_features"], batch["voxel_coords"],
                                                batch["batch_size"], batch["wlh"])
         losses = {"regression_loss": self.criterion(out[:, :3], out[:, 3:6], batch["box_label"])}
-        n = imm_batch or len(batch["heading"])
-        losses.update(self.imm.losses(batch["history"][:n], batch["heading"][:n], batch["future"][:n],
-                                      batch["future_mask"][:n], sample_k=self.imm.cfg.num_samples))
+        n = len(batch["heading"]) if imm_batch is None else imm_batch
+        if n > 0:
+            losses.update(self.imm.losses(batch["history"][:n], batch["heading"][:n], batch["future"][:n],
+                                          batch["future_mask"][:n], sample_k=self.imm.cfg.num_samples))
+        else:  # Stage 1 alone (the IMM is trained on trajectories by train_imm.py)
+            zero = out.new_zeros(())
+            losses.update({k: zero for k in ("mse_loss", "kld_loss", "sample_loss")})
         losses["total"] = total_loss(losses, imm_weight)
         return losses
 
 
-def collate(samples, cfg, device):
-    """Voxelises each pair as batch items (2i = prev, 2i+1 = this) and stacks the rest."""
+def voxel_batch(pairs, cfg, device) -> dict:
+    """Voxelises (prev, this) point pairs as batch items 2i = prev, 2i+1 = this."""
     feats, coords = [], []
-    for i, s in enumerate(samples):
-        for j, pts in enumerate((s["prev_points"], s["this_points"])):
+    for i, pair in enumerate(pairs):
+        for j, pts in enumerate(pair):
             f, c = voxelize(pts, cfg)
             if len(f) == 0:  # every point fell outside the grid: the centre sentinel
                 f, c = voxelize(np.zeros((1, 4), np.float32), cfg)
             feats.append(f)
             coords.append(np.concatenate([np.full((len(c), 1), 2 * i + j, np.int32), c], 1))
-    stack = lambda k: torch.from_numpy(np.stack([s[k] for s in samples])).to(device)
     return {
         "voxel_features": torch.from_numpy(np.concatenate(feats)).to(device),
         "voxel_coords": torch.from_numpy(np.concatenate(coords)).to(device),
-        "batch_size": 2 * len(samples),
+        "batch_size": 2 * len(pairs),
+    }
+
+
+def collate(samples, cfg, device):
+    """`voxel_batch` of the samples' point pairs, and the rest stacked."""
+    stack = lambda k: torch.from_numpy(np.stack([s[k] for s in samples])).to(device)
+    return {
+        **voxel_batch([(s["prev_points"], s["this_points"]) for s in samples], cfg, device),
         "wlh": stack("wlh"), "box_label": stack("box_label"), "history": stack("history"),
         "future": stack("future"), "future_mask": stack("future_mask"),
         "heading": torch.tensor([float(s["heading"]) for s in samples], device=device),
     }
+
+
+class OnlineBatches:
+    """Batches cut, augmented and voxelised from the sampler as they are drawn."""
+
+    def __init__(self, sampler: TrainSampler, cfg, batch_size: int, world: int = 1, rank: int = 0):
+        self.sampler, self.cfg, self.batch_size = sampler, cfg, batch_size
+        self.world, self.rank = world, rank
+
+    def next(self, device):
+        # Each rank draws from its own shard of the sampler's indices.
+        n = len(self.sampler) // self.world
+        idx = self.sampler.rng.integers(n, size=self.batch_size) * self.world + self.rank
+        return collate([self.sampler[int(i)] for i in idx], self.cfg, device)
 
 
 def param_groups(model, weight_decay):
@@ -111,6 +136,44 @@ def export_state(model: TrajTrackTrain) -> tuple[dict, dict]:
     return state, {"config": json.dumps(config)}
 
 
+def load_weights(model: TrajTrackTrain, path: Path) -> None:
+    """Initialises Stage 1 and the IMM from a shipped safetensors file
+    (official names, as `export` writes them); the RLE flow keeps its init."""
+    from safetensors.torch import load_file
+
+    state = load_file(str(path))
+    model.stage1.load_state_dict({k: v for k, v in state.items() if not k.startswith(IMM_SCOPE)}, strict=True)
+    model.imm.load_state_dict({k[len(IMM_SCOPE):]: v for k, v in state.items() if k.startswith(IMM_SCOPE)},
+                              strict=True)
+
+
+@torch.no_grad()
+def recalibrate_bn(stage1: nn.Module, batches) -> int:
+    """Replaces every BatchNorm's running statistics by their plain average
+    over `batches` (collated training batches) under the final weights.
+
+    With the released momentum (0.01) and a constant learning rate the
+    running statistics trail the weights; the trailing mean shifted the
+    exported model's offsets (the z sink: −0.05 m per frame for cars,
+    −0.15 m for pedestrians on ground-truth pairs, near zero with batch
+    statistics). Returns the number of batches used."""
+    norms = [m for m in stage1.modules() if isinstance(m, nn.modules.batchnorm._BatchNorm)]
+    saved = [(m.momentum, m.training) for m in norms]
+    for m in norms:
+        m.reset_running_stats()
+        m.momentum = None  # cumulative moving average
+    was_training = stage1.training
+    stage1.train()
+    n = 0
+    for batch in batches:
+        stage1.forward_voxels(batch["voxel_features"], batch["voxel_coords"], batch["batch_size"], batch["wlh"])
+        n += 1
+    for m, (momentum, _) in zip(norms, saved):
+        m.momentum = momentum
+    stage1.train(was_training)
+    return n
+
+
 def export(model: TrajTrackTrain, path: Path, extra_meta: dict | None = None) -> None:
     state, meta = export_state(model)
     if extra_meta:
@@ -128,7 +191,8 @@ def save_checkpoint(path: Path, model, optim, state: dict) -> None:
 
 def parse_args(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--data", required=True, help="nuScenes dataroot or KITTI tracking root (holding training/)")
+    p.add_argument("--data", required=True, nargs="+",
+                   help="nuScenes dataroots or KITTI tracking roots (holding training/); several are pooled")
     p.add_argument("--split", default="train", help="split of trajtrack-sim.json (all scenes without it)")
     p.add_argument("--category", default="car")
     p.add_argument("--stage1-preset", default=None, help="Stage 1 preset (default lite-<category>)")
@@ -145,6 +209,10 @@ def parse_args(argv=None):
     p.add_argument("--checkpoint", type=Path, default=None)
     p.add_argument("--checkpoint-minutes", type=float, default=5.0)
     p.add_argument("--resume", action="store_true")
+    p.add_argument("--init", type=Path, default=None,
+                   help="start from this shipped safetensors file (when not resuming a checkpoint)")
+    p.add_argument("--bn-batches", type=int, default=64,
+                   help="batches that recompute the BatchNorm statistics before export (0: keep the running ones)")
     p.add_argument("--export", type=Path, default=None)
     p.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
     p.add_argument("--threads", type=int, default=1, help="torch threads (spconv CPU needs 1)")
@@ -171,7 +239,7 @@ def main(argv=None) -> dict:
 
     s1cfg = preset(args.stage1_preset or f"lite-{args.category}")
     imm_cfg = ImmConfig(**IMM_PRESETS[args.imm])
-    tracklets, store = load_dataset(args.data, args.category, args.split)
+    tracklets, store = pool_datasets([load_dataset(root, args.category, args.split) for root in args.data])
     sampler = TrainSampler(tracklets, store, s1cfg.point_cloud_range, history_len=imm_cfg.history_len,
                            horizon=imm_cfg.horizon,
                            current_future_index=imm_cfg.alignment["current_future_index"],
@@ -185,11 +253,17 @@ def main(argv=None) -> dict:
         ck = torch.load(args.checkpoint, map_location=device, weights_only=False)
         model.load_state_dict(ck["model"])
         optim.load_state_dict(ck["optimizer"])
+        for group in optim.param_groups:  # --lr applies to the resumed run too
+            group["lr"] = args.lr
         state = {k: ck[k] for k in state}
         sampler.rng = np.random.default_rng(ck["sampler_seed"] + state["step"])
         torch.set_rng_state(ck["torch_rng"])
         if rank == 0:
             print(f"resumed {args.checkpoint} at step {state['step']}", flush=True)
+    elif args.init:
+        load_weights(model, args.init)
+        if rank == 0:
+            print(f"initialised from {args.init}", flush=True)
     net = model
     if distributed:
         net = nn.parallel.DistributedDataParallel(
@@ -246,6 +320,11 @@ def main(argv=None) -> dict:
         if args.checkpoint:
             save_checkpoint(args.checkpoint, model, optim, final)
         if args.export:
+            if args.bn_batches > 0:
+                gen = (collate([sampler[int(i)] for i in sampler.rng.integers(len(sampler), size=args.batch_size)],
+                               s1cfg, device) for _ in range(args.bn_batches))
+                n = recalibrate_bn(model.stage1, gen)
+                print(f"BatchNorm statistics recomputed over {n} batches", flush=True)
             model.eval()
             export(model, args.export)
             print(f"exported {args.export} ({args.export.stat().st_size / 1e6:.2f} MB)", flush=True)

@@ -282,6 +282,29 @@ def load_dataset(root, category: str, split: str = "train"):
     return load_nuscenes(root, category, split)
 
 
+class PooledStore:
+    """Several datasets' cloud stores behind one index space."""
+
+    def __init__(self, stores: List[CloudStore]):
+        self.stores = stores
+        self.offsets = np.cumsum([0] + [len(s.entries) for s in stores])
+
+    def get(self, index: int) -> np.ndarray:
+        k = int(np.searchsorted(self.offsets, index, side="right") - 1)
+        return self.stores[k].get(index - int(self.offsets[k]))
+
+
+def pool_datasets(datasets):
+    """(tracklets, store) pairs of several roots → one list of tracklets over a
+    `PooledStore` (one dataset is returned as it is)."""
+    if len(datasets) == 1:
+        return datasets[0]
+    store = PooledStore([s for _, s in datasets])
+    tracklets = [Tracklet(t.token, t.boxes, [c + int(off) for c in t.clouds])
+                 for (ts, _), off in zip(datasets, store.offsets) for t in ts]
+    return tracklets, store
+
+
 def imm_window(frame: int, history_len: int, current_future_index: int):
     """The Rust `ImmConfig::window` (frame ≥ 1): (history frames, future index).
     Frame 0 uses frame 1's window."""

@@ -70,9 +70,11 @@ BIG_RANGE = [-9.6, -9.6, -3.0, 9.6, 9.6, 3.0]
 
 def preset(name: str) -> Stage1Config:
     """The Rust `Stage1Config::preset`: `nuscenes-{car,pedestrian,truck,
-    trailer,bus}`, `kitti-car`, or `lite-<category>` (narrower, same names)."""
+    trailer,bus}`, `kitti-car`, or `lite-<category>` / `lite-kitti-car`
+    (narrower, same names)."""
     if name.startswith("lite-"):
-        cfg = preset("nuscenes-" + name[len("lite-"):])
+        rest = name[len("lite-"):]
+        cfg = preset(rest if rest.startswith("kitti-") else "nuscenes-" + rest)
         cfg.name = name
         cfg.backbone_channels = [8, 8, 16, 32, 32]
         cfg.bev_channels = 64

@@ -62,10 +62,16 @@ impl Stage1Config {
 
     /// The official preset for a category name: `nuscenes-car`,
     /// `nuscenes-pedestrian`, `nuscenes-truck`, `nuscenes-trailer`,
-    /// `nuscenes-bus`, `kitti-car`, or a `lite-<category>` variant.
+    /// `nuscenes-bus`, `kitti-car`, or a lite variant: `lite-<category>`
+    /// of a nuScenes preset, or `lite-kitti-car`.
     pub fn preset(name: &str) -> Option<Self> {
-        if let Some(category) = name.strip_prefix("lite-") {
-            return Self::preset(&format!("nuscenes-{category}")).map(|c| c.lite(name));
+        if let Some(rest) = name.strip_prefix("lite-") {
+            let full = if rest.starts_with("kitti-") {
+                rest.to_string()
+            } else {
+                format!("nuscenes-{rest}")
+            };
+            return Self::preset(&full).map(|c| c.lite(name));
         }
         let c = match name {
             "nuscenes-car" => Self::full(name, CAR_RANGE, [0.075, 0.075, 0.15], true),
@@ -80,7 +86,7 @@ impl Stage1Config {
     }
 
     /// Every preset name [`Stage1Config::preset`] accepts.
-    pub const PRESETS: [&'static str; 11] = [
+    pub const PRESETS: [&'static str; 12] = [
         "nuscenes-car",
         "nuscenes-pedestrian",
         "nuscenes-truck",
@@ -92,6 +98,7 @@ impl Stage1Config {
         "lite-truck",
         "lite-trailer",
         "lite-bus",
+        "lite-kitti-car",
     ];
 
     /// The lite variant: the same layers and parameter names, narrower.
