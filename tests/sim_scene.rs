@@ -211,3 +211,62 @@ fn ego_pose_and_calibration_are_consistent() {
         }
     }
 }
+
+/// The motion-only scene (no sweep) has the scanned scene's world, poses and
+/// boxes, frame by frame; its trajectories hold exactly the car and
+/// pedestrian boxes, in the global frame (nuScenes) or each frame's sensor
+/// frame (KITTI).
+#[test]
+fn motion_only_scene_has_the_same_boxes_and_trajectories() {
+    use trajtrack::data::Category;
+    use trajtrack::sim::{OutputFormat, generate_scene_motion, scene_trajectories};
+    let s = seed();
+    let cfg = config(SensorPreset::Nuscenes, 4, s);
+    let scanned = generate_scene(&cfg, 3);
+    let motion = generate_scene_motion(&cfg, 3);
+    assert_eq!(scanned.frames.len(), motion.frames.len());
+    for (a, b) in scanned.frames.iter().zip(&motion.frames) {
+        assert_eq!(a.ego_pose, b.ego_pose);
+        assert!(b.points.is_empty());
+        let boxes = |f: &trajtrack::sim::SimFrame| {
+            f.objects
+                .iter()
+                .map(|o| (o.instance, o.kind, o.global_box))
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(boxes(a), boxes(b));
+        assert!(b.objects.iter().all(|o| o.num_lidar_pts == 0));
+    }
+    let cats = [Category::Car, Category::Pedestrian];
+    let wanted = |kind: AgentKind| matches!(kind, AgentKind::Car | AgentKind::Pedestrian);
+    let expected: usize = motion
+        .frames
+        .iter()
+        .map(|f| f.objects.iter().filter(|o| wanted(o.kind)).count())
+        .sum();
+    assert!(expected > 0, "the scene must hold cars or pedestrians");
+    for format in [OutputFormat::Nuscenes, OutputFormat::Kitti] {
+        let trajectories = scene_trajectories(&motion, format, &cats);
+        let total: usize = trajectories.iter().map(|t| t.boxes.len()).sum();
+        assert_eq!(total, expected, "{format:?}");
+        for t in &trajectories {
+            assert!(t.frames.windows(2).all(|w| w[0] < w[1]));
+            for (&f, b) in t.frames.iter().zip(&t.boxes) {
+                let o = motion.frames[f]
+                    .objects
+                    .iter()
+                    .find(|o| o.instance == t.instance)
+                    .expect("annotated in that frame");
+                let want = match format {
+                    OutputFormat::Nuscenes => o.global_box,
+                    OutputFormat::Kitti => motion
+                        .sensor_to_global(f)
+                        .inverse()
+                        .apply_box(&o.global_box)
+                        .expect("upright"),
+                };
+                assert_eq!(*b, want);
+            }
+        }
+    }
+}

@@ -12,6 +12,7 @@ use super::CliResult;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 use trajtrack::data::{Category, kitti, nuscenes};
+use trajtrack::eval::ope::box_record;
 use trajtrack::geometry::count_points_in_box;
 use trajtrack::sim::{self, Difficulty, OutputFormat, SensorPreset, SimConfig};
 
@@ -78,6 +79,10 @@ pub struct Args {
     /// first-frame point counts as a histogram.
     #[arg(long)]
     report: bool,
+    /// Instead of a dataset, write the car and pedestrian box trajectories of all
+    /// `--scenes` scenes (no LiDAR sweep, no scene-name limit) to `--out` as JSON lines.
+    #[arg(long)]
+    trajectories_only: bool,
 }
 
 /// Runs `trajtrack simulate`.
@@ -115,6 +120,9 @@ pub fn run(args: Args) -> CliResult {
         frames: args.frames,
         seed: args.seed,
     };
+    if args.trajectories_only {
+        return write_trajectories(&args.out, &config, format, args.scenes);
+    }
     let names = scene_names(format, n_train, n_val)?;
     std::fs::create_dir_all(&args.out)
         .map_err(|e| format!("creating {}: {e}", args.out.display()))?;
@@ -165,6 +173,62 @@ pub fn run(args: Args) -> CliResult {
     if args.report {
         report_val(&args.out, format, n_train, n_val)?;
     }
+    Ok(())
+}
+
+/// One trajectory line of `--trajectories-only`.
+#[derive(serde::Serialize)]
+struct TrajectoryLine<'a> {
+    scene: usize,
+    instance: u32,
+    category: &'a str,
+    frame_dt: f64,
+    frames: &'a [usize],
+    /// [x, y, z, w, l, h, yaw] per frame.
+    boxes: Vec<[f64; 7]>,
+}
+
+/// Writes the car and pedestrian trajectories of scenes `0..scenes` to `out` (JSON lines).
+fn write_trajectories(
+    out: &Path,
+    config: &SimConfig,
+    format: OutputFormat,
+    scenes: usize,
+) -> CliResult {
+    use std::io::Write;
+    if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|e| format!("creating {}: {e}", dir.display()))?;
+    }
+    let file = std::fs::File::create(out).map_err(|e| format!("{}: {e}", out.display()))?;
+    let mut w = std::io::BufWriter::new(file);
+    let bar = ProgressBar::new(scenes as u64);
+    let frame_dt = sim::SensorSpec::preset(config.preset).frame_dt();
+    let mut count = 0usize;
+    for i in 0..scenes {
+        let scene = sim::generate_scene_motion(config, i as u64);
+        let categories = [Category::Car, Category::Pedestrian];
+        for t in sim::scene_trajectories(&scene, format, &categories) {
+            let line = TrajectoryLine {
+                scene: i,
+                instance: t.instance,
+                category: t.category.name(),
+                frame_dt,
+                frames: &t.frames,
+                boxes: t.boxes.iter().map(box_record).collect(),
+            };
+            serde_json::to_writer(&mut w, &line)?;
+            w.write_all(b"\n")
+                .map_err(|e| format!("{}: {e}", out.display()))?;
+            count += 1;
+        }
+        bar.inc(1);
+    }
+    w.flush().map_err(|e| format!("{}: {e}", out.display()))?;
+    bar.finish_and_clear();
+    log::info!(
+        "wrote {count} trajectories of {scenes} scenes to {}",
+        out.display()
+    );
     Ok(())
 }
 

@@ -47,6 +47,7 @@ mod sensor;
 mod shapes;
 mod tracklets;
 mod traffic;
+mod trajectories;
 
 pub use agents::AgentKind;
 pub use bev::frame_bev;
@@ -56,7 +57,10 @@ pub use ground::Ground;
 pub use material::Material;
 pub use motion::{MAX_ACCEL, MAX_BRAKE, MAX_WALK_ACCEL, SIM_DT, wrap as wrap_angle};
 pub use raycast::{ScanNoise, Scanner, SensorPose};
-pub use scene::{SimConfig, SimFrame, SimObject, SimScene, derive_seed, generate_scene};
+pub use scene::{
+    SimConfig, SimFrame, SimObject, SimScene, derive_seed, generate_scene, generate_scene_motion,
+};
 pub use sensor::{SensorPreset, SensorSpec};
 pub use shapes::{Hit, Prepared, Primitive, STATIC_OWNER, Shape};
 pub use tracklets::scene_tracklets;
+pub use trajectories::{SimTrajectory, scene_trajectories};

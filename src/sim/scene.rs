@@ -85,6 +85,17 @@ pub fn derive_seed(seed: u64, index: u64) -> u64 {
 
 /// Generates scene number `index` of the run described by `config`, entirely in memory.
 pub fn generate_scene(config: &SimConfig, index: u64) -> SimScene {
+    generate(config, index, true)
+}
+
+/// The same scene as [`generate_scene`] (same world, motion and annotations)
+/// without the LiDAR sweep: every frame's cloud is empty and every
+/// `num_lidar_pts` is 0. Trajectories of thousands of scenes cost seconds.
+pub fn generate_scene_motion(config: &SimConfig, index: u64) -> SimScene {
+    generate(config, index, false)
+}
+
+fn generate(config: &SimConfig, index: u64, scan: bool) -> SimScene {
     let sensor = SensorSpec::preset(config.preset);
     let params = config.difficulty.params();
     let mut rng = ChaCha8Rng::seed_from_u64(derive_seed(config.seed, index));
@@ -146,6 +157,7 @@ pub fn generate_scene(config: &SimConfig, index: u64) -> SimScene {
         annotation_range,
         steps_per_frame,
         frame_seed: derive_seed(config.seed, index),
+        scan,
     };
     let frames = maker.all_frames(config.frames);
     SimScene {
@@ -170,6 +182,8 @@ struct FrameMaker<'a> {
     annotation_range: f64,
     steps_per_frame: usize,
     frame_seed: u64,
+    /// Whether frames are swept (else clouds are empty).
+    scan: bool,
 }
 
 impl FrameMaker<'_> {
@@ -210,7 +224,11 @@ impl FrameMaker<'_> {
         let ego_street = Pose::from_yaw(on_ground(self.ground, ego.pos), ego.yaw);
         let sensor_street = ego_street.compose(&self.sensor_to_ego);
         let sensor_yaw = ego.yaw + self.sensor.mount_yaw;
-        let mut prims = self.statics.to_vec();
+        let mut prims = if self.scan {
+            self.statics.to_vec()
+        } else {
+            Vec::new()
+        };
         let mut boxes = Vec::new();
         let reach = self.sensor.max_range.max(self.annotation_range) + 20.0;
         for (i, plan) in self.plans.iter().enumerate().skip(1) {
@@ -220,18 +238,24 @@ impl FrameMaker<'_> {
             }
             let center = on_ground(self.ground, s.pos) + DVec3::Z * (0.5 * plan.size.z);
             let b = Box3::new(center, plan.size, s.yaw);
-            let parts = agents::body(plan.kind, &b, self.looks[i], s.gait, i as u32);
-            prims.extend(parts.into_iter().map(Prepared::new));
+            if self.scan {
+                let parts = agents::body(plan.kind, &b, self.looks[i], s.gait, i as u32);
+                prims.extend(parts.into_iter().map(Prepared::new));
+            }
             if s.pos.distance(ego.pos) <= self.annotation_range {
                 boxes.push((i, plan.kind, b));
             }
         }
-        let mut rng = ChaCha8Rng::seed_from_u64(derive_seed(self.frame_seed, f as u64 + 1));
-        let pose = SensorPose {
-            origin: sensor_street.translation,
-            yaw: sensor_yaw,
+        let points = if self.scan {
+            let mut rng = ChaCha8Rng::seed_from_u64(derive_seed(self.frame_seed, f as u64 + 1));
+            let pose = SensorPose {
+                origin: sensor_street.translation,
+                yaw: sensor_yaw,
+            };
+            scanner.scan(pose, self.ground, &prims, self.noise, &mut rng)
+        } else {
+            PointCloud::from_points(Vec::new())
         };
-        let points = scanner.scan(pose, self.ground, &prims, self.noise, &mut rng);
         let to_sensor = sensor_street.inverse();
         let grid = PointGrid::new(&points, self.sensor.max_range + 1.0, 2.0);
         let objects = boxes

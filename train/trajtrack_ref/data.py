@@ -386,17 +386,24 @@ class TrainSampler:
         return 0 if len(points) == 1 and not points.any() else len(points)
 
     def trajectory(self, tr: Tracklet, this: int) -> dict:
-        """History ending before frame `this` (front-padded with frame 0) and
-        the `horizon` frames after it; frames past the end repeat the last
-        one with mask 0. Positions are GT centres xy / 10; the heading is the
-        GT yaw of the newest history frame (the tracker's box at t−1)."""
-        frames, future_index = imm_window(this, self.history_len, self.current_future_index)
-        xy = lambda i: tr.boxes[min(i, len(tr.boxes) - 1)].center[:2] / METRES_PER_IMM_UNIT
-        future = [frames[-1] + 1 + j for j in range(self.horizon)]
-        return {
-            "history": np.stack([xy(i) for i in frames]).astype(np.float32),
-            "future": np.stack([xy(i) for i in future]).astype(np.float32),
-            "future_mask": np.array([i < len(tr.boxes) for i in future], np.float32),
-            "heading": np.float32(tr.boxes[frames[-1]].yaw),
-            "future_index": future_index,
-        }
+        """`trajectory_window` of the tracklet's GT boxes for frame `this`."""
+        return trajectory_window(tr.boxes, this, self.history_len, self.horizon, self.current_future_index)
+
+
+def trajectory_window(boxes: List[Box], this: int, history_len: int, horizon: int,
+                      current_future_index: int) -> dict:
+    """The IMM's training window for frame `this`: the history of
+    `imm_window` (ending before `this`, front-padded with frame 0) and the
+    `horizon` frames after it; frames past the end repeat the last one with
+    mask 0. Positions are box centres xy / 10; the heading is the yaw of the
+    newest history frame (the tracker's box at t−1)."""
+    frames, future_index = imm_window(this, history_len, current_future_index)
+    xy = lambda i: boxes[min(i, len(boxes) - 1)].center[:2] / METRES_PER_IMM_UNIT
+    future = [frames[-1] + 1 + j for j in range(horizon)]
+    return {
+        "history": np.stack([xy(i) for i in frames]).astype(np.float32),
+        "future": np.stack([xy(i) for i in future]).astype(np.float32),
+        "future_mask": np.array([i < len(boxes) for i in future], np.float32),
+        "heading": np.float32(boxes[frames[-1]].yaw),
+        "future_index": future_index,
+    }

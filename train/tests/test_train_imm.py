@@ -1,0 +1,76 @@
+"""train_imm.py on simulated trajectories: the windows follow the tracker's
+history rule, the IMM is written into a Stage 1 file without touching its
+Stage 1 tensors and loads back with its alignment, training resumes, and the
+evaluation reports constant velocity beside the model.
+
+Needs the release binary (`cargo build --release`) to simulate the data."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from safetensors.torch import load_file
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT / "train"))
+import train  # noqa: E402
+import train_imm  # noqa: E402
+from trajtrack_ref.data import Box, trajectory_window  # noqa: E402
+from trajtrack_ref.stage1 import preset  # noqa: E402
+
+BINARY = ROOT / "target/release/trajtrack"
+
+
+@pytest.fixture(scope="module")
+def trajectories(tmp_path_factory):
+    if not BINARY.exists():
+        pytest.skip("needs target/release/trajtrack (cargo build --release)")
+    out = tmp_path_factory.mktemp("traj") / "t.jsonl"
+    subprocess.run([str(BINARY), "simulate", "--preset", "nuscenes", "--scenes", "3", "--frames", "20",
+                    "--seed", "7", "--trajectories-only", "--out", str(out)], check=True, capture_output=True)
+    return out
+
+
+def test_windows_follow_the_tracker_rule(trajectories):
+    tr = train_imm.read_trajectories([trajectories], "car")
+    assert tr and all(len(t) >= 2 for t in tr)
+    cfg = train_imm.imm_config(0)
+    w = train_imm.windows(tr, cfg, 0)
+    assert len(w["heading"]) == sum(len(t) - 1 for t in tr)
+    # Online alignment: the history ends at t − 1 and future step 0 is frame t.
+    boxes = tr[0]
+    first = trajectory_window(boxes, 1, cfg.history_len, cfg.horizon, 0)
+    np.testing.assert_allclose(first["history"][-1], boxes[0].center[:2] / 10, rtol=1e-6)
+    np.testing.assert_allclose(first["future"][0], boxes[1].center[:2] / 10, rtol=1e-6)
+    assert first["future_index"] == 0
+
+
+def test_train_write_into_and_evaluate(trajectories, tmp_path):
+    # A tiny Stage 1 file to write the IMM into.
+    model = train.TrajTrackTrain(preset("lite-pedestrian"), train_imm.imm_config(3))
+    stage1_file = tmp_path / "s1.safetensors"
+    train.export(model, stage1_file)
+    out = tmp_path / "with-imm.safetensors"
+    torch.manual_seed(0)
+    result = train_imm.main(["--trajectories", str(trajectories), "--category", "car", "--alignment", "0",
+                             "--max-steps", "12", "--batch-size", "32", "--log-every", "4",
+                             "--checkpoint", str(tmp_path / "imm.pt"), "--into", str(stage1_file),
+                             "--export", str(out), "--evaluate", str(trajectories)])
+    assert result["training"]["step"] == 12
+    before, after = load_file(str(stage1_file)), load_file(str(out))
+    assert before.keys() == after.keys()
+    for k in before:
+        if not k.startswith("imm."):
+            assert torch.equal(before[k], after[k]), k
+    imm = train_imm.load_imm(out)
+    assert imm.cfg.alignment["current_future_index"] == 0
+    ev = result["evaluation"][0]
+    assert ev["windows"] > 0 and ev["cv_ade_m"] > 0 and np.isfinite(ev["mean_ade_m"])
+    # Resuming continues the step count.
+    again = train_imm.main(["--trajectories", str(trajectories), "--category", "car", "--max-steps", "14",
+                            "--batch-size", "32", "--checkpoint", str(tmp_path / "imm.pt"), "--resume"])
+    assert again["training"]["step"] == 14

@@ -1,0 +1,242 @@
+"""Trains the IMM (TrajFormer CVAE) on its own, on box trajectories, and
+writes it into a Stage 1 weight file.
+
+    trajtrack simulate --preset nuscenes --scenes 400 --seed 1001 --trajectories-only --out nus.jsonl
+    python train/train_imm.py --trajectories nus.jsonl --category car --alignment 0 \\
+        --max-minutes 20 --checkpoint runs/imm-car.pt --into runs/lite-car.safetensors \\
+        --export assets/lite-car.safetensors
+    python train/train_imm.py --evaluate heldout.jsonl --category car --weights assets/lite-car.safetensors
+
+The IMM sees only past box centres, so it needs no point cloud: the
+windows are cut from `--trajectories-only` JSON lines (the simulator's
+motion models at the preset's key-frame rate). Each annotated frame t ≥ 1
+of a trajectory gives one window (`trajectory_window`, the tracker's
+history rule). `--alignment` is `current_future_index`: 3 is the released
+alignment (from frame 7 on, the history ends at t − 4), 0 ends the history
+at t − 1 so that the first future step is frame t (the online default).
+
+Losses and optimiser are `train.py`'s (mse + one-to-one KL clipped at 2 +
+best-of-K; AdamW 1e-3). `--resume` continues from `--checkpoint`.
+`--evaluate` prints, per file, the prior-mean ADE/FDE over the 12 steps,
+best-of-K ADE/FDE, constant velocity's, and the error at the step that
+targets frame t (what b_global is made of), in metres.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from safetensors import safe_open
+from safetensors.torch import load_file, save_file
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from train import IMM_PRESETS, param_groups  # noqa: E402
+from trajtrack_ref.data import Box, trajectory_window  # noqa: E402
+from trajtrack_ref.imm import IMM, IMM_SCOPE, METRES_PER_IMM_UNIT, ImmConfig  # noqa: E402
+
+KEYS = ("history", "future", "future_mask", "heading", "future_index")
+
+
+def read_trajectories(paths, category: str):
+    """Box lists of `category` from `--trajectories-only` JSON lines, split
+    where the annotated frames are not consecutive."""
+    out = []
+    for path in paths:
+        with open(path) as f:
+            for line in f:
+                rec = json.loads(line)
+                if rec["category"].lower() != category:
+                    continue
+                run = []
+                for k, (frame, b) in enumerate(zip(rec["frames"], rec["boxes"])):
+                    if k and frame != rec["frames"][k - 1] + 1:
+                        out.append(run)
+                        run = []
+                    run.append(Box(np.asarray(b[:3], np.float64), np.asarray(b[3:6], np.float64), float(b[6])))
+                out.append(run)
+    return [r for r in out if len(r) >= 2]
+
+
+def windows(trajectories, cfg: ImmConfig, cfi: int) -> dict:
+    """Every frame t ≥ 1 of every trajectory, stacked."""
+    rows = [trajectory_window(boxes, t, cfg.history_len, cfg.horizon, cfi)
+            for boxes in trajectories for t in range(1, len(boxes))]
+    return {k: np.stack([np.asarray(r[k]) for r in rows]) for k in KEYS}
+
+
+def imm_config(cfi: int) -> ImmConfig:
+    preset = dict(IMM_PRESETS["lite"])
+    preset["alignment"] = {"current_future_index": cfi}
+    return ImmConfig(**preset)
+
+
+def tensors(w: dict, idx) -> tuple:
+    t = lambda k: torch.from_numpy(w[k][idx])
+    return t("history"), t("heading").float(), t("future"), t("future_mask")
+
+
+@torch.no_grad()
+def evaluate(imm: IMM, w: dict, batch: int = 2048, seed: int = 0) -> dict:
+    """Metres: prior-mean and best-of-K ADE/FDE over the masked future steps,
+    constant velocity's, and each one's error at the step targeting frame t."""
+    imm.eval()
+    torch.manual_seed(seed)
+    n = len(w["heading"])
+    sums = {k: 0.0 for k in ("mean_ade", "mean_fde", "best_ade", "best_fde", "cv_ade", "cv_fde",
+                             "mean_t", "cv_t", "best_t")}
+    steps = fde_n = 0.0
+    for s in range(0, n, batch):
+        idx = np.arange(s, min(s + batch, n))
+        hist, heading, fut, mask = tensors(w, idx)
+        fi = torch.from_numpy(w["future_index"][idx]).long()
+        mean = imm.infer(hist, heading, sample_num=1, use_mean=True)[:, 0]        # [B, T, 2]
+        samples = imm.infer(hist, heading, sample_num=imm.cfg.num_samples)      # [B, K, T, 2]
+        v = hist[:, -1] - hist[:, -2]
+        cv = hist[:, -1:] + v[:, None] * torch.arange(1, fut.shape[1] + 1)[None, :, None]
+        m = mask
+        last = (m.cumsum(1) == m.sum(1, keepdim=True)) & (m > 0)                # last valid step
+        err = lambda p: (p - fut).norm(dim=-1) * METRES_PER_IMM_UNIT            # [B, T]
+        e_mean, e_cv = err(mean), err(cv)
+        e_k = ((samples - fut[:, None]).norm(dim=-1) * METRES_PER_IMM_UNIT)     # [B, K, T]
+        ade_k = (e_k * m[:, None]).sum(-1) / m.sum(-1, keepdim=True).clamp_min(1)
+        best = ade_k.argmin(1)
+        e_best = e_k[torch.arange(len(idx)), best]
+        rows = torch.arange(len(idx))
+        at_t = lambda e: e[rows, fi]
+        valid_t = m[rows, fi] > 0
+        for name, e in (("mean", e_mean), ("best", e_best), ("cv", e_cv)):
+            sums[f"{name}_ade"] += float((e * m).sum())
+            sums[f"{name}_fde"] += float((e * last).sum())
+            sums[f"{name}_t"] += float((at_t(e) * valid_t).sum())
+        steps += float(m.sum())
+        fde_n += float(last.sum())
+        sums.setdefault("t_n", 0.0)
+        sums["t_n"] += float(valid_t.sum())
+    out = {"windows": n}
+    for name in ("mean", "best", "cv"):
+        out[f"{name}_ade_m"] = round(sums[f"{name}_ade"] / steps, 4)
+        out[f"{name}_fde_m"] = round(sums[f"{name}_fde"] / fde_n, 4)
+        out[f"{name}_err_at_t_m"] = round(sums[f"{name}_t"] / sums["t_n"], 4)
+    out["mean_ade_vs_cv"] = round(out["mean_ade_m"] / out["cv_ade_m"] - 1, 4)
+    return out
+
+
+def load_imm(path: Path) -> IMM:
+    with safe_open(str(path), "pt") as f:
+        cfg = json.loads(f.metadata()["config"])["imm"]
+    imm = IMM(ImmConfig(**cfg))
+    state = {k[len(IMM_SCOPE):]: v for k, v in load_file(str(path)).items() if k.startswith(IMM_SCOPE)}
+    imm.load_state_dict(state, strict=True)
+    return imm
+
+
+def write_into(imm: IMM, into: Path, out: Path, record: dict) -> None:
+    """`into`'s tensors with the IMM's replaced, its config's `imm` section
+    replaced, and `record` added as the metadata `imm_training`."""
+    state = {k: v for k, v in load_file(str(into)).items() if not k.startswith(IMM_SCOPE)}
+    state.update({k: v.detach().float().contiguous() for k, v in imm.inference_state_dict().items()})
+    with safe_open(str(into), "pt") as f:
+        meta = dict(f.metadata())
+    config = json.loads(meta["config"])
+    config["imm"] = imm.cfg.to_json_dict()
+    meta["config"] = json.dumps(config)
+    meta["imm_training"] = json.dumps(record)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_suffix(".tmp")
+    save_file(state, str(tmp), metadata=meta)
+    tmp.replace(out)
+
+
+def main(argv=None) -> dict:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--trajectories", nargs="+", type=Path, help="training JSON lines")
+    p.add_argument("--evaluate", nargs="+", type=Path, help="held-out JSON lines to evaluate")
+    p.add_argument("--category", default="car")
+    p.add_argument("--alignment", type=int, default=0, help="current_future_index (0: online t−1, 3: released)")
+    p.add_argument("--weights", type=Path, help="evaluate this file's IMM (else the trained one)")
+    p.add_argument("--batch-size", type=int, default=256)
+    p.add_argument("--lr", type=float, default=1e-3)
+    p.add_argument("--max-minutes", type=float, default=10.0)
+    p.add_argument("--max-steps", type=int, default=None)
+    p.add_argument("--checkpoint", type=Path)
+    p.add_argument("--resume", action="store_true")
+    p.add_argument("--into", type=Path, help="Stage 1 weight file the IMM is written into")
+    p.add_argument("--export", type=Path, help="output file (default: --into)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--log-every", type=int, default=50)
+    args = p.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(args.seed)
+    result = {}
+    imm = load_imm(args.weights) if args.weights else IMM(imm_config(args.alignment))
+    if args.trajectories:
+        tr = read_trajectories(args.trajectories, args.category)
+        w = windows(tr, imm.cfg, imm.cfg.alignment["current_future_index"])
+        n = len(w["heading"])
+        print(f"{args.category}: {len(tr)} trajectories, {n} windows, alignment "
+              f"{imm.cfg.alignment['current_future_index']}", flush=True)
+        optim = torch.optim.AdamW(param_groups(imm, 1e-5), lr=args.lr)
+        state = {"step": 0, "samples": 0, "elapsed_s": 0.0}
+        if args.resume and args.checkpoint and args.checkpoint.exists():
+            ck = torch.load(args.checkpoint, weights_only=False)
+            imm.load_state_dict(ck["model"])
+            optim.load_state_dict(ck["optimizer"])
+            state = ck["state"]
+            print(f"resumed {args.checkpoint} at step {state['step']}", flush=True)
+        rng = np.random.default_rng(args.seed + state["step"])
+        start = time.time()
+        sums, count = {}, 0
+        imm.train()
+        while args.max_steps is None or state["step"] < args.max_steps:
+            if time.time() - start > 60 * args.max_minutes:
+                break
+            idx = rng.integers(n, size=args.batch_size)
+            hist, heading, fut, mask = tensors(w, idx)
+            losses = imm.losses(hist, heading, fut, mask, sample_k=imm.cfg.num_samples)
+            total = losses["mse_loss"] + losses["kld_loss"] + losses["sample_loss"]
+            optim.zero_grad(set_to_none=True)
+            total.backward()
+            torch.nn.utils.clip_grad_norm_(imm.parameters(), 35.0)
+            optim.step()
+            state["step"] += 1
+            state["samples"] += args.batch_size
+            for k, v in losses.items():
+                sums[k] = sums.get(k, 0.0) + float(v.detach())
+            count += 1
+            if state["step"] % args.log_every == 0:
+                el = state["elapsed_s"] + time.time() - start
+                print(f"step {state['step']} {el / 60:5.1f} min | "
+                      + " ".join(f"{k} {v / count:.4f}" for k, v in sums.items()), flush=True)
+                sums, count = {}, 0
+        state["elapsed_s"] += time.time() - start
+        if args.checkpoint:
+            args.checkpoint.parent.mkdir(parents=True, exist_ok=True)
+            torch.save({"model": imm.state_dict(), "optimizer": optim.state_dict(), "state": state}, args.checkpoint)
+        result["training"] = {"category": args.category, "files": [str(x) for x in args.trajectories],
+                              "trajectories": len(tr), "windows": n, "batch_size": args.batch_size,
+                              **state}
+        print(json.dumps(result["training"]), flush=True)
+        if args.into:
+            out = args.export or args.into
+            write_into(imm, args.into, out, result["training"])
+            print(f"wrote the IMM into {out}", flush=True)
+    for path in args.evaluate or []:
+        tr = read_trajectories([path], args.category)
+        r = evaluate(imm, windows(tr, imm.cfg, imm.cfg.alignment["current_future_index"]))
+        r.update({"file": str(path), "category": args.category,
+                  "alignment": imm.cfg.alignment["current_future_index"]})
+        print(json.dumps(r), flush=True)
+        result.setdefault("evaluation", []).append(r)
+    return result
+
+
+if __name__ == "__main__":
+    main()
