@@ -365,7 +365,7 @@ impl<'g, 'i> Run<'g, 'i> {
         let refinement = self.batch.config().refinement;
         let mut boxes = Vec::with_capacity(self.targets);
         for (slot, p) in proposals.iter().enumerate() {
-            let d = decide(refinement, &p.local, &p.global, p.crop_points[1]);
+            let d = decide(refinement, &p.local, &p.global, &p.evidence());
             boxes.push(d.pred);
             let truth = self.inputs.cars[slot % self.inputs.cars.len()][f];
             self.batch.commit(slot, truth, cloud, p.crop_points[1])?;

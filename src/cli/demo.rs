@@ -17,7 +17,7 @@ use trajtrack::gpu::Gpu;
 use trajtrack::render::curves::curves_png;
 use trajtrack::render::save_png;
 use trajtrack::sim::{Difficulty, SensorPreset, SimConfig, generate_scene, scene_tracklets};
-use trajtrack::tracker::refine::GlobalRule;
+use trajtrack::tracker::refine::{BlendSettings, GlobalRule};
 
 /// Arguments of `trajtrack demo`.
 #[derive(clap::Args)]
@@ -94,6 +94,7 @@ pub fn run(args: Args) -> CliResult {
             method,
             lambda: 0.5,
             global_rule: GlobalRule::default(),
+            blend: BlendSettings::default(),
             batch: args.batch,
         };
         let out = run_tracker(

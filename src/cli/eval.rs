@@ -19,7 +19,7 @@ use trajtrack::eval::ope::{TrackletRecord, summarize};
 use trajtrack::eval::plots::write_eval_plots;
 use trajtrack::eval::{CategoryScore, frame_weighted_mean};
 use trajtrack::gpu::Gpu;
-use trajtrack::tracker::refine::GlobalRule;
+use trajtrack::tracker::refine::{BlendSettings, GlobalRule};
 
 /// Dataset layouts `eval` reads.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -69,6 +69,10 @@ pub struct Args {
     /// How b_global is formed from the IMM's samples.
     #[arg(long, value_enum, default_value_t = GlobalRule::PriorMean)]
     global_rule: GlobalRule,
+    /// `--refine blend` settings: σ scale, points at which b_local's variance
+    /// doubles, b_global's floor (m), spread scale (default: the shipped tuning).
+    #[arg(long, value_parser = parse_blend)]
+    blend: Option<BlendSettings>,
     /// Writes success/precision curves and bird's-eye views of the worst tracklets here.
     #[arg(long)]
     plot: Option<PathBuf>,
@@ -168,6 +172,30 @@ pub fn print_table(runs: &[(&str, &[SummaryRow])]) {
             .map(|r| cell(format!("{:.1} / {:.1}", r.success, r.precision)))
             .collect();
         println!("{tracker:<42}{scores}");
+    }
+}
+
+/// `a,b,c,d` → the blend's four settings, in [`BlendSettings`] field order.
+fn parse_blend(s: &str) -> Result<BlendSettings, String> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|x| x.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|e| format!("--blend `{s}`: {e}"))?;
+    match v[..] {
+        [local_scale, points_half, global_floor, spread_scale]
+            if v.iter().all(|x| x.is_finite() && *x >= 0.0) =>
+        {
+            Ok(BlendSettings {
+                local_scale,
+                points_half,
+                global_floor,
+                spread_scale,
+            })
+        }
+        _ => Err(format!(
+            "--blend `{s}`: expected four non-negative numbers: sigma scale, points, floor (m), spread scale"
+        )),
     }
 }
 
@@ -302,6 +330,7 @@ pub fn run(args: Args) -> CliResult {
         method: args.refine,
         lambda: args.lambda,
         global_rule: args.global_rule,
+        blend: args.blend.unwrap_or_default(),
         batch: args.batch,
     };
     let run = run_tracker(gpu.as_ref(), tracklets, &settings, &args.weights, &bar)?;

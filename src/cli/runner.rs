@@ -12,7 +12,7 @@ use trajtrack::eval::oracle::OracleTracker;
 use trajtrack::gpu::Gpu;
 use trajtrack::tracker::BatchTracker;
 use trajtrack::tracker::kalman::{KalmanConfig, KalmanTracker};
-use trajtrack::tracker::refine::{GlobalRule, Refinement};
+use trajtrack::tracker::refine::{BlendSettings, GlobalRule, Refinement};
 use trajtrack::tracker::trajtrack::{TrajTrackBatch, TrajTrackConfig, TrajTrackModel};
 
 /// The trackers `eval` and `demo` run.
@@ -26,6 +26,8 @@ pub enum Method {
     Oracle,
     /// Constant-velocity Kalman filter on the centroid of the points in the predicted box.
     Kalman,
+    /// TrajTrack with the inverse-variance blend of b_local and b_global (no ground truth).
+    Blend,
 }
 
 impl Method {
@@ -44,6 +46,8 @@ pub struct RunSettings {
     pub lambda: f64,
     /// How b_global is formed.
     pub global_rule: GlobalRule,
+    /// The blend's settings (`Method::Blend`).
+    pub blend: BlendSettings,
     /// Tracklets in flight at once.
     pub batch: usize,
 }
@@ -164,6 +168,7 @@ pub fn run_tracker(
         let config = TrajTrackConfig {
             refinement: match settings.method {
                 Method::None => Refinement::None,
+                Method::Blend => Refinement::Blend(settings.blend),
                 _ => Refinement::Paper {
                     lambda: settings.lambda,
                 },

@@ -19,6 +19,97 @@ pub enum Refinement {
     },
     /// Stage 1 alone (b_local always): the baseline of the paper's tables.
     None,
+    /// An inverse-variance blend of b_local and b_global in (x, y), from
+    /// what the models output: Stage 1's σ, the crop's point count and the
+    /// spread of the IMM's K samples (see [`BlendSettings`]). No ground truth.
+    Blend(BlendSettings),
+}
+
+/// Settings of [`Refinement::Blend`]. b_local's variance is
+/// (`local_scale`·σ)²·(1 + `points_half`/n), σ the mean of Stage 1's x and
+/// y σ (the sigmoid of the head's last outputs, which the RLE loss trains)
+/// and n the current crop's point count: it doubles at n = `points_half`.
+/// b_global's variance is `global_floor`² + (`spread_scale`·s)², s the RMS
+/// distance of the IMM's samples from their mean. The output takes
+/// b_local's z, size and yaw and the variance-weighted mean of the two
+/// centres in (x, y); an empty crop outputs b_global, as in the paper's rule.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BlendSettings {
+    /// Multiplies Stage 1's σ (m).
+    pub local_scale: f64,
+    /// Crop point count at which b_local's variance doubles.
+    pub points_half: f64,
+    /// Smallest standard deviation of b_global, m.
+    pub global_floor: f64,
+    /// Multiplies the samples' spread (m).
+    pub spread_scale: f64,
+}
+
+impl Default for BlendSettings {
+    /// Chosen on the tuning split (`assets/README.md`), never on evaluation data.
+    fn default() -> Self {
+        Self {
+            local_scale: 1.0,
+            points_half: 20.0,
+            global_floor: 0.5,
+            spread_scale: 1.0,
+        }
+    }
+}
+
+impl Refinement {
+    /// Whether the rule needs the IMM's K samples (not only one trajectory).
+    pub fn needs_samples(&self) -> bool {
+        matches!(self, Refinement::Blend(_))
+    }
+}
+
+/// What the models say about their own estimates for one target and frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Evidence {
+    /// Current-frame points inside the crop.
+    pub current_points: u32,
+    /// Stage 1's σ in (x, y), m (mean of the two).
+    pub local_sigma: f64,
+    /// RMS distance of the IMM's samples for this frame from their mean, m
+    /// (0 for a single trajectory).
+    pub global_spread: f64,
+}
+
+impl Evidence {
+    /// The evidence of Stage 1's raw σ logits (x, y) and the IMM's samples.
+    pub fn new(current_points: u32, sigma_logits: [f32; 2], samples: &[[f64; 2]]) -> Self {
+        let sigmoid = |v: f32| 1.0 / (1.0 + (-f64::from(v)).exp());
+        let n = samples.len().max(1) as f64;
+        let (mx, my) = samples
+            .iter()
+            .fold((0.0, 0.0), |(x, y), s| (x + s[0] / n, y + s[1] / n));
+        let var = samples
+            .iter()
+            .map(|s| (s[0] - mx).powi(2) + (s[1] - my).powi(2))
+            .sum::<f64>()
+            / n;
+        Self {
+            current_points,
+            local_sigma: 0.5 * (sigmoid(sigma_logits[0]) + sigmoid(sigma_logits[1])),
+            global_spread: var.sqrt(),
+        }
+    }
+}
+
+impl BlendSettings {
+    /// b_local's weight in (x, y), in [0, 1].
+    pub fn local_weight(&self, e: &Evidence) -> f64 {
+        let n = f64::from(e.current_points.max(1));
+        let var_local = (self.local_scale * e.local_sigma).powi(2) * (1.0 + self.points_half / n);
+        let var_global = self.global_floor.powi(2) + (self.spread_scale * e.global_spread).powi(2);
+        let total = var_local + var_global;
+        if total > 0.0 && total.is_finite() {
+            var_global / total
+        } else {
+            0.5
+        }
+    }
 }
 
 impl Default for Refinement {
@@ -111,34 +202,45 @@ pub fn global_box(template: &Box3, xy: [f64; 2]) -> Box3 {
 pub struct Decision {
     /// The output box.
     pub pred: Box3,
-    /// Which estimate it is.
+    /// Which estimate it is (under `Blend`, the one with the larger weight).
     pub chosen: Chosen,
     /// IoU(b_local, b_global), exact and centred.
     pub iou_local_global: f64,
+    /// b_local's weight in the output's (x, y): 1 or 0 for the selecting
+    /// rules, in between for `Blend`.
+    pub local_weight: f64,
 }
 
-/// Applies `refinement` to one target's estimates; `current_points` is the
-/// number of current-frame points inside its crop.
+/// Applies `refinement` to one target's estimates.
 pub fn decide(
     refinement: Refinement,
     local: &Box3,
     global: &Box3,
-    current_points: u32,
+    evidence: &Evidence,
 ) -> Decision {
     let iou = iou_3d(local, global, IouMode::Exact);
-    let keep_local = match refinement {
-        Refinement::None => true,
-        Refinement::Paper { lambda } => current_points > 0 && iou >= lambda,
+    let empty = evidence.current_points == 0;
+    let w = match refinement {
+        Refinement::None => 1.0,
+        Refinement::Paper { lambda } => f64::from(u8::from(!empty && iou >= lambda)),
+        Refinement::Blend(b) if !empty => b.local_weight(evidence),
+        Refinement::Blend(_) => 0.0,
     };
-    let (pred, chosen) = if keep_local {
-        (*local, Chosen::Local)
-    } else {
-        (*global, Chosen::Global)
-    };
+    let mut pred = *local;
+    pred.center.x = w * local.center.x + (1.0 - w) * global.center.x;
+    pred.center.y = w * local.center.y + (1.0 - w) * global.center.y;
+    if w == 0.0 {
+        pred = *global;
+    }
     Decision {
         pred,
-        chosen,
+        chosen: if w >= 0.5 {
+            Chosen::Local
+        } else {
+            Chosen::Global
+        },
         iou_local_global: iou,
+        local_weight: w,
     }
 }
 
@@ -151,28 +253,100 @@ mod tests {
         Box3::new(DVec3::new(x, 0.0, 0.0), DVec3::new(2.0, 4.0, 1.5), 0.0)
     }
 
+    fn points(n: u32) -> Evidence {
+        Evidence {
+            current_points: n,
+            local_sigma: 0.5,
+            global_spread: 0.0,
+        }
+    }
+
+    #[test]
+    fn blend_weights_follow_the_variances() {
+        let b = BlendSettings {
+            local_scale: 1.0,
+            points_half: 20.0,
+            global_floor: 0.5,
+            spread_scale: 1.0,
+        };
+        // σ = 0.5, n = 20: var_local = 0.25·2 = 0.5; var_global = 0.25 + 0.25 = 0.5.
+        let e = Evidence {
+            current_points: 20,
+            local_sigma: 0.5,
+            global_spread: 0.5,
+        };
+        assert!((b.local_weight(&e) - 0.5).abs() < 1e-12);
+        let d = decide(Refinement::Blend(b), &car(0.0), &car(2.0), &e);
+        assert!((d.pred.center.x - 1.0).abs() < 1e-12);
+        assert_eq!((d.pred.size, d.pred.yaw), (car(0.0).size, 0.0));
+        // More points or a wider IMM spread move the output toward b_local.
+        let many = Evidence {
+            current_points: 2000,
+            ..e
+        };
+        let wide = Evidence {
+            global_spread: 3.0,
+            ..e
+        };
+        assert!(b.local_weight(&many) > 0.6 && b.local_weight(&wide) > 0.9);
+        // Fewer points move it toward b_global; an empty crop outputs b_global.
+        let few = Evidence {
+            current_points: 1,
+            ..e
+        };
+        assert!(b.local_weight(&few) < 0.1);
+        let none = Evidence {
+            current_points: 0,
+            ..e
+        };
+        let d = decide(Refinement::Blend(b), &car(0.0), &car(2.0), &none);
+        assert_eq!(
+            (d.pred, d.chosen, d.local_weight),
+            (car(2.0), Chosen::Global, 0.0)
+        );
+    }
+
+    #[test]
+    fn evidence_reads_sigma_logits_and_sample_spread() {
+        let e = Evidence::new(7, [0.0, 0.0], &[[0.0, 0.0], [2.0, 0.0]]);
+        assert_eq!(e.current_points, 7);
+        assert!((e.local_sigma - 0.5).abs() < 1e-12);
+        assert!((e.global_spread - 1.0).abs() < 1e-12);
+        assert_eq!(Evidence::new(1, [0.0; 2], &[[5.0, 5.0]]).global_spread, 0.0);
+    }
+
     #[test]
     fn paper_rule_keeps_local_at_and_above_lambda() {
         // Shifts along the length l = 4 (local x): IoU = (4 − s)/(4 + s),
         // exactly 0.5 at s = 4/3; along the width w = 2 it is 0.2 there.
         let local = car(0.0);
-        let d = decide(Refinement::default(), &local, &car(4.0 / 3.0 - 1e-6), 10);
+        let d = decide(
+            Refinement::default(),
+            &local,
+            &car(4.0 / 3.0 - 1e-6),
+            &points(10),
+        );
         assert!(d.iou_local_global > 0.5);
         assert_eq!(d.chosen, Chosen::Local);
-        let d = decide(Refinement::default(), &local, &car(4.0 / 3.0 + 1e-6), 10);
+        let d = decide(
+            Refinement::default(),
+            &local,
+            &car(4.0 / 3.0 + 1e-6),
+            &points(10),
+        );
         assert!(d.iou_local_global < 0.5);
         assert_eq!((d.chosen, d.pred), (Chosen::Global, car(4.0 / 3.0 + 1e-6)));
         let sideways = Box3::new(DVec3::new(0.0, 4.0 / 3.0, 0.0), local.size, 0.0);
-        let d = decide(Refinement::default(), &local, &sideways, 10);
+        let d = decide(Refinement::default(), &local, &sideways, &points(10));
         assert!((d.iou_local_global - 0.2).abs() < 1e-12);
         assert_eq!(d.chosen, Chosen::Global);
         // An empty current crop hands the frame to the IMM.
         assert_eq!(
-            decide(Refinement::default(), &local, &local, 0).chosen,
+            decide(Refinement::default(), &local, &local, &points(0)).chosen,
             Chosen::Global
         );
         assert_eq!(
-            decide(Refinement::None, &local, &car(9.0), 0).chosen,
+            decide(Refinement::None, &local, &car(9.0), &points(0)).chosen,
             Chosen::Local
         );
     }

@@ -7,11 +7,13 @@ use std::collections::VecDeque;
 use std::path::Path;
 use std::time::Instant;
 
-use super::refine::{Decision, GlobalRule, Refinement, decide, global_box};
+use super::refine::{Decision, Evidence, GlobalRule, Refinement, decide, global_box};
 use super::{BatchTracker, StepOutput};
 use crate::geometry::{Box3, PointCloud};
 use crate::gpu::{Gpu, GpuError, Program, ProgramBuilder};
-use crate::model::imm::{ImmConfig, ImmError, ImmGpuTensors, ImmReference, ImmTarget, record_imm};
+use crate::model::imm::{
+    ImmConfig, ImmError, ImmGpuTensors, ImmReference, ImmTarget, Latent, record_imm,
+};
 use crate::model::stage1::load::{Stage1Weights, load_stage1};
 use crate::model::stage1::program::{
     Stage1Error, Stage1Item, Stage1Tensors, near_box, record_stage1,
@@ -177,6 +179,15 @@ pub struct Proposal {
     pub crop_points: [u32; 2],
     /// Current-frame points dropped by the subsample.
     pub subsampled: usize,
+    /// Stage 1's raw σ logits for x and y (the head's outputs 3 and 4).
+    pub sigma_logits: [f32; 2],
+}
+
+impl Proposal {
+    /// What the refinement may weigh: point count, Stage 1's σ, the samples' spread.
+    pub fn evidence(&self) -> Evidence {
+        Evidence::new(self.crop_points[1], self.sigma_logits, &self.samples)
+    }
 }
 
 /// One slot's state: its recent outputs and its previous frame's points.
@@ -371,7 +382,11 @@ impl<'g> TrajTrackBatch<'g> {
             })
             .collect();
         self.stage1.write_items(&self.program, &items)?;
-        let latent = self.config.global_rule.latent();
+        let latent = if self.config.refinement.needs_samples() {
+            Latent::Sampled
+        } else {
+            self.config.global_rule.latent()
+        };
         let call = self.imm.write(
             &self.program,
             &self.imm_config,
@@ -401,6 +416,7 @@ impl<'g> TrajTrackBatch<'g> {
                     samples,
                     crop_points: s1.crop_points,
                     subsampled: *dropped,
+                    sigma_logits: [s1.raw[3], s1.raw[4]],
                 }
             })
             .collect();
@@ -454,12 +470,7 @@ impl<'g> TrajTrackBatch<'g> {
         let t = Instant::now();
         let mut out = Vec::with_capacity(inputs.len());
         for (p, &(slot, cloud)) in proposals.into_iter().zip(inputs) {
-            let d = decide(
-                self.config.refinement,
-                &p.local,
-                &p.global,
-                p.crop_points[1],
-            );
+            let d = decide(self.config.refinement, &p.local, &p.global, &p.evidence());
             self.commit(slot, d.pred, cloud, p.crop_points[1])?;
             out.push((p, d));
         }
@@ -501,6 +512,14 @@ impl BatchTracker for TrajTrackBatch<'_> {
                 )
             }
             Refinement::None => "trajtrack none (Stage 1 only)".to_string(),
+            Refinement::Blend(b) => format!(
+                "trajtrack blend (sigma x{}, points {}, floor {} m, spread x{}, {})",
+                b.local_scale,
+                b.points_half,
+                b.global_floor,
+                b.spread_scale,
+                self.config.global_rule.name()
+            ),
         }
     }
 
