@@ -1,5 +1,5 @@
 //! `trajtrack demo` end to end on a tiny simulated set with the small test
-//! weights: the table of the three trackers, the frame rates and the PNGs.
+//! weights: the table of the four trackers, the frame rates and the PNGs.
 
 mod tracker_common;
 
@@ -34,6 +34,7 @@ fn demo_prints_the_table_and_writes_the_pngs() {
         "trajtrack paper",
         "trajtrack none",
         "kalman",
+        "zero motion (first box held)",
         "frames/s",
     ] {
         assert!(

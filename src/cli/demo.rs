@@ -1,8 +1,9 @@
 //! `trajtrack demo`, the README's main command: simulates a nuScenes-preset
 //! scene set in memory with a fixed seed, tracks every car and pedestrian
 //! with the shipped lite weights under `paper` refinement, `none` (Stage 1
-//! alone) and the `kalman` baseline, prints the Success/Precision table,
-//! the frame rates and the adapter, and writes PNGs.
+//! alone) and the baselines `kalman` and `zero` (zero motion, the first box
+//! held), prints the Success/Precision table, the frame rates and the
+//! adapter, and writes PNGs.
 
 use super::CliResult;
 use super::eval::{SummaryRow, print_table, summary};
@@ -84,7 +85,7 @@ pub fn run(args: Args) -> CliResult {
     let mut pooled: Vec<(String, SuccessPrecision)> = Vec::new();
     let mut rates = Vec::new();
     let mut view = None;
-    for method in [Method::Paper, Method::None, Method::Kalman] {
+    for method in [Method::Paper, Method::None, Method::Kalman, Method::Zero] {
         let bar = ProgressBar::new(frames as u64);
         bar.set_style(ProgressStyle::with_template(
             "{msg:>8} {bar:40} {pos}/{len} frames {per_sec}",

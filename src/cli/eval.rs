@@ -4,7 +4,7 @@
 //! Trackers: TrajTrack with the paper's refinement (`paper`, the default),
 //! Stage 1 alone (`none`), the released code's ground-truth selection
 //! (`oracle`, labelled "oracle (uses ground truth)" everywhere), and the
-//! classical `kalman` baseline.
+//! baselines `kalman` (classical filter) and `zero` (the first box held).
 
 use super::CliResult;
 use super::runner::{Method, RunSettings, run_tracker};
@@ -114,7 +114,7 @@ pub struct SummaryRow {
 pub struct Results {
     /// The command line that produced it (each shard's, once merged).
     pub command: Vec<String>,
-    /// The compute adapter used ("cpu" for the Kalman baseline).
+    /// The compute adapter used ("cpu" for the Kalman and zero-motion baselines).
     pub adapter: String,
     /// Hash of each category's weight file, when a network was evaluated.
     pub weights_hash: BTreeMap<String, String>,

@@ -2,7 +2,6 @@
 //! `demo`: picks each category's weights, builds the tracker for the batch,
 //! and collects the per-frame records.
 
-use super::CliResult;
 use indicatif::ProgressBar;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -14,6 +13,7 @@ use trajtrack::tracker::BatchTracker;
 use trajtrack::tracker::kalman::{KalmanConfig, KalmanTracker};
 use trajtrack::tracker::refine::{GlobalRule, Refinement};
 use trajtrack::tracker::trajtrack::{TrajTrackBatch, TrajTrackConfig, TrajTrackModel};
+use trajtrack::tracker::zero::ZeroTracker;
 
 /// The trackers `eval` and `demo` run.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -26,12 +26,15 @@ pub enum Method {
     Oracle,
     /// Constant-velocity Kalman filter on the centroid of the points in the predicted box.
     Kalman,
+    /// Zero motion: the first-frame box held for every frame.
+    Zero,
 }
 
 impl Method {
-    /// Whether the method runs the network.
+    /// Whether the method runs the network (the baselines `kalman` and
+    /// `zero` need neither weights nor a GPU).
     pub fn needs_weights(&self) -> bool {
-        *self != Method::Kalman
+        !matches!(self, Method::Kalman | Method::Zero)
     }
 }
 
@@ -105,13 +108,15 @@ pub fn weights_for(category: &str, files: &[PathBuf]) -> Result<PathBuf, String>
     ))
 }
 
+/// Runs `tracker` over `tracklets`, appending their records; returns the
+/// tracker's label.
 fn drive<T: BatchTracker>(
     tracker: &mut T,
     tracklets: &mut [Tracklet],
     batch: usize,
     bar: &ProgressBar,
     records: &mut Vec<TrackletRecord>,
-) -> CliResult {
+) -> Result<String, Box<dyn std::error::Error>> {
     let start = bar.position();
     run_ope(
         tracker,
@@ -120,7 +125,7 @@ fn drive<T: BatchTracker>(
         |r| records.push(r),
         |n| bar.set_position(start + n),
     )?;
-    Ok(())
+    Ok(tracker.label())
 }
 
 /// Runs `settings.method` over `tracklets`, one tracker per category.
@@ -148,10 +153,14 @@ pub fn run_tracker(
     for (category, mut group) in by_category {
         let batch = settings.batch.max(1).min(group.len().max(1));
         if !settings.method.needs_weights() {
-            let mut tracker = KalmanTracker::new(KalmanConfig::default());
-            out.label = tracker.label();
             let t = std::time::Instant::now();
-            drive(&mut tracker, &mut group, batch, bar, &mut out.records)?;
+            let records = &mut out.records;
+            out.label = if settings.method == Method::Zero {
+                drive(&mut ZeroTracker::default(), &mut group, batch, bar, records)?
+            } else {
+                let mut tracker = KalmanTracker::new(KalmanConfig::default());
+                drive(&mut tracker, &mut group, batch, bar, records)?
+            };
             out.seconds += t.elapsed().as_secs_f64();
             out.tracklets.extend(group);
             continue;
@@ -173,15 +182,13 @@ pub fn run_tracker(
             ..TrajTrackConfig::default()
         };
         let t = std::time::Instant::now();
-        if settings.method == Method::Oracle {
+        out.label = if settings.method == Method::Oracle {
             let mut tracker = OracleTracker::new(gpu, &model, config)?;
-            out.label = tracker.label();
-            drive(&mut tracker, &mut group, batch, bar, &mut out.records)?;
+            drive(&mut tracker, &mut group, batch, bar, &mut out.records)?
         } else {
             let mut tracker = TrajTrackBatch::new(gpu, &model, config)?;
-            out.label = tracker.label();
-            drive(&mut tracker, &mut group, batch, bar, &mut out.records)?;
-        }
+            drive(&mut tracker, &mut group, batch, bar, &mut out.records)?
+        };
         out.seconds += t.elapsed().as_secs_f64();
         out.tracklets.extend(group);
     }

@@ -2,10 +2,9 @@
 //! centre, fed by the centroid of the points inside the predicted box.
 //! Size and yaw stay those of the first frame, as in the learned trackers.
 
-use super::{BatchTracker, Chosen, StepOutput};
+use super::{BatchTracker, Chosen, Slots, StepOutput, UnknownSlot};
 use crate::geometry::{Box3, PointCloud, points_in_box};
 use glam::DVec3;
-use thiserror::Error;
 
 /// Noise settings of the filter, per frame step.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -118,16 +117,11 @@ impl KalmanTarget {
     }
 }
 
-/// A slot was stepped before it was started.
-#[derive(Debug, Error)]
-#[error("slot {0} is not tracking a target")]
-pub struct UnknownSlot(pub usize);
-
 /// The Kalman baseline over many slots.
 #[derive(Clone, Debug, Default)]
 pub struct KalmanTracker {
     config: KalmanConfig,
-    slots: Vec<Option<KalmanTarget>>,
+    slots: Slots<KalmanTarget>,
 }
 
 impl KalmanTracker {
@@ -135,7 +129,7 @@ impl KalmanTracker {
     pub fn new(config: KalmanConfig) -> Self {
         Self {
             config,
-            slots: Vec::new(),
+            slots: Slots::default(),
         }
     }
 }
@@ -154,10 +148,7 @@ impl BatchTracker for KalmanTracker {
         first: &Box3,
         _cloud: &PointCloud,
     ) -> Result<(), UnknownSlot> {
-        if self.slots.len() <= slot {
-            self.slots.resize(slot + 1, None);
-        }
-        self.slots[slot] = Some(KalmanTarget::new(first));
+        self.slots.start(slot, KalmanTarget::new(first));
         Ok(())
     }
 
@@ -166,12 +157,7 @@ impl BatchTracker for KalmanTracker {
         inputs
             .iter()
             .map(|&(slot, cloud)| {
-                let target = self
-                    .slots
-                    .get_mut(slot)
-                    .and_then(Option::as_mut)
-                    .ok_or(UnknownSlot(slot))?;
-                let b = target.step(cloud, &cfg);
+                let b = self.slots.get_mut(slot)?.step(cloud, &cfg);
                 Ok(StepOutput {
                     pred: b,
                     local: Some(b),

@@ -9,10 +9,12 @@ pub mod kalman;
 pub mod refine;
 mod stream;
 pub mod trajtrack;
+pub mod zero;
 
 pub use stream::{TargetOutput, Tracker, TrackerFrame};
 
 use crate::geometry::{Box3, PointCloud};
+use thiserror::Error;
 
 /// Which estimate a tracker output for a frame.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -81,5 +83,39 @@ pub trait BatchTracker {
         _truth: &[Box3],
     ) -> Result<Vec<StepOutput>, Self::Error> {
         self.step(inputs)
+    }
+}
+
+/// A slot was stepped before it was started.
+#[derive(Debug, Error)]
+#[error("slot {0} is not tracking a target")]
+pub struct UnknownSlot(pub usize);
+
+/// Per-slot state of a host-side tracker (the Kalman and zero-motion
+/// baselines): `None` until a slot is started.
+#[derive(Clone, Debug)]
+struct Slots<T>(Vec<Option<T>>);
+
+impl<T> Default for Slots<T> {
+    fn default() -> Self {
+        Self(Vec::new())
+    }
+}
+
+impl<T: Clone> Slots<T> {
+    /// (Re)starts `slot` with `state`, growing the table as needed.
+    fn start(&mut self, slot: usize, state: T) {
+        if self.0.len() <= slot {
+            self.0.resize(slot + 1, None);
+        }
+        self.0[slot] = Some(state);
+    }
+
+    /// The state of a started slot.
+    fn get_mut(&mut self, slot: usize) -> Result<&mut T, UnknownSlot> {
+        self.0
+            .get_mut(slot)
+            .and_then(Option::as_mut)
+            .ok_or(UnknownSlot(slot))
     }
 }
