@@ -24,7 +24,7 @@ pub enum Method {
     None,
     /// The released code's selection with the current ground truth: "oracle (uses ground truth)".
     Oracle,
-    /// Constant-velocity Kalman filter on the centroid of the points in the predicted box.
+    /// Constant-velocity Kalman filter on the frame-to-frame shift of the centroid of the points in the box.
     Kalman,
     /// Zero motion: the first-frame box held for every frame.
     Zero,
