@@ -1,5 +1,6 @@
 //! `trajtrack demo` end to end on a tiny simulated set with the small test
-//! weights: the table of the four trackers, the frame rates and the PNGs.
+//! weights: the table of the four trackers with the tracklet counts and
+//! static shares, the frame rates and the PNGs.
 
 mod tracker_common;
 
@@ -35,6 +36,8 @@ fn demo_prints_the_table_and_writes_the_pngs() {
         "trajtrack none",
         "kalman",
         "zero motion (first box held)",
+        " trk, ",
+        "% static",
         "frames/s",
     ] {
         assert!(

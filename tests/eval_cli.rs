@@ -1,7 +1,9 @@
 //! End-to-end `trajtrack eval` on a small written nuScenes dataset: the
-//! results schema, the table equal to a recomputation from the per-frame
-//! records, shard/merge equality, and the Kalman baseline following a
-//! moving car.
+//! results schema, the table (scores, tracklet counts and static shares)
+//! equal to a recomputation from the per-frame records, shard/merge
+//! equality, the Kalman baseline following a moving car, and the zero-motion
+//! baseline holding the first box, with plots, its results loading without
+//! the count fields of older files.
 
 mod tracker_common;
 
@@ -27,8 +29,10 @@ fn dataset(root: &Path) {
                         DVec3::new(1.9, 4.5, 1.6),
                         0.0,
                     );
+                    // The pedestrian of the second scene stands still.
+                    let walk = if s == 1 { 0.0 } else { 0.6 };
                     let ped = Box3::new(
-                        DVec3::new(6.0, -4.0 + 0.6 * t as f64, 0.9),
+                        DVec3::new(6.0, -4.0 + walk * t as f64, 0.9),
                         DVec3::new(0.7, 0.7, 1.8),
                         1.57,
                     );
@@ -99,6 +103,44 @@ fn summary_of(v: &Value) -> Vec<(String, u64, f64, f64)> {
         .collect()
 }
 
+/// Checks each summary row's `tracklets` and `static_share` against a
+/// recount from the records' ground truth: static when no frame's centre is
+/// 0.5 m or more from the first frame's. The data set has 3 cars (all
+/// moving) and 3 pedestrians, one standing.
+fn check_counts(results: &Value) {
+    let center = |f: &Value| {
+        let gt = f["gt"].as_array().unwrap();
+        DVec3::new(
+            gt[0].as_f64().unwrap(),
+            gt[1].as_f64().unwrap(),
+            gt[2].as_f64().unwrap(),
+        )
+    };
+    let mut counts = std::collections::BTreeMap::<String, (u64, u64)>::new();
+    for t in results["tracklets"].as_array().unwrap() {
+        let frames = t["frames"].as_array().unwrap();
+        let first = center(&frames[0]);
+        let still = frames.iter().all(|f| center(f).distance(first) < 0.5);
+        for key in [t["category"].as_str().unwrap(), "Mean"] {
+            let c = counts.entry(key.to_string()).or_default();
+            *c = (c.0 + 1, c.1 + u64::from(still));
+        }
+    }
+    assert_eq!(counts["Car"], (3, 0));
+    assert_eq!(counts["Pedestrian"], (3, 1));
+    let rows = results["summary"].as_array().unwrap();
+    assert_eq!(rows.len(), counts.len());
+    for row in rows {
+        let (n, still) = counts[row["category"].as_str().unwrap()];
+        assert_eq!(row["tracklets"].as_u64().unwrap(), n, "{row}");
+        assert_eq!(
+            row["static_share"].as_f64().unwrap(),
+            still as f64 / n as f64,
+            "{row}"
+        );
+    }
+}
+
 /// Runs `eval` with `method` (and `extra` arguments) on the whole split
 /// and as two shards; checks the schema, that the table equals a
 /// recomputation from the per-frame records, and that the merged shards
@@ -157,6 +199,7 @@ fn check_eval(dir: &Path, method: &str, extra: &[&str]) -> Value {
         );
     }
     assert_eq!(table.last().unwrap().0, "Mean");
+    check_counts(&full);
 
     let (s0, s1) = (path("s0"), path("s1"));
     run(Some("0/2"), &s0);
@@ -188,8 +231,7 @@ fn kalman_eval_writes_the_schema_and_a_consistent_table_and_shards_merge() {
     let full = check_eval(&dir, "kalman", &[]);
     assert_eq!(full["adapter"], "cpu");
     // The car moves 10.5 m over the tracklet; a filter that did not follow
-    // it would end 10.5 m off. The centroid of the visible faces is biased by
-    // about a metre, so allow 3 m.
+    // it would end 10.5 m off. Allow 3 m.
     for t in full["tracklets"]
         .as_array()
         .unwrap()
@@ -201,6 +243,65 @@ fn kalman_eval_writes_the_schema_and_a_consistent_table_and_shards_merge() {
             .unwrap();
         assert!(last < 3.0, "Kalman lost the car: final distance {last} m");
     }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn zero_eval_holds_the_first_box_plots_and_reads_files_without_counts() {
+    let dir = scratch("zero");
+    let full = check_eval(&dir, "zero", &[]);
+    assert_eq!(full["adapter"], "cpu");
+    assert_eq!(full["tracker"], "zero motion (first box held)");
+    for t in full["tracklets"].as_array().unwrap() {
+        let frames = t["frames"].as_array().unwrap();
+        for f in &frames[1..] {
+            assert_eq!(f["pred"], frames[0]["gt"], "the first box, held");
+            assert_eq!(f["chosen"], "global");
+        }
+    }
+    let plots = dir.join("plots");
+    let plotted = eval(&[
+        "eval",
+        "--data",
+        dir.to_str().unwrap(),
+        "--refine",
+        "zero",
+        "--plot",
+        plots.to_str().unwrap(),
+        "--out",
+        dir.join("plotted.json").to_str().unwrap(),
+    ]);
+    assert_eq!(plotted["tracklets"], full["tracklets"]);
+    let pngs: Vec<String> = std::fs::read_dir(&plots)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert!(pngs.contains(&"curves.png".to_string()), "{pngs:?}");
+    let curves = tiny_skia::Pixmap::load_png(plots.join("curves.png")).unwrap();
+    assert!(curves.width() > 100 && curves.height() > 100);
+    assert_eq!(
+        pngs.iter().filter(|p| p.starts_with("worst-")).count(),
+        5,
+        "{pngs:?}"
+    );
+    // A results file written before the summary had counts still merges,
+    // and the merged summary has them.
+    let mut old = full.clone();
+    for row in old["summary"].as_array_mut().unwrap() {
+        let row = row.as_object_mut().unwrap();
+        row.remove("tracklets").unwrap();
+        row.remove("static_share").unwrap();
+    }
+    let (old_path, merged) = (dir.join("old.json"), dir.join("old-merged.json"));
+    std::fs::write(&old_path, old.to_string()).unwrap();
+    let m = eval(&[
+        "eval",
+        "merge",
+        old_path.to_str().unwrap(),
+        "--out",
+        merged.to_str().unwrap(),
+    ]);
+    assert_eq!(m["summary"], full["summary"]);
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -2,8 +2,8 @@
 //! scene set in memory with a fixed seed, tracks every car and pedestrian
 //! with the shipped lite weights under `paper` refinement, `none` (Stage 1
 //! alone) and the baselines `kalman` and `zero` (zero motion, the first box
-//! held), prints the Success/Precision table, the frame rates and the
-//! adapter, and writes PNGs.
+//! held), prints the Success/Precision table with the tracklet counts and
+//! static shares, the frame rates and the adapter, and writes PNGs.
 
 use super::CliResult;
 use super::eval::{SummaryRow, print_table, summary};

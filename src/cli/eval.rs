@@ -17,6 +17,7 @@ use trajtrack::data::nuscenes::{NuScenes, trajtrack_min_points};
 use trajtrack::data::{Category, Tracklet, total_frames};
 use trajtrack::eval::ope::{TrackletRecord, summarize};
 use trajtrack::eval::plots::write_eval_plots;
+use trajtrack::eval::travel::static_share;
 use trajtrack::eval::{CategoryScore, frame_weighted_mean};
 use trajtrack::gpu::Gpu;
 use trajtrack::tracker::refine::GlobalRule;
@@ -103,6 +104,13 @@ pub struct SummaryRow {
     pub category: String,
     /// Frames evaluated.
     pub frames: u64,
+    /// Tracklets evaluated.
+    #[serde(default)]
+    pub tracklets: usize,
+    /// Share of them that are static
+    /// ([`trajtrack::eval::travel::is_static`]), 0–1.
+    #[serde(default)]
+    pub static_share: f64,
     /// Success, percent.
     pub success: f64,
     /// Precision, percent.
@@ -128,19 +136,28 @@ pub struct Results {
     pub summary: Vec<SummaryRow>,
 }
 
-/// Per-category rows and the frame-weighted mean, from per-frame records.
+/// Per-category rows and the frame-weighted mean (over every tracklet),
+/// from per-frame records.
 pub fn summary(records: &[TrackletRecord]) -> Vec<SummaryRow> {
     let scores: Vec<CategoryScore> = summarize(records)
         .iter()
         .map(|(name, acc)| CategoryScore::of(name, acc))
         .collect();
+    let counts: Vec<(usize, f64)> = scores
+        .iter()
+        .map(|s| static_share(records.iter().filter(|r| r.category == s.name)))
+        .chain(std::iter::once(static_share(records)))
+        .collect();
     let mean = frame_weighted_mean(&scores);
     scores
         .into_iter()
         .chain(mean)
-        .map(|s| SummaryRow {
+        .zip(counts)
+        .map(|(s, (tracklets, static_share))| SummaryRow {
             category: s.name,
             frames: s.frames,
+            tracklets,
+            static_share,
             success: s.success,
             precision: s.precision,
         })
@@ -148,20 +165,29 @@ pub fn summary(records: &[TrackletRecord]) -> Vec<SummaryRow> {
 }
 
 /// Prints runs like the paper's table: one row per tracker, one column per
-/// category (and the frame-weighted mean) with Success / Precision, the
-/// frame counts of the first run in the header.
+/// category (and the frame-weighted mean) with Success / Precision; the
+/// header gives the first run's frame and tracklet counts and its share of
+/// static tracklets.
 pub fn print_table(runs: &[(&str, &[SummaryRow])]) {
     let Some((_, first)) = runs.first() else {
         return;
     };
-    let cell = |text: String| format!("{text:>16}");
+    let cell = |text: String| format!("{text:>22}");
     let head: String = first.iter().map(|r| cell(r.category.clone())).collect();
     let frames: String = first
         .iter()
         .map(|r| cell(format!("{} frames", r.frames)))
         .collect();
+    let tracklets: String = first
+        .iter()
+        .map(|r| {
+            let share = 100.0 * r.static_share;
+            cell(format!("{} trk, {share:.0}% static", r.tracklets))
+        })
+        .collect();
     println!("{:<42}{head}", "Success / Precision");
     println!("{:<42}{frames}", "");
+    println!("{:<42}{tracklets}", "");
     for (tracker, rows) in runs {
         let scores: String = rows
             .iter()

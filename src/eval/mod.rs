@@ -3,13 +3,16 @@
 //! Feed each frame's [`crate::geometry::iou_3d`] (default
 //! [`crate::geometry::IouMode::Open3dSot`]) and
 //! [`crate::geometry::center_distance`] into one [`SuccessPrecision`] per
-//! category; combine categories with [`frame_weighted_mean`].
+//! category; combine categories with [`frame_weighted_mean`]. Beside the
+//! scores, [`travel::static_share`] says how many of a table's tracklets
+//! hardly move.
 
 pub mod ope;
 pub mod oracle;
 pub mod plots;
 mod success;
 mod thresholds;
+pub mod travel;
 
 pub use success::{CategoryScore, SuccessPrecision, frame_weighted_mean};
 pub use thresholds::{
