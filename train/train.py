@@ -297,7 +297,7 @@ def main(argv=None) -> dict:
         state["step"] += 1
         state["samples"] += args.batch_size * world
         for k in LOSS_KEYS:
-            sums[k] += float(losses[k])
+            sums[k] += losses[k].item()
         count += 1
         if rank == 0 and (state["step"] % args.log_every == 0 or state["step"] == total_steps):
             el = state["elapsed_s"] + time.time() - start
