@@ -76,3 +76,24 @@ fn bench_rejects_a_zero_batch() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("--batch"));
 }
+
+/// A start on a headless machine without `XDG_RUNTIME_DIR` prints no line
+/// starting with `error:` (Mesa's complaint about the runtime directory)
+/// when nothing failed.
+#[test]
+fn a_run_without_a_runtime_dir_prints_no_error_line() {
+    let out = Command::new(env!("CARGO_BIN_EXE_trajtrack"))
+        .args([
+            "bench", "--config", "lite", "--batch", "1", "--frames", "1", "--warmup", "0", "--json",
+        ])
+        .env_remove("XDG_RUNTIME_DIR")
+        .output()
+        .expect("run trajtrack");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "failed: {stderr}");
+    let errors: Vec<&str> = stderr.lines().filter(|l| l.starts_with("error:")).collect();
+    assert!(
+        errors.is_empty(),
+        "error lines on a successful run: {errors:?}"
+    );
+}

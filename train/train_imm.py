@@ -172,6 +172,8 @@ def main(argv=None) -> dict:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--log-every", type=int, default=50)
+    p.add_argument("--max-windows", type=int, default=None,
+                   help="evaluate this many windows per file (a fixed draw, seed 0)")
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
@@ -230,7 +232,11 @@ def main(argv=None) -> dict:
             print(f"wrote the IMM into {out}", flush=True)
     for path in args.evaluate or []:
         tr = read_trajectories([path], args.category)
-        r = evaluate(imm, windows(tr, imm.cfg, imm.cfg.alignment["current_future_index"]))
+        w = windows(tr, imm.cfg, imm.cfg.alignment["current_future_index"])
+        if args.max_windows is not None and args.max_windows < len(w["heading"]):
+            keep = np.sort(np.random.default_rng(0).permutation(len(w["heading"]))[:args.max_windows])
+            w = {k: v[keep] for k, v in w.items()}
+        r = evaluate(imm, w)
         r.update({"file": str(path), "category": args.category,
                   "alignment": imm.cfg.alignment["current_future_index"]})
         print(json.dumps(r), flush=True)

@@ -38,8 +38,31 @@ enum Command {
     Render(render::Args),
 }
 
+/// Points `XDG_RUNTIME_DIR` at a private directory when it is unset or not a
+/// directory, before any Vulkan instance exists: otherwise Mesa prints
+/// "error: XDG_RUNTIME_DIR is invalid or not set in the environment." on
+/// every start of a headless machine, which reads as a failure. The
+/// directory is `<temp>/trajtrack-runtime-<uid>`, mode 0700. Runs while the
+/// process is still single-threaded.
+fn ensure_runtime_dir() {
+    use std::os::unix::fs::{DirBuilderExt, MetadataExt};
+    let valid =
+        std::env::var_os("XDG_RUNTIME_DIR").is_some_and(|d| std::path::Path::new(&d).is_dir());
+    if valid {
+        return;
+    }
+    let uid = std::fs::metadata("/proc/self").map_or(0, |m| m.uid());
+    let dir = std::env::temp_dir().join(format!("trajtrack-runtime-{uid}"));
+    let made = std::fs::DirBuilder::new().mode(0o700).create(&dir);
+    if made.is_ok() || dir.is_dir() {
+        // SAFETY: called first thing in `main`, before any thread is started.
+        unsafe { std::env::set_var("XDG_RUNTIME_DIR", &dir) };
+    }
+}
+
 /// Parses the command line, runs the subcommand and maps errors to exit code 1.
 pub fn main() -> ExitCode {
+    ensure_runtime_dir();
     env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("info")).init();
     let cli = Cli::parse();
     let result = match cli.command {
