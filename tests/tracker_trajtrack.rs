@@ -12,7 +12,7 @@ use glam::DVec3;
 use tracker_common::{car, frame, joined_weights};
 use trajtrack::eval::oracle::OracleTracker;
 use trajtrack::geometry::{Box3, PointCloud};
-use trajtrack::tracker::refine::{GlobalRule, Refinement};
+use trajtrack::tracker::refine::{BlendSettings, GlobalRule, Refinement};
 use trajtrack::tracker::trajtrack::{TrackerError, TrajTrackConfig, TrajTrackModel};
 use trajtrack::tracker::{BatchTracker, Chosen, Tracker};
 
@@ -131,6 +131,43 @@ fn sampled_rules_and_no_refinement() {
         let out = tracker.step(&frame(&[a])).unwrap();
         assert_eq!(out.targets[0].chosen, Chosen::Local);
         assert_eq!(out.targets[0].pred, out.targets[0].local);
+    }
+}
+
+/// `Blend` runs the IMM with its K samples whatever the global rule, and
+/// outputs b_local's z, size and yaw at a point on the segment from
+/// b_global's to b_local's centre in (x, y).
+#[test]
+fn the_blend_weighs_k_samples_and_stays_between_the_estimates() {
+    let model = model();
+    let (a0, _) = boxes(0);
+    let cfg = TrajTrackConfig {
+        refinement: Refinement::Blend(BlendSettings::default()),
+        global_rule: GlobalRule::PriorMean,
+        ..config(1)
+    };
+    let mut tracker = Tracker::new(gpu(), &model, cfg).unwrap();
+    tracker.add_target(1, a0, &frame(&[a0])).unwrap();
+    for t in 1..4 {
+        let (a, _) = boxes(t);
+        let out = tracker.step(&frame(&[a])).unwrap();
+        let o = &out.targets[0];
+        assert_eq!(o.samples.len(), model.imm.config().num_samples);
+        let (l, g, p) = (o.local.center, o.global.center, o.pred.center);
+        assert_eq!(
+            (p.z, o.pred.size, o.pred.yaw),
+            (l.z, o.local.size, o.local.yaw)
+        );
+        // p = w·l + (1 − w)·g in x and y with one w in [0, 1].
+        let d = (l - g).truncate();
+        let w = if d.length() > 1e-9 {
+            (p - g).truncate().dot(d) / d.length_squared()
+        } else {
+            1.0
+        };
+        assert!((-1e-9..=1.0 + 1e-9).contains(&w), "weight {w}");
+        let on_segment = g.truncate() + d * w;
+        assert!((on_segment - p.truncate()).length() < 1e-9);
     }
 }
 

@@ -129,6 +129,18 @@ pub struct TrajTrackConfig {
     pub lost_after: usize,
 }
 
+impl TrajTrackConfig {
+    /// The latent the IMM runs with: the K samples where the refinement
+    /// weighs their spread (`Blend`), else the global rule's.
+    pub fn latent(&self) -> Latent<'static> {
+        if self.refinement.needs_samples() {
+            Latent::Sampled
+        } else {
+            self.global_rule.latent()
+        }
+    }
+}
+
 impl Default for TrajTrackConfig {
     fn default() -> Self {
         Self {
@@ -235,7 +247,7 @@ impl<'g> TrajTrackBatch<'g> {
     ) -> Result<Self, TrackerError> {
         let capacity = config.capacity.max(1);
         let imm_config = model.imm.config().clone();
-        let samples = config.global_rule.latent().sample_count(&imm_config);
+        let samples = config.latent().sample_count(&imm_config);
         let mut b = ProgramBuilder::new(gpu);
         let stage1 = record_stage1(&mut b, &model.stage1, capacity, config.max_points)?;
         let imm = record_imm(&mut b, &model.imm, capacity, samples)?;
@@ -382,11 +394,7 @@ impl<'g> TrajTrackBatch<'g> {
             })
             .collect();
         self.stage1.write_items(&self.program, &items)?;
-        let latent = if self.config.refinement.needs_samples() {
-            Latent::Sampled
-        } else {
-            self.config.global_rule.latent()
-        };
+        let latent = self.config.latent();
         let call = self.imm.write(
             &self.program,
             &self.imm_config,
