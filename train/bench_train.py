@@ -6,8 +6,6 @@
 Runs `--steps` optimizer steps of the trainer's own loop pieces (sampler,
 collate, forward, backward, optimizer) on one thread and prints the mean
 milliseconds of each phase and the samples/s, as one JSON line.
-`--cache DIR` reads the prepared samples of `prepare_cache.py` instead of
-cutting and voxelising them on the fly.
 """
 
 from __future__ import annotations
@@ -37,18 +35,14 @@ def main(argv=None) -> dict:
     p.add_argument("--steps", type=int, default=30)
     p.add_argument("--warmup", type=int, default=3)
     p.add_argument("--threads", type=int, default=1)
-    p.add_argument("--cache", type=Path, default=None)
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     s1cfg = preset(f"lite-{args.category}")
     imm_cfg = ImmConfig(**train.IMM_PRESETS["lite"])
-    if args.cache:
-        raise SystemExit("--cache: not built yet")
-    else:
-        tracklets, store = pool_datasets([load_dataset(d, args.category, "train") for d in args.data])
-        sampler = TrainSampler(tracklets, store, s1cfg.point_cloud_range, seed=0)
-        source = train.OnlineBatches(sampler, s1cfg, args.batch_size)
+    tracklets, store = pool_datasets([load_dataset(d, args.category, "train") for d in args.data])
+    sampler = TrainSampler(tracklets, store, s1cfg.point_cloud_range, seed=0)
+    source = train.OnlineBatches(sampler, s1cfg, args.batch_size)
     model = train.TrajTrackTrain(s1cfg, imm_cfg)
     optim = torch.optim.AdamW(train.param_groups(model, 1e-5), lr=1e-3)
     model.train()
@@ -69,7 +63,7 @@ def main(argv=None) -> dict:
             for k, dt in zip(phases, (t1 - t0, t2 - t1, t3 - t2, t4 - t3)):
                 phases[k] += 1e3 * dt / args.steps
     total = sum(phases.values())
-    out = {"category": args.category, "cache": bool(args.cache), "batch": args.batch_size,
+    out = {"category": args.category, "batch": args.batch_size,
            "imm_batch": args.imm_batch, "threads": args.threads, "steps": args.steps,
            **{k: round(v, 1) for k, v in phases.items()},
            "samples_per_s": round(1e3 * args.batch_size / total, 1)}

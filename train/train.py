@@ -278,6 +278,7 @@ def main(argv=None) -> dict:
     total_steps = int(args.epochs * len(sampler) / (args.batch_size * world))
     if args.max_steps is not None:
         total_steps = min(total_steps, args.max_steps)
+    batches = OnlineBatches(sampler, s1cfg, args.batch_size, world, rank)
     start = time.time()
     last_ck = last_log = start
     sums = {k: 0.0 for k in LOSS_KEYS}
@@ -286,9 +287,7 @@ def main(argv=None) -> dict:
     while state["step"] < total_steps:
         if args.max_minutes is not None and time.time() - start > 60 * args.max_minutes:
             break
-        # Each rank draws from its own shard of the sampler's indices.
-        idx = sampler.rng.integers(len(sampler) // world, size=args.batch_size) * world + rank
-        batch = collate([sampler[int(i)] for i in idx], s1cfg, device)
+        batch = batches.next(device)
         losses = net(batch, args.imm_weight, args.imm_batch)
         optim.zero_grad(set_to_none=True)
         losses["total"].backward()
