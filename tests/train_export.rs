@@ -141,9 +141,10 @@ fn exported_imm_matches_pytorch() {
 
 #[test]
 fn shipped_lite_weights_load() {
-    // assets/lite-{car,pedestrian}.safetensors: both parts from one file,
-    // with the Rust lite presets and an IMM config that validates.
-    for category in ["car", "pedestrian"] {
+    // assets/lite-{car,pedestrian,kitti-car}.safetensors: both parts from
+    // one file, with the Rust lite presets and an IMM config that validates,
+    // with the online alignment (history ends at t − 1).
+    for category in ["car", "pedestrian", "kitti-car"] {
         let path = format!(
             "{}/assets/lite-{category}.safetensors",
             env!("CARGO_MANIFEST_DIR")
@@ -158,5 +159,10 @@ fn shipped_lite_weights_load() {
         );
         let imm = ImmReference::from_weights(&file).unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(imm.config().model_dim, 64, "{path}: the lite IMM");
+        assert_eq!(
+            imm.config().alignment.current_future_index,
+            0,
+            "{path}: the online alignment"
+        );
     }
 }

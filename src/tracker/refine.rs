@@ -46,12 +46,16 @@ pub struct BlendSettings {
 }
 
 impl Default for BlendSettings {
-    /// Chosen on the tuning split (`assets/README.md`), never on evaluation data.
+    /// Chosen on the tuning split (simulator seed 31, `assets/README.md`),
+    /// never on evaluation data: of b_global floors 0.3, 1, 3 and 10 m the
+    /// tuning cars and pedestrians scored best with 10 m (Success 46.9 and
+    /// 29.1 against 10.5 and 10.0 at 0.3 m), because today's IMM is less
+    /// accurate than Stage 1; retune with a better IMM.
     fn default() -> Self {
         Self {
             local_scale: 1.0,
             points_half: 20.0,
-            global_floor: 0.5,
+            global_floor: 10.0,
             spread_scale: 1.0,
         }
     }
