@@ -14,7 +14,7 @@ use trajtrack::eval::oracle::OracleTracker;
 use trajtrack::geometry::{Box3, PointCloud};
 use trajtrack::tracker::refine::{BlendSettings, GlobalRule, Refinement};
 use trajtrack::tracker::trajtrack::{TrackerError, TrajTrackConfig, TrajTrackModel};
-use trajtrack::tracker::{BatchTracker, Chosen, Tracker};
+use trajtrack::tracker::{BatchTracker, Chosen, TargetOutput, Tracker};
 
 fn model() -> TrajTrackModel {
     let dir = std::env::temp_dir().join(format!("trajtrack-tracker-{}", std::process::id()));
@@ -124,13 +124,21 @@ fn sampled_rules_and_no_refinement() {
         refinement: Refinement::None,
         ..config(1)
     };
-    let mut tracker = Tracker::new(gpu(), &model, cfg).unwrap();
+    track_car_a(&model, cfg, |o| {
+        assert_eq!(o.chosen, Chosen::Local);
+        assert_eq!(o.pred, o.local);
+    });
+}
+
+/// Tracks car a alone over frames 1–3 under `cfg`, checking each output.
+fn track_car_a(model: &TrajTrackModel, cfg: TrajTrackConfig, mut check: impl FnMut(&TargetOutput)) {
+    let (a0, _) = boxes(0);
+    let mut tracker = Tracker::new(gpu(), model, cfg).unwrap();
     tracker.add_target(1, a0, &frame(&[a0])).unwrap();
     for t in 1..4 {
         let (a, _) = boxes(t);
         let out = tracker.step(&frame(&[a])).unwrap();
-        assert_eq!(out.targets[0].chosen, Chosen::Local);
-        assert_eq!(out.targets[0].pred, out.targets[0].local);
+        check(&out.targets[0]);
     }
 }
 
@@ -140,19 +148,14 @@ fn sampled_rules_and_no_refinement() {
 #[test]
 fn the_blend_weighs_k_samples_and_stays_between_the_estimates() {
     let model = model();
-    let (a0, _) = boxes(0);
     let cfg = TrajTrackConfig {
         refinement: Refinement::Blend(BlendSettings::default()),
         global_rule: GlobalRule::PriorMean,
         ..config(1)
     };
-    let mut tracker = Tracker::new(gpu(), &model, cfg).unwrap();
-    tracker.add_target(1, a0, &frame(&[a0])).unwrap();
-    for t in 1..4 {
-        let (a, _) = boxes(t);
-        let out = tracker.step(&frame(&[a])).unwrap();
-        let o = &out.targets[0];
-        assert_eq!(o.samples.len(), model.imm.config().num_samples);
+    let k = model.imm.config().num_samples;
+    track_car_a(&model, cfg, |o| {
+        assert_eq!(o.samples.len(), k);
         let (l, g, p) = (o.local.center, o.global.center, o.pred.center);
         assert_eq!(
             (p.z, o.pred.size, o.pred.yaw),
@@ -168,7 +171,7 @@ fn the_blend_weighs_k_samples_and_stays_between_the_estimates() {
         assert!((-1e-9..=1.0 + 1e-9).contains(&w), "weight {w}");
         let on_segment = g.truncate() + d * w;
         assert!((on_segment - p.truncate()).length() < 1e-9);
-    }
+    });
 }
 
 #[test]
