@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 import time
 from pathlib import Path
@@ -89,41 +88,36 @@ def evaluate(imm: IMM, w: dict, batch: int = 2048, seed: int = 0) -> dict:
     imm.eval()
     torch.manual_seed(seed)
     n = len(w["heading"])
-    sums = {k: 0.0 for k in ("mean_ade", "mean_fde", "best_ade", "best_fde", "cv_ade", "cv_fde",
-                             "mean_t", "cv_t", "best_t")}
-    steps = fde_n = 0.0
+    names = ("mean", "best", "cv")
+    sums = {f"{name}_{k}": 0.0 for name in names for k in ("ade", "fde", "t")}
+    counts = {"ade": 0.0, "fde": 0.0, "t": 0.0}  # valid steps, last steps, valid frame-t steps
     for s in range(0, n, batch):
         idx = np.arange(s, min(s + batch, n))
         hist, heading, fut, mask = tensors(w, idx)
+        rows = torch.arange(len(idx))
         fi = torch.from_numpy(w["future_index"][idx]).long()
         mean = imm.infer(hist, heading, sample_num=1, use_mean=True)[:, 0]        # [B, T, 2]
         samples = imm.infer(hist, heading, sample_num=imm.cfg.num_samples)      # [B, K, T, 2]
         v = hist[:, -1] - hist[:, -2]
         cv = hist[:, -1:] + v[:, None] * torch.arange(1, fut.shape[1] + 1)[None, :, None]
-        m = mask
-        last = (m.cumsum(1) == m.sum(1, keepdim=True)) & (m > 0)                # last valid step
+        last = (mask.cumsum(1) == mask.sum(1, keepdim=True)) & (mask > 0)       # last valid step
         err = lambda p: (p - fut).norm(dim=-1) * METRES_PER_IMM_UNIT            # [B, T]
-        e_mean, e_cv = err(mean), err(cv)
         e_k = ((samples - fut[:, None]).norm(dim=-1) * METRES_PER_IMM_UNIT)     # [B, K, T]
-        ade_k = (e_k * m[:, None]).sum(-1) / m.sum(-1, keepdim=True).clamp_min(1)
-        best = ade_k.argmin(1)
-        e_best = e_k[torch.arange(len(idx)), best]
-        rows = torch.arange(len(idx))
-        at_t = lambda e: e[rows, fi]
-        valid_t = m[rows, fi] > 0
-        for name, e in (("mean", e_mean), ("best", e_best), ("cv", e_cv)):
-            sums[f"{name}_ade"] += float((e * m).sum())
+        ade_k = (e_k * mask[:, None]).sum(-1) / mask.sum(-1, keepdim=True).clamp_min(1)
+        e_best = e_k[rows, ade_k.argmin(1)]
+        valid_t = mask[rows, fi] > 0
+        for name, e in zip(names, (err(mean), e_best, err(cv))):
+            sums[f"{name}_ade"] += float((e * mask).sum())
             sums[f"{name}_fde"] += float((e * last).sum())
-            sums[f"{name}_t"] += float((at_t(e) * valid_t).sum())
-        steps += float(m.sum())
-        fde_n += float(last.sum())
-        sums.setdefault("t_n", 0.0)
-        sums["t_n"] += float(valid_t.sum())
+            sums[f"{name}_t"] += float((e[rows, fi] * valid_t).sum())
+        counts["ade"] += float(mask.sum())
+        counts["fde"] += float(last.sum())
+        counts["t"] += float(valid_t.sum())
     out = {"windows": n}
-    for name in ("mean", "best", "cv"):
-        out[f"{name}_ade_m"] = round(sums[f"{name}_ade"] / steps, 4)
-        out[f"{name}_fde_m"] = round(sums[f"{name}_fde"] / fde_n, 4)
-        out[f"{name}_err_at_t_m"] = round(sums[f"{name}_t"] / sums["t_n"], 4)
+    for name in names:
+        out[f"{name}_ade_m"] = round(sums[f"{name}_ade"] / counts["ade"], 4)
+        out[f"{name}_fde_m"] = round(sums[f"{name}_fde"] / counts["fde"], 4)
+        out[f"{name}_err_at_t_m"] = round(sums[f"{name}_t"] / counts["t"], 4)
     out["mean_ade_vs_cv"] = round(out["mean_ade_m"] / out["cv_ade_m"] - 1, 4)
     return out
 

@@ -84,15 +84,12 @@ impl Evidence {
     /// The evidence of Stage 1's raw σ logits (x, y) and the IMM's samples.
     pub fn new(current_points: u32, sigma_logits: [f32; 2], samples: &[[f64; 2]]) -> Self {
         let sigmoid = |v: f32| 1.0 / (1.0 + (-f64::from(v)).exp());
-        let n = samples.len().max(1) as f64;
-        let (mx, my) = samples
-            .iter()
-            .fold((0.0, 0.0), |(x, y), s| (x + s[0] / n, y + s[1] / n));
+        let [mx, my] = mean_xy(samples);
         let var = samples
             .iter()
             .map(|s| (s[0] - mx).powi(2) + (s[1] - my).powi(2))
             .sum::<f64>()
-            / n;
+            / samples.len().max(1) as f64;
         Self {
             current_points,
             local_sigma: 0.5 * (sigmoid(sigma_logits[0]) + sigmoid(sigma_logits[1])),
@@ -173,13 +170,7 @@ impl GlobalRule {
     /// One (x, y) from the sampled positions (at least one).
     pub fn pick(&self, samples: &[[f64; 2]], local: &Box3) -> [f64; 2] {
         match self {
-            GlobalRule::Mean | GlobalRule::PriorMean => {
-                let n = samples.len().max(1) as f64;
-                let (x, y) = samples
-                    .iter()
-                    .fold((0.0, 0.0), |(x, y), s| (x + s[0], y + s[1]));
-                [x / n, y / n]
-            }
+            GlobalRule::Mean | GlobalRule::PriorMean => mean_xy(samples),
             GlobalRule::NearestLocal => {
                 let d = |s: &[f64; 2]| (s[0] - local.center.x).hypot(s[1] - local.center.y);
                 samples
@@ -190,6 +181,15 @@ impl GlobalRule {
             }
         }
     }
+}
+
+/// The mean of sampled (x, y) positions ([0, 0] for none).
+fn mean_xy(samples: &[[f64; 2]]) -> [f64; 2] {
+    let n = samples.len().max(1) as f64;
+    let (x, y) = samples
+        .iter()
+        .fold((0.0, 0.0), |(x, y), s| (x + s[0], y + s[1]));
+    [x / n, y / n]
 }
 
 /// The box at (x, y) with the template's z, size and yaw (the template is
@@ -226,16 +226,21 @@ pub fn decide(
     let empty = evidence.current_points == 0;
     let w = match refinement {
         Refinement::None => 1.0,
-        Refinement::Paper { lambda } => f64::from(u8::from(!empty && iou >= lambda)),
+        Refinement::Paper { lambda } if !empty && iou >= lambda => 1.0,
         Refinement::Blend(b) if !empty => b.local_weight(evidence),
-        Refinement::Blend(_) => 0.0,
+        Refinement::Paper { .. } | Refinement::Blend(_) => 0.0,
     };
-    let mut pred = *local;
-    pred.center.x = w * local.center.x + (1.0 - w) * global.center.x;
-    pred.center.y = w * local.center.y + (1.0 - w) * global.center.y;
-    if w == 0.0 {
-        pred = *global;
-    }
+    // The selecting rules output one box whole; a blend moves b_local in (x, y).
+    let pred = if w >= 1.0 {
+        *local
+    } else if w <= 0.0 {
+        *global
+    } else {
+        let mut b = *local;
+        b.center.x = w * local.center.x + (1.0 - w) * global.center.x;
+        b.center.y = w * local.center.y + (1.0 - w) * global.center.y;
+        b
+    };
     Decision {
         pred,
         chosen: if w >= 0.5 {

@@ -5,7 +5,6 @@ evaluation reports constant velocity beside the model.
 
 Needs the release binary (`cargo build --release`) to simulate the data."""
 
-import json
 import subprocess
 import sys
 from pathlib import Path
@@ -19,7 +18,7 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "train"))
 import train  # noqa: E402
 import train_imm  # noqa: E402
-from trajtrack_ref.data import Box, trajectory_window  # noqa: E402
+from trajtrack_ref.data import trajectory_window  # noqa: E402
 from trajtrack_ref.stage1 import preset  # noqa: E402
 
 BINARY = ROOT / "target/release/trajtrack"
