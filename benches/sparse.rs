@@ -17,7 +17,7 @@ use trajtrack::ops::sparse::{
 use trajtrack::ops::sparse_conv::{SparseConvShape, pack_weights, sparse_conv, to_dense_bev};
 use trajtrack::ops::voxelize::{CropItem, CropShape, VoxelGrid, crop, voxelize};
 
-/// nuScenes car crop range and voxel size (spec §2.4).
+/// nuScenes car crop range and voxel size (docs/stage1.md §2.3).
 const RANGE: [f32; 6] = [-4.8, -4.8, -1.5, 4.8, 4.8, 1.5];
 const VOXEL: [f32; 3] = [0.075, 0.075, 0.15];
 /// Point slots per frame.
@@ -55,7 +55,7 @@ fn lidar_frame(rng: &mut ChaCha8Rng, center: [f64; 3], yaw: f64) -> Vec<f32> {
             if t0 <= t1 && t0 > 0.0 {
                 t_hit = t_hit.min(t0);
             }
-            // The dataset's pre-crop (spec §2.2): a window around the car.
+            // The released loader's pre-crop (docs/deviations.md §2): a window around the car.
             let near = (0..2).all(|k| (d[k] * t_hit - center[k]).abs() < 7.0);
             if t_hit < 70.0 && near {
                 let p = d.map(|v| (v * t_hit) as f32 + rng.random_range(-0.01f32..0.01));

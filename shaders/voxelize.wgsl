@@ -1,5 +1,5 @@
 // Crop into the reference box frame, dynamic voxelization and the
-// per-voxel mean of all 4 point features (spec §2.3, §2.5, §3).
+// per-voxel mean of all 4 point features (docs/stage1.md §2.2, §2.4, §3).
 //
 // Points of batch item b live in slots [b·pcap, (b+1)·pcap) in the order of
 // their source cloud; `keep[slot]` says whether the slot holds a kept point.

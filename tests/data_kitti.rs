@@ -1,4 +1,4 @@
-//! KITTI tracking: the spec §8.8 conversion, parsers, splits, and a
+//! KITTI tracking: the docs/data-and-metrics.md §8.8 conversion, parsers, splits, and a
 //! writer → reader round trip.
 
 use std::f64::consts::{PI, TAU};

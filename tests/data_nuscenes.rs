@@ -1,5 +1,5 @@
 //! nuScenes: splits, writer → reader round trip in the global frame, the
-//! tracklet rules of spec §3.5, and bad-input errors.
+//! tracklet rules of docs/data-and-metrics.md §3.5, and bad-input errors.
 
 use std::path::Path;
 

@@ -1,6 +1,6 @@
 //! The nuScenes reader against the official devkit: a dataset made by our
 //! writer was loaded with nuscenes-devkit 1.2.0, and TrajTrack's tracklet
-//! rules (§3.5, `preload_offset` 10 m) were run there; the fixture
+//! rules (docs/data-and-metrics.md §3.5, `preload_offset` 10 m) were run there; the fixture
 //! `data_nuscenes_devkit.txt` holds the devkit's tokens, boxes and the
 //! global-frame points of every frame. Points must match bit for bit.
 

@@ -1,4 +1,4 @@
-//! Success/Precision: threshold bits, the spec §8.9 pooling example, a
+//! Success/Precision: threshold bits, the docs/data-and-metrics.md §8.9 pooling example, a
 //! hand-computed case, the tie quirk and the frame-weighted mean.
 
 use trajtrack::eval::{

@@ -1,5 +1,5 @@
 //! Box conventions, offsets, crops and IoU against the unit vectors of
-//! `shared/spec/data-and-metrics.md` §8 (tolerances stated per assertion).
+//! `docs/data-and-metrics.md` §8 (tolerances stated per assertion).
 
 use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, PI};
 

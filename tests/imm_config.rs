@@ -1,5 +1,5 @@
-//! IMM configuration: the official weight table (spec §9), the history
-//! alignment (spec §10) and config validation.
+//! IMM configuration: the official weight table (docs/imm.md §9), the history
+//! alignment (docs/imm.md §7.1) and config validation.
 
 use trajtrack::model::imm::{
     HistoryWindow, ImmConfig, ImmConfigError, ImmVariant, tensor_selection, tensor_specs,

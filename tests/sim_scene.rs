@@ -50,7 +50,7 @@ fn same_seed_gives_the_same_scene_and_bytes() {
     );
 }
 
-/// Independent recount in the global frame, with the corner test of the spec
+/// Independent recount in the global frame, with the corner test of docs/data-and-metrics.md §1.3
 /// (`points_in_box`, inclusive): 0 ≤ i·v ≤ i·i along the three box edges.
 fn recount(scene: &SimScene, f: usize, b: &Box3) -> u32 {
     let to_global = scene.sensor_to_global(f);

@@ -148,7 +148,7 @@ fn flatten(t: &SparseRef) -> Vec<f64> {
 
 /// Dense emulation of a 3×3×3 conv (stride 1 or 2, padding 1) on the full
 /// grid, zeros off the active inputs, masked to the active outputs: the
-/// independent check of the sparse semantics (spec §4.1).
+/// independent check of the sparse semantics (docs/stage1.md §4.1).
 fn dense_conv(
     s: &SparseConvShape,
     input: &SparseRef,

@@ -29,7 +29,7 @@ fn every_preset_builds_and_lite_is_a_tenth_of_full() {
     let lite = Stage1Config::preset("lite-car")
         .unwrap()
         .macs_reference_scene();
-    // The spec's §9 total for the full car model is ≈ 2.38 G MAC.
+    // The docs/stage1.md §9 total for the full car model is ≈ 2.38 G MAC.
     assert!(
         (full / 1e9 - 2.38).abs() < 0.02,
         "full car model: {full:e} MAC"
@@ -61,7 +61,7 @@ fn the_official_tensor_table_matches_the_spec_counts() {
         &Stage1Config::preset("nuscenes-pedestrian").unwrap(),
     ));
     assert_eq!(car_params, 34_789_862);
-    // §7 says pedestrian lacks "12" head.wlh_mlp entries, but its own listing
+    // An earlier note said pedestrian lacks "12" head.wlh_mlp entries, but its own listing
     // (two Linear layers with bias and one BN) is 9 entries, and 9 is what
     // makes the car total 225.
     assert_eq!(car.len() - entries("nuscenes-pedestrian").len(), 9);

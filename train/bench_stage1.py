@@ -9,7 +9,7 @@ on this CPU, and prints its times next to the Rust ones with the ratio:
 
   cargo bench --bench stage1 && /work/venv/bin/python train/bench_stage1.py
 
-spconv 2.3.8's CPU path needs one torch thread (spec §12), so the whole
+spconv 2.3.8's CPU path needs one torch thread (docs/stage1.md §10), so the whole
 reference runs single-threaded.
 """
 

@@ -12,7 +12,7 @@ BN with its default statistics), float32, torch.no_grad.
 
 Inputs: for each target, two crops (previous and current frame) already in
 the reference box's frame, from an analytic 32-beam ring LiDAR (the HDL-32E
-elevations, 1/3° azimuth steps, as in spec stage1-backbone.md §9) 7-20 m from
+elevations, 1/3° azimuth steps, as in docs/stage1.md §9) 7-20 m from
 a 4.6 × 1.9 × 1.7 m car on a ground plane; the car moves up to 3 m between
 the frames. The Rust bench cuts its crops from simulated sweeps instead; both
 print their mean crop points. The crop itself is not timed here (the inputs
@@ -22,8 +22,8 @@ Rust tracker's default `prior-mean` rule) and the copy of the results to
 the host.
 
 GFLOP/s uses the same model MAC counts as `trajtrack bench`: Stage 1 on the
-spec's reference car scene plus the IMM's literal schedule (spec
-imm-trajformer.md §11).
+reference car scene (docs/stage1.md §9) plus the IMM's literal schedule
+(docs/imm.md §11).
 
 spconv 2.3.8 on the CPU is wrong with more than one torch thread (see
 trajtrack_ref/stage1.py), so on the CPU the sparse layers run with one
@@ -89,7 +89,7 @@ def stage1_macs(cfg: Stage1Config) -> float:
 
 
 def imm_macs(c: ImmConfig, samples: int) -> float:
-    """`imm_macs` of src/cli/bench.rs: the literal schedule of spec §11."""
+    """`imm_macs` of src/cli/bench.rs: the literal schedule of docs/imm.md §11."""
     d, ff, tp, tf = c.model_dim, c.ff_dim, c.history_len, c.horizon
     le, ld, k = c.encoder_layers, c.decoder_layers, samples
     encoder = tp * 6 * d + tp * 2 * d * d + le * (tp * (4 * d * d + 2 * d * ff) + 2 * tp * tp * d)

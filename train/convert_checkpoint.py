@@ -7,7 +7,7 @@ weights file (safetensors + config metadata).
   accepted too); a `module.` prefix is stripped as mmengine's loader does.
 - `head.criterion.*` (the RLE flow, training only) is dropped.
 - The key set and every shape are checked against the official names for
-  the preset (stage1-backbone.md §7, imm-trajformer.md §9); all problems are
+  the preset (docs/stage1.md §8.1, docs/imm.md §9); all problems are
   reported together.
 - spconv weights in the legacy layout [3, 3, 3, in, out] are permuted to
   KRSC [out, 3, 3, 3, in] (what mmdet3d does on load for module version ≠ 2).

@@ -8,7 +8,7 @@ exports the weights as one safetensors file per category.
 - The models are the reference definitions of `trajtrack_ref` (one each).
 - Loss: RLE (Stage 1) + mse + one-to-one KL (clip 2) + best-of-K (IMM), λ = 1.
 - AdamW, lr 1e-3, weight decay 1e-5 (none on biases and norms), global
-  gradient-norm clip 35, constant LR (imm-trajformer.md §8.5).
+  gradient-norm clip 35, constant LR (docs/imm.md §8.4).
 - `--resume` continues from `--checkpoint` (model, optimizer, step, RNG).
 - `torchrun --nproc_per_node N train/train.py ...` trains with
   DistributedDataParallel (each rank samples its own shard of the indices).

@@ -15,9 +15,9 @@
 //! ground truth: the crops stay as full as a working tracker's.
 //!
 //! GFLOP/s counts model work: Stage 1 from
-//! [`Stage1Config::macs_reference_scene`] (the spec's reference car scene,
-//! not the measured active sets), plus the IMM's literal schedule of spec
-//! imm-trajformer.md §11 scaled to the config ([`imm_macs`]); the GPU runs
+//! [`Stage1Config::macs_reference_scene`] (the reference car scene of docs/stage1.md §9,
+//! not the measured active sets), plus the IMM's literal schedule of
+//! docs/imm.md §11 scaled to the config ([`imm_macs`]); the GPU runs
 //! exact shortcuts that skip part of that IMM work.
 
 use super::CliResult;
@@ -142,10 +142,10 @@ pub fn random_model(
 }
 
 /// Multiply-accumulates of one IMM call for one target with `samples`
-/// trajectory samples, on the literal schedule of spec imm-trajformer.md
-/// §11 (past encoder once, p_z_net per sample, 12 full decoder passes with
+/// trajectory samples, on the literal schedule of docs/imm.md §11
+/// (past encoder once, p_z_net per sample, 12 full decoder passes with
 /// the cross-attention K/V re-projected each pass); `None` for the MLP
-/// variant, which §11 does not cover.
+/// variant, which docs/imm.md §11 does not cover.
 pub fn imm_macs(c: &ImmConfig, samples: usize) -> Option<f64> {
     if c.variant != ImmVariant::Trajformer {
         return None;
@@ -526,7 +526,7 @@ fn print_table(report: &Report) {
     }
     if let Some(c) = report.configs.first() {
         println!(
-            "GFLOP/s: Stage 1 MACs of the spec's reference car scene + IMM literal §11 MACs ({} sample(s)), per target; {} ({}) mean crop points {:.0}",
+            "GFLOP/s: Stage 1 MACs of the reference car scene + IMM literal-schedule MACs ({} sample(s)), per target; {} ({}) mean crop points {:.0}",
             c.imm_samples, c.name, c.stage1, c.mean_crop_points
         );
     }
@@ -695,7 +695,7 @@ mod tests {
 
     #[test]
     fn imm_macs_match_the_spec_for_the_released_config() {
-        // Spec imm-trajformer.md §11: about 741 M MACs for K = 5, of which
+        // docs/imm.md §11: about 741 M MACs for K = 5, of which
         // the past encoder is 4.74 M and p_z_net on 5 copies 0.08 M.
         let c = ImmConfig::released();
         let total = imm_macs(&c, 5).unwrap();

@@ -1,4 +1,4 @@
-//! Object categories and their names in KITTI and nuScenes (spec §3.4, §4.4).
+//! Object categories and their names in KITTI and nuScenes (docs/data-and-metrics.md §3.4, §4.4).
 
 use super::DataError;
 

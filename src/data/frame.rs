@@ -11,10 +11,10 @@ use crate::geometry::{Box3, PointCloud, Pose, crop_pc_axis_aligned};
 #[derive(Clone, Debug)]
 pub enum CloudSource {
     /// A KITTI velodyne `.bin`, kept in the velodyne frame. A missing file
-    /// gives the one-point cloud (0, 0, 0, 0) (spec §4.2).
+    /// gives the one-point cloud (0, 0, 0, 0) (docs/data-and-metrics.md §4.2).
     KittiBin(PathBuf),
     /// A nuScenes LIDAR_TOP `.pcd.bin`, moved to the global frame with
-    /// p_g = R_ego(R_cs·p + t_cs) + t_ego (spec §3.2).
+    /// p_g = R_ego(R_cs·p + t_cs) + t_ego (docs/data-and-metrics.md §3.2).
     NuscenesBin {
         /// The `.pcd.bin` file.
         path: PathBuf,
@@ -86,7 +86,7 @@ impl Frame {
     /// A frame whose cloud comes from `source`. With `preload_offset =
     /// Some(o)`, the loaded cloud is cropped with
     /// `crop_pc_axis_aligned(pc, gt, o)` (TrajTrack's `preload_offset`,
-    /// spec §3.5 **QUIRK**).
+    /// docs/data-and-metrics.md §3.5 **QUIRK**).
     pub fn new(
         gt: Box3,
         meta: FrameMeta,
@@ -136,7 +136,7 @@ pub struct Tracklet {
     pub frames: Vec<Frame>,
 }
 
-/// Total number of frames over `tracklets`, the N of the metrics (spec §3.6).
+/// Total number of frames over `tracklets`, the N of the metrics (docs/data-and-metrics.md §3.6).
 pub fn total_frames(tracklets: &[Tracklet]) -> usize {
     tracklets.iter().map(|t| t.frames.len()).sum()
 }

@@ -1,6 +1,6 @@
 //! Datasets: KITTI tracking and nuScenes v1.0 readers and writers, and the
 //! tracklets of the 3D single-object-tracking protocol
-//! (`shared/spec/data-and-metrics.md` §3–4).
+//! (`docs/data-and-metrics.md` §3–4).
 //!
 //! # Reading
 //!

@@ -1,4 +1,4 @@
-//! Evaluation: one-pass Success and Precision (spec §2.3).
+//! Evaluation: one-pass Success and Precision (docs/data-and-metrics.md §2.3).
 //!
 //! Feed each frame's [`crate::geometry::iou_3d`] (default
 //! [`crate::geometry::IouMode::Open3dSot`]) and

@@ -1,6 +1,6 @@
 //! The `oracle` evaluation mode: the released code's refinement, which
 //! picks among b_local and the IMM's samples with the current frame's
-//! ground truth (spec data-and-metrics §5.2). It exists only to compare with
+//! ground truth (docs/deviations.md §1). It exists only to compare with
 //! the published numbers; every report of it says "oracle (uses ground
 //! truth)". The library's [`crate::tracker::Tracker`] cannot run it.
 

@@ -1,5 +1,5 @@
 //! One-pass-evaluation Success and Precision, accumulated incrementally
-//! (spec §2.3).
+//! (docs/data-and-metrics.md §2.3).
 
 use super::thresholds::{NUM_THRESHOLDS, precision_thresholds, success_thresholds};
 

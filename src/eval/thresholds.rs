@@ -1,4 +1,4 @@
-//! The float32 threshold grids of Success and Precision (spec §2.3).
+//! The float32 threshold grids of Success and Precision (docs/data-and-metrics.md §2.3).
 
 /// Number of thresholds in each grid.
 pub const NUM_THRESHOLDS: usize = 21;

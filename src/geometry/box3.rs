@@ -1,6 +1,6 @@
 //! The oriented, upright 3D box used everywhere in trajtrack.
 //!
-//! Conventions follow `shared/spec/data-and-metrics.md` §1: size is (w, l, h),
+//! Conventions follow `docs/data-and-metrics.md` §1.1: size is (w, l, h),
 //! local axes are x forward along l, y left along w, z up along h, and the
 //! orientation is a yaw about +z. Quaternions are (w, x, y, z), Hamilton.
 
@@ -8,11 +8,11 @@ use glam::DVec3;
 
 use super::GeometryError;
 
-/// Corner sign pattern along local x (length), spec §1.
+/// Corner sign pattern along local x (length), docs/data-and-metrics.md §1.1.
 const SIGN_X: [f64; 8] = [1.0, 1.0, 1.0, 1.0, -1.0, -1.0, -1.0, -1.0];
-/// Corner sign pattern along local y (width), spec §1.
+/// Corner sign pattern along local y (width), docs/data-and-metrics.md §1.1.
 const SIGN_Y: [f64; 8] = [1.0, -1.0, -1.0, 1.0, 1.0, -1.0, -1.0, 1.0];
-/// Corner sign pattern along local z (height), spec §1.
+/// Corner sign pattern along local z (height), docs/data-and-metrics.md §1.1.
 const SIGN_Z: [f64; 8] = [1.0, 1.0, -1.0, -1.0, 1.0, 1.0, -1.0, -1.0];
 
 /// Indices of the bottom corners, in ring order (a closed simple polygon).
@@ -108,7 +108,7 @@ impl Box3 {
     }
 
     /// The eight corners, corner k = R·(sₓl/2, s_y w/2, s_z h/2) + c with the
-    /// spec's sign order; corners 0–3 are the front face.
+    /// sign order of docs/data-and-metrics.md §1.1; corners 0–3 are the front face.
     pub fn corners(&self) -> [DVec3; 8] {
         self.scaled_corners(1.0)
     }
@@ -144,7 +144,7 @@ impl Box3 {
         )
     }
 
-    /// The spec's signed angle of the orientation, wrap₍₋π,π₎(2·atan2(|v|, w))
+    /// The signed angle of the orientation (a training label), wrap₍₋π,π₎(2·atan2(|v|, w))
     /// times the z-component of the unit axis: the yaw wrapped to [−π, π).
     pub fn signed_angle(&self) -> f64 {
         let [w, _, _, z] = self.quaternion();

@@ -1,11 +1,11 @@
-//! Point-in-box tests and the three crops of spec §1.
+//! Point-in-box tests and the three crops of docs/data-and-metrics.md §1.3.
 
 use glam::{DMat3, DVec3, Vec3};
 
 use super::cloud::{rotate_f32, translate_f32};
 use super::{Box3, PointCloud};
 
-/// The spec's search-range box `[x0, y0, z0, x1, y1, z1]` for
+/// The search-range box (docs/data-and-metrics.md §1.3) `[x0, y0, z0, x1, y1, z1]` for
 /// [`crop_pc_in_range`].
 pub type CropRange = [f64; 6];
 

@@ -1,4 +1,4 @@
-//! 3D IoU (two height conventions) and center distance, spec §2.1–2.2.
+//! 3D IoU (two height conventions) and center distance, docs/data-and-metrics.md §2.1–2.2.
 
 use parry2d_f64::na::Point2;
 use parry2d_f64::transformation::convex_polygons_intersection;
@@ -10,7 +10,7 @@ use super::box3::BOTTOM_CORNERS;
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum IouMode {
     /// The published protocol (Open3DSOT `estimateOverlap`): each box spans
-    /// [c_z − h, c_z] (**QUIRK**, spec §2.2). Reported Success uses this.
+    /// [c_z − h, c_z] (**QUIRK**, docs/data-and-metrics.md §2.2). Reported Success uses this.
     #[default]
     Open3dSot,
     /// The true geometric interval [c_z − h/2, c_z + h/2].
@@ -113,7 +113,7 @@ pub fn iou_3d(a: &Box3, b: &Box3, mode: IouMode) -> f64 {
     if union > 0.0 { inter / union } else { 0.0 }
 }
 
-/// Euclidean distance between the two centers, z included (spec §2.1).
+/// Euclidean distance between the two centers, z included (docs/data-and-metrics.md §2.1).
 pub fn center_distance(a: &Box3, b: &Box3) -> f64 {
     a.center.distance(b.center)
 }

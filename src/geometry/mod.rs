@@ -1,4 +1,4 @@
-//! Box conventions and geometry (see `shared/spec/data-and-metrics.md` §1–2).
+//! Box conventions and geometry (see `docs/data-and-metrics.md` §1–2).
 //!
 //! - [`Box3`]: upright box, (w, l, h), yaw; quaternions (w, x, y, z).
 //! - [`Pose`]: rigid transforms with a general rotation (sensor/ego poses).

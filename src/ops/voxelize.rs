@@ -1,6 +1,6 @@
 //! The front of Stage 1 on the GPU: crop of each batch item's cloud into its
-//! reference box frame (spec §2.3, §2.5) and dynamic voxelization with the
-//! per-voxel mean of all 4 features (spec §3), into an [`ActiveSet`].
+//! reference box frame (docs/stage1.md §2.2, §2.4) and dynamic voxelization with the
+//! per-voxel mean of all 4 features (docs/stage1.md §3), into an [`ActiveSet`].
 //!
 //! A batch item is one (target, frame) pair; items that share a frame share
 //! its cloud in one uploaded buffer. Item b's cropped points occupy slots
@@ -18,7 +18,7 @@ use std::collections::BTreeMap;
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct CropItem {
-    /// Box center c (global), rounded to f32 (the subtraction is f32, spec §2.3).
+    /// Box center c (global), rounded to f32 (the subtraction is f32, docs/stage1.md §2.2).
     pub center: [f32; 3],
     /// Index of the item's first point in the cloud buffer.
     pub first: u32,
@@ -130,7 +130,7 @@ pub fn crop(
 
 /// CPU reference of [`crop`]: per item, its kept points in source order
 /// after the empty-crop rule, and the kept count before it. The difference
-/// is f32 and the rotation f64 rounded to f32, as NumPy does (spec §2.3).
+/// is f32 and the rotation f64 rounded to f32, as NumPy does (docs/stage1.md §2.2).
 pub fn crop_ref(s: &CropShape, cloud: &[f32], items: &[CropItem]) -> Vec<(Vec<[f32; 4]>, usize)> {
     items
         .iter()
@@ -281,7 +281,7 @@ pub fn voxelize(
 }
 
 /// CPU reference of [`voxelize`] (mmcv dynamic voxelization + `DynamicScatter`
-/// mean, spec §3) over per-item point lists: the mean (f64) of each voxel's
+/// mean, docs/stage1.md §3) over per-item point lists: the mean (f64) of each voxel's
 /// 4 features, keyed on `grid`.
 pub fn voxelize_ref(vg: &VoxelGrid, grid: SparseGrid, items: &[Vec<[f32; 4]>]) -> SparseRef {
     let mut sums: BTreeMap<u32, ([f64; 4], usize)> = BTreeMap::new();

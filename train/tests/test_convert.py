@@ -1,5 +1,5 @@
 """convert_checkpoint.py on synthetic mmengine checkpoints with exactly the
-official key set and shapes (stage1-backbone.md §7, imm-trajformer.md §9)."""
+official key set and shapes (docs/stage1.md §8.1, docs/imm.md §9)."""
 
 import json
 import sys

@@ -90,7 +90,7 @@ def first_step_full_and_alone(variant):
 
 
 def test_trajformer_returned_positions_differ_from_fed_back_ones():
-    """Spec §6 (b): with no causal mask the last pass rewrites j < 11."""
+    """docs/imm.md §6.1: with no causal mask the last pass rewrites j < 11."""
     full, first = first_step_full_and_alone("trajformer")
     assert not torch.allclose(full, first)
 

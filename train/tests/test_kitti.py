@@ -17,7 +17,7 @@ BINARY = ROOT / "target/release/trajtrack"
 
 
 def test_box_conversion_matches_spec_vector():
-    # data-and-metrics.md §8 vector 8 (idealised Tr_velo_cam).
+    # docs/data-and-metrics.md §8.8 (idealised Tr_velo_cam).
     tr = np.array([[0, -1, 0, 0], [0, 0, -1, -0.08], [1, 0, 0, -0.27]], np.float64)
     box = kitti_box(1.5, 1.6, 4.0, 2.0, 1.7, 15.0, 0.3, tr)
     np.testing.assert_allclose(box.center, [15.27, -2.0, -1.03], atol=1e-12)

@@ -29,7 +29,7 @@ def test_flow_tensor_names_and_shapes_match_the_checkpoint():
             assert names[f"flow_model.{net}.{i}.0.weight"] == (64, 3)
             assert names[f"flow_model.{net}.{i}.2.weight"] == (64, 64)
             assert names[f"flow_model.{net}.{i}.4.weight"] == (3, 64)
-    assert len(names) == 3 + 9 * 2 * 6  # 111, as in stage1-backbone.md §7
+    assert len(names) == 3 + 9 * 2 * 6  # 111, as in docs/stage1.md §8.1
 
 
 def test_rle_with_identity_flow_matches_hand_value():

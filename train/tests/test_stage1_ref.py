@@ -1,5 +1,5 @@
 """Tests of the Stage 1 PyTorch reference: official names and counts, and the
-spconv backbone against an independent dense emulation (spec §12 warns that
+spconv backbone against an independent dense emulation (docs/stage1.md §10 warns that
 spconv's CPU scatter-add can be wrong; a fixture must be checked this way)."""
 
 import sys

@@ -2,14 +2,14 @@
 
 - `load_nuscenes` reads the directory that `trajtrack simulate --preset
   nuscenes` (or the real nuScenes) writes: the `v1.0-trainval` JSON tables
-  and the `samples/LIDAR_TOP/*.pcd.bin` key frames (spec data-and-metrics.md
-  §3). Tracklets follow §3.5: instances in file order, the `next` chain of
+  and the `samples/LIDAR_TOP/*.pcd.bin` key frames (docs/data-and-metrics.md
+  §3). Tracklets follow docs/data-and-metrics.md §3.5: instances in file order, the `next` chain of
   annotations, one frame per annotation, clouds in the global frame.
 - `load_kitti` reads KITTI tracking (`training/label_02`, `calib`,
-  `velodyne`, §4), as `trajtrack simulate --preset kitti` writes it.
-- `TrainSampler` is `TrainSamplerTraj` (§6): reference-box noise, search-box
+  `velodyne`, docs/data-and-metrics.md §4), as `trajtrack simulate --preset kitti` writes it.
+- `TrainSampler` is `TrainSamplerTraj` (docs/data-and-metrics.md §6): reference-box noise, search-box
   offsets, flip, at least `search_thr + 1` search points, the crop of
-  stage1-backbone.md §2.3, and the IMM history/future window of the Rust
+  docs/stage1.md §2.2, and the IMM history/future window of the Rust
   `ImmConfig::window` (online: the history ends before frame t, future index
   `future_index` is frame t).
 
@@ -29,7 +29,7 @@ import numpy as np
 from .imm import METRES_PER_IMM_UNIT
 from .stage1 import crop_in_range
 
-#: nuScenes category names per tracking class (spec §3.4).
+#: nuScenes category names per tracking class (docs/data-and-metrics.md §3.4).
 CATEGORIES = {
     "car": ["vehicle.car"],
     "pedestrian": ["human.pedestrian.adult", "human.pedestrian.child",
@@ -54,7 +54,7 @@ def quat_to_matrix(q) -> np.ndarray:
 
 
 def quat_yaw(q) -> float:
-    """pyquaternion yaw: atan2(2(wz − xy), 1 − 2(y² + z²)) (spec §1)."""
+    """pyquaternion yaw: atan2(2(wz − xy), 1 − 2(y² + z²)) (docs/data-and-metrics.md §1.2)."""
     w, x, y, z = np.asarray(q, dtype=np.float64) / np.linalg.norm(q)
     return math.atan2(2 * (w * z - x * y), 1 - 2 * (y * y + z * z))
 
@@ -120,7 +120,7 @@ class CloudStore:
         filename, columns, r_cs, t_cs, r_ego, t_ego = self.entries[index]
         path = self.root / filename
         if columns == 4 and not path.exists():
-            return np.zeros((1, 4), np.float32)  # KITTI's missing scans: one zero point (spec §4.2)
+            return np.zeros((1, 4), np.float32)  # KITTI's missing scans: one zero point (docs/data-and-metrics.md §4.2)
         raw = np.fromfile(path, dtype="<f4")
         if raw.size % columns:
             raise DataError(f"{path}: {raw.size} float32 values, not a multiple of {columns}")
@@ -159,7 +159,7 @@ def split_scene_names(root: Path, split: str) -> Optional[set]:
 
 def load_nuscenes(root, category: str, split: str = "train", version: str = "v1.0-trainval",
                   min_points: int = 0):
-    """Tracklets of `category` in `split` (spec §3.5) and their cloud store."""
+    """Tracklets of `category` in `split` (docs/data-and-metrics.md §3.5) and their cloud store."""
     root = Path(root)
     vdir = root / version
     if category not in CATEGORIES:
@@ -206,13 +206,13 @@ def load_nuscenes(root, category: str, split: str = "train", version: str = "v1.
     return tracklets, store
 
 
-#: KITTI label types per tracking class (spec §4.4).
+#: KITTI label types per tracking class (docs/data-and-metrics.md §4.4).
 KITTI_TYPES = {"car": "Car", "pedestrian": "Pedestrian", "van": "Van", "cyclist": "Cyclist"}
 
 
 def kitti_box(h: float, w: float, l: float, x: float, y: float, z: float, ry: float, tr_velo_cam: np.ndarray) -> Box:
     """A label_02 box (camera frame, bottom centre) in the velodyne frame
-    (spec §4.2): centre T⁻¹·(x, y − h/2, z), yaw −(ry + π/2), wlh (w, l, h)."""
+    (docs/data-and-metrics.md §4.2): centre T⁻¹·(x, y − h/2, z), yaw −(ry + π/2), wlh (w, l, h)."""
     t = np.vstack([tr_velo_cam, [0.0, 0.0, 0.0, 1.0]])
     c = np.linalg.inv(t) @ np.array([x, y - h / 2, z, 1.0])
     yaw = -(ry + math.pi / 2)
@@ -235,7 +235,7 @@ def _kitti_calib(path: Path) -> np.ndarray:
 
 
 def load_kitti(root, category: str, split: str = "train"):
-    """KITTI-tracking tracklets (spec §4.4) under `root/training`, and their
+    """KITTI-tracking tracklets (docs/data-and-metrics.md §4.4) under `root/training`, and their
     cloud store. Sequences: the split's scenes of `trajtrack-sim.json`, else
     all. Boxes and points stay in each frame's velodyne frame (no ego-motion
     compensation, as the reference loader)."""
@@ -316,7 +316,7 @@ def imm_window(frame: int, history_len: int, current_future_index: int):
 
 
 class TrainSampler:
-    """TrajTrack's `TrainSamplerTraj` (spec data-and-metrics.md §6).
+    """TrajTrack's `TrainSamplerTraj` (docs/data-and-metrics.md §6).
 
     Index i → tracklet frame a = i // num_candidates, candidate i % num_candidates.
     A sample is a dict of numpy arrays: prev_points, this_points (N×4, box frame),

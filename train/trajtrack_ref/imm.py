@@ -1,14 +1,14 @@
 """PyTorch reference of the TrajTrack Implicit Motion Model (IMM).
 
 One model definition for both the golden-fixture generator and the trainer.
-It follows shared/spec/imm-trajformer.md (the released FiBonaCci225/TrajTrack
+It follows docs/imm.md (the released FiBonaCci225/TrajTrack
 `imm.py`, `agentformer_lib.py`, `mlp_ablition.py`):
 
 - module and parameter names match the released state dict, so
   ``state_dict()`` prefixed with ``imm.`` gives the official tensor names;
 - attention is plain multi-head attention with no mask anywhere, so the
-  autoregressive decoder's self-attention is bidirectional (spec §3.1, §6);
-- ``variant="mlp"`` builds the paper's MLP ablation (spec §12).
+  autoregressive decoder's self-attention is bidirectional (docs/imm.md §3.1, §6);
+- ``variant="mlp"`` builds the paper's MLP ablation (docs/imm.md §10).
 
 Tensors are batch-major: [B, T, 2] inputs, [B, T, K, d] decoder activations,
 [B, K, T, 2] trajectory output.
@@ -107,7 +107,7 @@ class MultiHeadAttention(nn.Module):
 
 
 class TrajFormerEncoderLayer(nn.Module):
-    """Post-norm encoder layer with ReLU feed-forward (spec §3.2)."""
+    """Post-norm encoder layer with ReLU feed-forward (docs/imm.md §3.2)."""
 
     def __init__(self, d_model, nhead, dim_feedforward, dropout=TF_DROPOUT):
         super().__init__()
@@ -128,7 +128,7 @@ class TrajFormerEncoderLayer(nn.Module):
 
 class TrajFormerDecoderLayer(nn.Module):
     """Post-norm decoder layer: unmasked self-attention, cross-attention,
-    ReLU feed-forward (spec §3.3)."""
+    ReLU feed-forward (docs/imm.md §3.3)."""
 
     def __init__(self, d_model, nhead, dim_feedforward, dropout=TF_DROPOUT):
         super().__init__()
@@ -178,7 +178,7 @@ class TrajFormerDecoder(nn.Module):
 
 
 class PositionalAgentEncoding(nn.Module):
-    """Concatenated sinusoidal time encoding + Linear(2d→d) (spec §3.5)."""
+    """Concatenated sinusoidal time encoding + Linear(2d→d) (docs/imm.md §3.4)."""
 
     def __init__(self, d_model, max_t_len=200, dropout=TF_DROPOUT):
         super().__init__()
@@ -202,7 +202,7 @@ class PositionalAgentEncoding(nn.Module):
 
 
 class MLP(nn.Module):
-    """Linear + ReLU for every hidden width, the last included (spec §3.6)."""
+    """Linear + ReLU for every hidden width, the last included (docs/imm.md §3.5)."""
 
     def __init__(self, input_dim, hidden_dims):
         super().__init__()
@@ -241,7 +241,7 @@ class Normal:
 
 
 def prepare(pre_motion, heading, fut_motion=None):
-    """`IMM.set_data` (spec §2). `pre_motion` [B, H, 2] and `fut_motion`
+    """`IMM.set_data` (docs/imm.md §2). `pre_motion` [B, H, 2] and `fut_motion`
     [B, T, 2] in IMM units, `heading` [B] radians."""
     data = {}
     data["pre_motion"] = pre_motion
@@ -287,7 +287,7 @@ class PastModules(nn.Module):
 
 
 class PastEncoder(PastModules):
-    """Spec §4: C = encoder(P), c̄ = time mean of C."""
+    """docs/imm.md §4: C = encoder(P), c̄ = time mean of C."""
 
     def forward(self, data):
         data["context_enc"] = self.tf_encoder(self.embed(data))
@@ -295,7 +295,7 @@ class PastEncoder(PastModules):
 
 
 class MlpContextEncoder(PastModules):
-    """Ablation `ContextEncoder` (spec §12): c̄ = time mean of the
+    """Ablation `ContextEncoder` (docs/imm.md §10): c̄ = time mean of the
     positional-encoded input; `tf_encoder` is built but never run."""
 
     def forward(self, data):
@@ -325,7 +325,7 @@ class FutureModules(nn.Module):
 
 
 class FutureEncoder(FutureModules):
-    """Spec §8.3: q(z | past, future) from the decoded future's time mean."""
+    """docs/imm.md §8.2: q(z | past, future) from the decoded future's time mean."""
 
     def forward(self, data):
         self.posterior(data, self.tf_decoder(self.embed(data), data["context_enc"]).mean(dim=1))
@@ -369,7 +369,7 @@ class DecoderModules(nn.Module):
         return self.out_fc(self.out_mlp(x) if self.out_mlp is not None else x)
 
     def prior(self, data, sample_num):
-        """Spec §5: p(z) from c̄ repeated K times, [B, K, 2·nz]."""
+        """docs/imm.md §5: p(z) from c̄ repeated K times, [B, K, 2·nz]."""
         h = data["agent_context"].unsqueeze(-2).expand(-1, sample_num, -1)
         return Normal(self.p_z_net(h))
 
@@ -377,7 +377,7 @@ class DecoderModules(nn.Module):
         raise NotImplementedError
 
     def decode(self, data, z, sample_num):
-        """The autoregressive loop of spec §6. `z` is [B, K, nz]. Returns the
+        """The autoregressive loop of docs/imm.md §6.1. `z` is [B, K, nz]. Returns the
         scene-normalised output of the last pass, [B, T, K, 2]."""
         b = z.shape[0]
         sn_last = data["pre_motion_scene_norm"][:, -1:].unsqueeze(2).expand(-1, -1, sample_num, -1)
@@ -394,7 +394,7 @@ class DecoderModules(nn.Module):
 
 
 class TrajectoryDecoder(DecoderModules):
-    """Spec §6: every pass runs the unmasked decoder over all tokens."""
+    """docs/imm.md §6.1: every pass runs the unmasked decoder over all tokens."""
 
     def body(self, data, tokens, sample_num):
         context = data["context_enc"].unsqueeze(2).expand(-1, -1, sample_num, -1)
@@ -442,7 +442,7 @@ class IMM(nn.Module):
         return self.trajectory_decoder if self.cfg.variant == "trajformer" else self.future_decoder
 
     def infer(self, pre_motion, heading, sample_num=None, eps=None, use_mean=False):
-        """Inference (spec §5–§6). `pre_motion` [B, H, 2] IMM units,
+        """Inference (docs/imm.md §5–§6). `pre_motion` [B, H, 2] IMM units,
         `heading` [B]. z = μ + σ·ε with `eps` [B, K, nz] if given, ε = 0 if
         `use_mean`, else `randn`. Returns `infer_dec_motion` [B, K, T, 2]
         (absolute, IMM units)."""
@@ -463,7 +463,7 @@ class IMM(nn.Module):
         return dec_motion.transpose(1, 2).contiguous()
 
     def losses(self, pre_motion, heading, fut_motion, fut_mask, sample_k=5, kl_pairing="one_to_one"):
-        """Training losses of spec §8.2/§8.4 (weights 1): `mse`, the KL
+        """Training losses of docs/imm.md §8.2, §8.3 (weights 1): `mse`, the KL
         clipped below at 2, and best-of-K `sample`. `kl_pairing` is
         "one_to_one" (each posterior with its own prior, the intended
         AgentFormer loss; used by train.py) or "all_pairs" (the released

@@ -3,13 +3,13 @@
 - Stage 1: the RLE loss (Residual Log-likelihood Estimation, the mmpose
   `RLELoss` with `residual=True`, `q_dis='laplace'`, `size_average=True`) over
   the head's (dx, dy, dz) and sigma logits, with a 3-D RealNVP flow whose
-  tensors are the checkpoint's `head.criterion.flow_model.*` (stage1-backbone.md
-  §7: loc [3], cov [3,3], mask [9,3], s/t.{0..8}.{0,2,4}). Training only; the
+  tensors are the checkpoint's `head.criterion.flow_model.*` (docs/stage1.md
+  §8.1: loc [3], cov [3,3], mask [9,3], s/t.{0..8}.{0,2,4}). Training only; the
   exporter drops them.
 - IMM: MSE reconstruction, KL(posterior ‖ prior) clipped below at 2.0 and the
-  best-of-K variety loss (imm-trajformer.md §8.4), with the **one-to-one** KL
+  best-of-K variety loss (docs/imm.md §8.3), with the **one-to-one** KL
   (each posterior against its own prior), not the released all-pairs broadcast.
-- Joint objective: Stage 1 + λ·IMM, λ = 1 as in the released code (§8.4).
+- Joint objective: Stage 1 + λ·IMM, λ = 1 as in the released code (docs/imm.md §8.3).
 """
 
 from __future__ import annotations
@@ -95,7 +95,7 @@ def gaussian_kl(mu_q, logvar_q, mu_p, logvar_p):
 
 
 def imm_losses(fut_motion, fut_mask, train_motion, infer_motion, q, p):
-    """IMM losses (spec §8.4, weights 1) with the one-to-one KL.
+    """IMM losses (docs/imm.md §8.3, weights 1) with the one-to-one KL (docs/deviations.md §3).
 
     fut_motion [B,T,2], fut_mask [B,T], train_motion [B,T,2] (decoded from
     the posterior sample), infer_motion [B,K,T,2] (K prior samples); q and p

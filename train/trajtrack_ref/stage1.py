@@ -1,9 +1,9 @@
 """PyTorch + spconv reference of TrajTrack Stage 1 (P2P-voxel), following
-shared/spec/stage1-backbone.md. Module paths reproduce the official
+docs/stage1.md. Module paths reproduce the official
 state_dict names (`backbone.backbone.*`, `fuse.conv.*`, `head.*`).
 
 The same definition serves the golden fixtures and the trainer.
-spconv 2.3.8 CPU pitfalls (spec §12) are handled here: the sparse layers run
+spconv 2.3.8 CPU pitfalls (docs/stage1.md §10) are handled here: the sparse layers run
 with one torch thread, and block-conv biases are added to the active rows
 after the conv instead of inside it.
 """
@@ -141,7 +141,7 @@ class SparseBasicBlock(spconv.SparseModule):
 
 
 class VoxelResBackBone8x(nn.Module):
-    """The sparse ResNet (spec §4) plus conv_out to BEV (§4.4)."""
+    """The sparse ResNet (docs/stage1.md §4) plus conv_out to BEV (docs/stage1.md §4.5)."""
 
     def __init__(self, cfg: Stage1Config):
         super().__init__()
@@ -250,7 +250,7 @@ class Stage1(nn.Module):
 
 
 def voxelize(points: np.ndarray, cfg: Stage1Config):
-    """Dynamic voxelisation + per-voxel mean (spec §3), one batch item.
+    """Dynamic voxelisation + per-voxel mean (docs/stage1.md §3), one batch item.
 
     Indices use float32 true division, as mmcv's kernel does. Returns
     (features M×4 float32, coords M×3 int32 (z, y, x)) sorted lexicographically.

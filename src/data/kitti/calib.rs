@@ -1,5 +1,5 @@
-//! KITTI tracking `calib/SSSS.txt` (spec §4.1) and the camera → velodyne box
-//! conversion (spec §4.2).
+//! KITTI tracking `calib/SSSS.txt` (docs/data-and-metrics.md §4.1) and the camera → velodyne box
+//! conversion (docs/data-and-metrics.md §4.2).
 
 use std::path::Path;
 
@@ -87,7 +87,7 @@ impl VeloToCam {
         Self::from_rows(m, path)
     }
 
-    /// A label row's box in the velodyne frame (spec §4.2):
+    /// A label row's box in the velodyne frame (docs/data-and-metrics.md §4.2):
     /// center_cam = (x, y − h/2, z), c_velo = (T⁻¹·[center_cam; 1])₀..₂,
     /// wlh = (width, length, height), yaw = −(ry + π/2).
     /// Fails on a non-finite or negative-size box.

@@ -1,4 +1,4 @@
-//! KITTI tracking `label_02/SSSS.txt` rows (spec §4.1).
+//! KITTI tracking `label_02/SSSS.txt` rows (docs/data-and-metrics.md §4.1).
 
 use std::path::Path;
 

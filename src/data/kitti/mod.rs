@@ -1,5 +1,5 @@
 //! KITTI tracking: `velodyne/SSSS/FFFFFF.bin`, `label_02/SSSS.txt`,
-//! `calib/SSSS.txt` (spec §4). Boxes come out in each frame's velodyne frame.
+//! `calib/SSSS.txt` (docs/data-and-metrics.md §4). Boxes come out in each frame's velodyne frame.
 
 mod calib;
 mod label;

@@ -1,4 +1,4 @@
-//! Reading KITTI tracking tracklets (spec §4).
+//! Reading KITTI tracking tracklets (docs/data-and-metrics.md §4).
 
 use std::path::{Path, PathBuf};
 
@@ -8,7 +8,7 @@ use crate::data::{Category, CloudSource, DataError, Frame, FrameMeta, Tracklet};
 
 /// The sequences of a KITTI split string, matched case-insensitively:
 /// TRAIN → 0–16 (TINY: 0), VALID → 17–18 (TINY: 18), TEST → 19–20
-/// (TINY: 19), anything else → all 21 (spec §4.3).
+/// (TINY: 19), anything else → all 21 (docs/data-and-metrics.md §4.3).
 pub fn split_sequences(split: &str) -> Vec<u32> {
     let s = split.to_uppercase();
     let tiny = s.contains("TINY");
@@ -71,7 +71,7 @@ impl KittiTracking {
         Ok(out)
     }
 
-    /// The tracklets of one sequence (spec §4.4): rows whose type is one of
+    /// The tracklets of one sequence (docs/data-and-metrics.md §4.4): rows whose type is one of
     /// `classes` exactly, grouped by track_id in order of first appearance,
     /// each group sorted by frame. No point filter; frame gaps are kept.
     /// With `preload_offset = Some(o)` each cloud is cropped to ±o m around

@@ -11,7 +11,7 @@ use crate::data::scene::validate_scenes;
 use crate::data::{DataError, SceneInput};
 
 /// An idealised Tr_velo_cam (velodyne x forward, y left, z up → camera
-/// x right, y down, z forward), as in spec §8.8.
+/// x right, y down, z forward), as in docs/data-and-metrics.md §8.8.
 pub const IDEAL_TR_VELO_CAM: [f64; 12] = [
     0.0, -1.0, 0.0, 0.0, 0.0, 0.0, -1.0, -0.08, 1.0, 0.0, 0.0, -0.27,
 ];

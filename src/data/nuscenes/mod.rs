@@ -1,5 +1,5 @@
 //! nuScenes v1.0: JSON tables, LIDAR_TOP key-frame `.pcd.bin` clouds in
-//! the global frame, the official splits, and a writer (spec §3).
+//! the global frame, the official splits, and a writer (docs/data-and-metrics.md §3).
 
 mod reader;
 mod splits;

@@ -1,4 +1,4 @@
-//! Reading nuScenes tracklets in the global frame (spec §3).
+//! Reading nuScenes tracklets in the global frame (docs/data-and-metrics.md §3).
 
 use std::collections::HashSet;
 use std::path::{Path, PathBuf};
@@ -37,7 +37,7 @@ impl NuScenes {
         &self.root
     }
 
-    /// The tracklets of `category` in `split` (spec §3.5): instances in
+    /// The tracklets of `category` in `split` (docs/data-and-metrics.md §3.5): instances in
     /// file order whose first annotation's scene is in the split, whose
     /// category maps to `category`, and whose first annotation has
     /// `num_lidar_pts ≥ min_points` (see

@@ -48,7 +48,7 @@ pub fn split_scenes(split: &str) -> Result<&'static [&'static str], DataError> {
         .ok_or_else(|| DataError::UnknownSplit(split.to_string()))
 }
 
-/// TrajTrack's first-frame point filter: 1 for `val`, else 0 (spec §3.5).
+/// TrajTrack's first-frame point filter: 1 for `val`, else 0 (docs/data-and-metrics.md §3.5).
 pub fn trajtrack_min_points(split: &str) -> i64 {
     if split == "val" { 1 } else { 0 }
 }

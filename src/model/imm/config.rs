@@ -6,9 +6,9 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum ImmVariant {
-    /// The released TrajFormer CVAE (spec §4–§6).
+    /// The released TrajFormer CVAE (docs/imm.md §4–§6).
     Trajformer,
-    /// The paper's MLP ablation (spec §12): no transformer runs.
+    /// The paper's MLP ablation (docs/imm.md §10): no transformer runs.
     Mlp,
 }
 
@@ -17,9 +17,9 @@ pub enum ImmVariant {
 /// The newest history box is `current_future_index + 1` frames before the
 /// current frame once the track is long enough, so future index
 /// `current_future_index` lands on the current frame. The released test-time
-/// rule (spec §10 steps 4–6) has `current_future_index = 3`. The released
+/// rule (docs/imm.md §7.1) has `current_future_index = 3`. The released
 /// trainer instead ends the history 3 frames before the frame whose heading
-/// it uses (spec §8.1, open question 5); a model trained with another window
+/// it uses (docs/deviations.md §4); a model trained with another window
 /// stores its own value here.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -39,7 +39,7 @@ pub struct HistoryWindow {
     pub future_index: usize,
 }
 
-/// Hyper-parameters of the IMM (spec §1), as stored in the weight file.
+/// Hyper-parameters of the IMM (docs/imm.md §1), as stored in the weight file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ImmConfig {
@@ -117,7 +117,7 @@ pub enum ImmConfigError {
 }
 
 impl ImmConfig {
-    /// The released TrajTrack configuration at full widths (spec §1).
+    /// The released TrajTrack configuration at full widths (docs/imm.md §1).
     pub fn released() -> Self {
         Self {
             variant: ImmVariant::Trajformer,
@@ -193,7 +193,7 @@ impl ImmConfig {
     }
 
     /// The history window for frame `frame` of a track (released test-time
-    /// rule, spec §10, with H = `history_len` and L = `current_future_index`+1):
+    /// rule, docs/imm.md §7.1, with H = `history_len` and L = `current_future_index`+1):
     /// the future index is 0 while `frame` < H, then `min(frame − H, L − 1)`;
     /// the newest history box is frame `frame − 1 − future_index`.
     ///

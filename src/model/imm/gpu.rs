@@ -5,8 +5,8 @@
 //! Rows are (target, sample) pairs, `targets × samples` of them; the past
 //! encoder runs on each row (the released code also repeats the context and
 //! the prior K times). Every pass recomputes every position through the
-//! first decoder layer, since the self-attention has no causal mask (spec
-//! §6). Only exact shortcuts are used:
+//! first decoder layer, since the self-attention has no causal mask
+//! (docs/imm.md §6.1). Only exact shortcuts (docs/imm.md §6.2) are used:
 //! - the cross-attention K/V of the context are computed once per call;
 //! - before the last pass, the last decoder layer and the head run for the
 //!   newest position only (its self-attention still sees every position);
@@ -440,7 +440,7 @@ pub fn record_imm(
         max_len: h.max(t),
         scratch: Vec::new(),
     };
-    // Past encoder (spec §4 / §12) on rows × h tokens, then c̄.
+    // Past encoder (docs/imm.md §4, §10) on rows × h tokens, then c̄.
     let p = r.linear(&past_embed.fc, features, rows * h, false, "pos")?;
     let mut x = r.add_rows(p, past_embed.table, rows * h, d, (1, h), "x")?;
     if let GpuBody::Trajformer { encoder, .. } = &body {
@@ -492,7 +492,7 @@ pub fn record_imm(
         }
         GpuBody::Trajformer { .. } => None,
     };
-    // Prior and z (spec §5).
+    // Prior and z (docs/imm.md §5).
     r.b.scope(Some("imm.prior"));
     let prior = r.b.tensor("imm.prior", rows * 2 * nz);
     let shape = LinearShape {
@@ -510,7 +510,7 @@ pub fn record_imm(
         rows * (nz + 2),
     )?;
 
-    // The autoregressive decoder (spec §6).
+    // The autoregressive decoder (docs/imm.md §6).
     r.b.scope(Some("imm.decoder"));
     let width = c.decoder_input_dim();
     let tokens = [
@@ -530,7 +530,7 @@ pub fn record_imm(
         let p = r.linear(&dec_embed.fc, tok, n, false, "pos")?;
         let x = r.add_rows(p, dec_embed.table, n, d, (1, len), "x")?;
         // Before the last pass only the newest position is fed back, so the
-        // last layer and the head run for it alone (spec §6 shortcuts).
+        // last layer and the head run for it alone (docs/imm.md §6.2).
         let last_only = pass + 1 < t;
         let (features, out_rows) = match &body {
             GpuBody::Trajformer { decoder, .. } => {

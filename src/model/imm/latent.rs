@@ -1,4 +1,4 @@
-//! How the latent z of each trajectory sample is chosen (spec §5).
+//! How the latent z of each trajectory sample is chosen (docs/imm.md §5).
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;

@@ -1,4 +1,4 @@
-//! IMM building blocks (spec §3) in f64: parameters under their official
+//! IMM building blocks (docs/imm.md §3) in f64: parameters under their official
 //! names and the CPU reference forward of each block.
 //!
 //! Activations are row-major `[rows, width]` slices. Every block is loaded
@@ -153,7 +153,7 @@ impl LayerNorm {
     }
 }
 
-/// Standard multi-head attention without any mask (spec §3.1).
+/// Standard multi-head attention without any mask (docs/imm.md §3.1).
 pub(crate) struct Attention {
     pub(crate) query: Linear,
     pub(crate) key: Linear,
@@ -241,7 +241,7 @@ impl FeedForward {
 }
 
 /// Post-norm transformer layer with ReLU feed-forward: the encoder layer
-/// (spec §3.2) without cross-attention, the decoder layer (spec §3.3) with
+/// (docs/imm.md §3.2) without cross-attention, the decoder layer (docs/imm.md §3.3) with
 /// it. No attention is masked.
 pub(crate) struct TransformerLayer {
     pub(crate) self_attn: Attention,
@@ -299,7 +299,7 @@ impl TransformerLayer {
     }
 }
 
-/// Concatenated sinusoidal encoding followed by `fc` (spec §3.5). The `pe`
+/// Concatenated sinusoidal encoding followed by `fc` (docs/imm.md §3.4). The `pe`
 /// buffer is loaded from the file, not recomputed.
 pub(crate) struct PositionalEncoding {
     pub(crate) pe: Vec<f64>,
@@ -334,7 +334,7 @@ impl PositionalEncoding {
 }
 
 /// `out_mlp` (Linear + ReLU for every hidden width, the last included)
-/// followed by `out_fc` (spec §3.6).
+/// followed by `out_fc` (docs/imm.md §3.5).
 pub(crate) struct OutputHead {
     pub(crate) mlp: Vec<Linear>,
     pub(crate) out_fc: Linear,

@@ -1,5 +1,5 @@
-//! Stage 2: the Implicit Motion Model (TrajFormer CVAE), spec
-//! `imm-trajformer.md`. It predicts K future trajectories of a target from
+//! Stage 2: the Implicit Motion Model (TrajFormer CVAE), see
+//! `docs/imm.md`. It predicts K future trajectories of a target from
 //! its past box centres only.
 //!
 //! - [`ImmConfig`]: sizes, variant, sampler seed and history alignment, read

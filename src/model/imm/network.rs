@@ -1,5 +1,5 @@
 //! The IMM network (both variants) assembled from the blocks of
-//! [`super::layers`], under the official `imm.*` names (spec §9, §12).
+//! [`super::layers`], under the official `imm.*` names (docs/imm.md §9, §10).
 
 use super::config::{ImmConfig, ImmVariant};
 use super::layers::{
@@ -11,7 +11,7 @@ use crate::model::weights::WeightsError;
 pub const IMM_SCOPE: &str = "imm.";
 
 /// Width of one past-encoder feature row: scene-normalised position,
-/// velocity, heading vector (spec §4).
+/// velocity, heading vector (docs/imm.md §2).
 pub(crate) const PAST_FEATURES: usize = 6;
 
 /// Loads `n` layers `{prefix}.layers.{i}` of a transformer stack.
@@ -150,7 +150,7 @@ impl ImmNetwork {
         })
     }
 
-    /// Encodes the past feature rows `[history_len, 6]` (spec §4, §12).
+    /// Encodes the past feature rows `[history_len, 6]` (docs/imm.md §4, §10).
     pub fn encode(&self, features: &[f64]) -> Context {
         let tokens = self.past_pos.apply(&self.past_input_fc.apply(features));
         let tokens = match &self.body {
@@ -169,7 +169,7 @@ impl ImmNetwork {
         }
     }
 
-    /// The prior parameters `[2·nz]` = (μ, logvar) from c̄ (spec §5).
+    /// The prior parameters `[2·nz]` = (μ, logvar) from c̄ (docs/imm.md §5).
     pub fn prior(&self, context: &Context) -> Vec<f64> {
         self.p_z_net.apply(&context.mean)
     }

@@ -1,4 +1,4 @@
-//! The f64 CPU reference of IMM inference (spec §2, §4–§6, §12), following
+//! The f64 CPU reference of IMM inference (docs/imm.md §2, §4–§6, §10), following
 //! the literal schedule: 12 full decoder passes, each recomputing every
 //! position (the self-attention has no causal mask).
 
@@ -13,7 +13,7 @@ use crate::model::weights::{TensorSelection, TensorSpec, WeightFile, WeightsErro
 /// Section of the weight file's config that holds the [`ImmConfig`].
 pub const IMM_CONFIG_SECTION: &str = "imm";
 
-/// Metres per IMM unit: the released code divides positions by 10 (spec §2).
+/// Metres per IMM unit: the released code divides positions by 10 (docs/imm.md §2).
 pub const METRES_PER_IMM_UNIT: f64 = 10.0;
 
 /// One target to predict: its past box centres and heading.
@@ -198,7 +198,7 @@ impl ImmReference {
         target.trajectories(samples, self.config.horizon, &scene_norm)
     }
 
-    /// The autoregressive loop of spec §6 for one sample: returns the
+    /// The autoregressive loop of docs/imm.md §6.1 for one sample: returns the
     /// scene-normalised output `[horizon, 2]` of the last pass.
     fn decode(&self, context: &Context, z: &[f64], heading_vec: [f64; 2]) -> Vec<f64> {
         let token = |position: &[f64]| -> Vec<f64> {
@@ -253,7 +253,7 @@ pub(crate) fn prepare_batch(
         .collect()
 }
 
-/// A target's model inputs (spec §2): positions in IMM units rounded to f32,
+/// A target's model inputs (docs/imm.md §2): positions in IMM units rounded to f32,
 /// differences taken in f32 as the reference does, everything later in f64.
 pub(crate) struct PreparedTarget {
     /// Past feature rows `[history_len, 6]`: s_t, v̄_t, h.

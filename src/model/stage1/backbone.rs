@@ -1,4 +1,4 @@
-//! The sparse 3D backbone of Stage 1 on the GPU (spec stage1-backbone.md §3–4.4):
+//! The sparse 3D backbone of Stage 1 on the GPU (docs/stage1.md §3, §4):
 //! voxelization of the cropped points, conv_input, four stages of
 //! SparseBasicBlocks (stages 2–4 entered by a k3 s2 p1 SparseConv3d) and the
 //! scatter of the last stage to the dense BEV map [batch, C·D, H, W].
@@ -52,7 +52,7 @@ pub struct BackboneWeights {
 
 /// Site capacities per stage for `batch` items (two per target): generous
 /// for stage 0, and sized for the growth a stride-2 conv causes on surface
-/// scenes (spec §12); the last stage is bounded by its grid.
+/// scenes (docs/stage1.md §4.4); the last stage is bounded by its grid.
 pub fn capacities(cfg: &Stage1Config, batch: usize, voxels_per_item: usize) -> [usize; 4] {
     let shapes = cfg.stage_shapes();
     let grid = |s: [usize; 3]| batch * s[0] * s[1] * s[2];

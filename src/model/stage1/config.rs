@@ -6,7 +6,7 @@
 
 use serde::{Deserialize, Serialize};
 
-/// Configuration of the Stage 1 network (spec stage1-backbone.md §2.4, §4-§6).
+/// Configuration of the Stage 1 network (docs/stage1.md §2.3, §4–§6).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Stage1Config {
     /// Preset name, e.g. `nuscenes-car` or `lite-car`.
@@ -107,7 +107,7 @@ impl Stage1Config {
     /// backbone's work, is cut 4× in width, i.e. 16× in MACs), BEV width 64
     /// and a fuser at a quarter of the official widths (16× fewer MACs).
     /// Together about 1/11 of the full model's multiply-accumulates on the
-    /// spec's reference scene (see [`Stage1Config::macs_reference_scene`]).
+    /// reference car scene (docs/stage1.md §9; see [`Stage1Config::macs_reference_scene`]).
     fn lite(mut self, name: &str) -> Self {
         self.name = name.to_string();
         self.backbone_channels = [8, 8, 16, 32, 32];
@@ -138,8 +138,8 @@ impl Stage1Config {
     }
 
     /// Multiply-accumulates of one tracking step (two frames), using the
-    /// active-site and rule-pair counts of the spec's reference car scene
-    /// (stage1-backbone.md §9) for the sparse layers.
+    /// active-site and rule-pair counts of the reference car scene
+    /// (docs/stage1.md §9) for the sparse layers.
     pub fn macs_reference_scene(&self) -> f64 {
         let [c0, c1, c2, c3, c4] = self.backbone_channels.map(|c| c as f64);
         // (rule pairs, c_in, c_out) per layer, per frame.

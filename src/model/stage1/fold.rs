@@ -1,5 +1,5 @@
 //! Folding eval-mode batch-norm into the preceding conv or linear layer
-//! (spec stage1-backbone.md §8).
+//! (docs/stage1.md §8.3).
 
 /// Eval-mode batch-norm parameters of C channels.
 #[derive(Clone, Debug)]

@@ -160,7 +160,7 @@ pub struct Stage1Weights {
 pub enum SpconvLayout {
     /// spconv 2.x KRSC [out, 3, 3, 3, in] (`ALL_WEIGHT_IS_KRSC`), the loaded layout.
     Krsc,
-    /// The legacy spconv 1.x layout [3, 3, 3, in, out] (spec §7), converted at load.
+    /// The legacy spconv 1.x layout [3, 3, 3, in, out] (docs/stage1.md §8.2), converted at load.
     Legacy,
 }
 

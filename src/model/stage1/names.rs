@@ -1,4 +1,4 @@
-//! The official state_dict names and shapes of Stage 1 (spec stage1-backbone.md §7).
+//! The official state_dict names and shapes of Stage 1 (docs/stage1.md §8.1).
 
 use super::config::Stage1Config;
 use crate::model::weights::{TensorSelection, TensorSpec};

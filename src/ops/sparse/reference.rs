@@ -1,5 +1,5 @@
 //! CPU references of the active sets and neighbour tables, written from the
-//! spconv definitions (spec §4.1) rather than from the shaders' shortcuts.
+//! spconv definitions (docs/stage1.md §4.1) rather than from the shaders' shortcuts.
 
 use super::{NONE, SparseGrid, TAPS};
 use std::collections::{BTreeMap, BTreeSet, HashMap};
