@@ -54,7 +54,9 @@ fn sections(text: &str) -> BTreeSet<String> {
             let first = l.trim_start_matches('#').split_whitespace().next()?;
             let number = first.trim_end_matches('.');
             let ok = !number.is_empty()
-                && number.split('.').all(|p| !p.is_empty() && p.bytes().all(|b| b.is_ascii_digit()));
+                && number
+                    .split('.')
+                    .all(|p| !p.is_empty() && p.bytes().all(|b| b.is_ascii_digit()));
             ok.then(|| number.to_string())
         })
         .collect()
@@ -120,7 +122,15 @@ fn citations(text: &str, default: Option<&str>, at: &str) -> (Vec<Citation>, Vec
             continue;
         }
         i += spaces;
-        chain(text, &mut i, &format!("{name}.md"), at, &line_of, &mut out, &mut consumed);
+        chain(
+            text,
+            &mut i,
+            &format!("{name}.md"),
+            at,
+            &line_of,
+            &mut out,
+            &mut consumed,
+        );
     }
     // Bare `§`s.
     for (i, _) in text.match_indices('§') {
@@ -208,7 +218,10 @@ fn problems(root: &Path) -> Vec<String> {
         let (cites, bare) = citations(&text, default.as_deref(), &rel);
         for c in cites {
             match docs.get(&c.file) {
-                None => found.push(format!("{}: cites docs/{}, which does not exist", c.at, c.file)),
+                None => found.push(format!(
+                    "{}: cites docs/{}, which does not exist",
+                    c.at, c.file
+                )),
                 Some(s) if !s.contains(&c.section) => found.push(format!(
                     "{}: cites docs/{} §{}, which has no such numbered section",
                     c.at, c.file, c.section
@@ -264,7 +277,10 @@ fn the_checker_finds_bad_citations() {
         "src/x.rs:1: `§` without",
     ];
     for e in expect {
-        assert!(found.iter().any(|f| f.starts_with(e)), "missing {e:?} in {found:#?}");
+        assert!(
+            found.iter().any(|f| f.starts_with(e)),
+            "missing {e:?} in {found:#?}"
+        );
     }
     assert_eq!(found.len(), expect.len(), "{found:#?}");
 }
