@@ -55,7 +55,7 @@ fn lidar_frame(rng: &mut ChaCha8Rng, center: [f64; 3], yaw: f64) -> Vec<f32> {
             if t0 <= t1 && t0 > 0.0 {
                 t_hit = t_hit.min(t0);
             }
-            // The released loader's pre-crop (docs/deviations.md §2): a window around the car.
+            // A window around the car, like the released loader's pre-crop (docs/deviations.md §2).
             let near = (0..2).all(|k| (d[k] * t_hit - center[k]).abs() < 7.0);
             if t_hit < 70.0 && near {
                 let p = d.map(|v| (v * t_hit) as f32 + rng.random_range(-0.01f32..0.01));
