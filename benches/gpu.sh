@@ -1,14 +1,24 @@
 #!/usr/bin/env bash
-# One prepared benchmark for a machine with a real GPU (about 5 minutes):
-#   1. builds trajtrack in release;
-#   2. runs `trajtrack bench` for full and lite at batch 1 and 64 (one JSON
+# One prepared benchmark for a machine with a real GPU (about 5 minutes after
+# the build):
+#   0. checks that a Vulkan loader and a Vulkan driver (ICD) are installed and
+#      says what to install when not;
+#   1. builds trajtrack in release (up to BUILD_TIMEOUT seconds, default 1800,
+#      enough for a cold build on an 8-core ARM board);
+#   2. opens the adapter once and prints it and its driver; a software adapter
+#      (lavapipe/llvmpipe) is refused, its numbers are no GPU result
+#      (ALLOW_SOFTWARE=1 runs anyway and labels the table so);
+#   3. runs `trajtrack bench` for full and lite at batch 1 and 64 (one JSON
 #      per run, each under its own time limit);
-#   3. runs the PyTorch reference (train/bench_trajtrack.py --device cuda)
+#   4. runs the PyTorch reference (train/bench_trajtrack.py --device cuda)
 #      on the same GPU if torch with CUDA is importable;
-#   4. runs a steady-state soak (lite, batch 1, $SOAK frames) and prints its
+#   5. runs a steady-state soak (lite, batch 1, $SOAK frames) and prints its
 #      host RSS and GPU memory, first / last / max;
-#   5. prints one short table (and keeps the JSON in $OUT_DIR).
-# Usage: benches/gpu.sh [OUT_DIR]   (env: FRAMES, WARMUP, BATCH, SOAK, PYTHON)
+#   6. prints one short table (and keeps the JSON in $OUT_DIR).
+# wgpu's own settings reach the instance, e.g. WGPU_BACKEND=vulkan or
+# WGPU_VALIDATION_INDIRECT_CALL=0 (no check before each indirect dispatch).
+# Usage: benches/gpu.sh [OUT_DIR]   (env: FRAMES, WARMUP, BATCH, SOAK, PYTHON,
+#        BUILD_TIMEOUT, ALLOW_SOFTWARE)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT_DIR=${1:-${OUT:-target/gpu-bench}}
@@ -17,19 +27,71 @@ WARMUP=${WARMUP:-10}
 BATCH=${BATCH:-1,64}
 SOAK=${SOAK:-10000}
 PYTHON=${PYTHON:-python3}
+BUILD_TIMEOUT=${BUILD_TIMEOUT:-1800}
+ALLOW_SOFTWARE=${ALLOW_SOFTWARE:-0}
+BIN=${CARGO_TARGET_DIR:-target}/release/trajtrack
 mkdir -p "$OUT_DIR"
 nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader 2>/dev/null | sed 's/^/gpu: /'
 
-echo "== build (release)"
-if ! timeout 240 cargo build --release --bin trajtrack >"$OUT_DIR/build.log" 2>&1; then
-  tail -20 "$OUT_DIR/build.log"; echo "build failed"; exit 1
+vulkan_help() {
+  cat <<'TXT'
+No hardware Vulkan device is visible to trajtrack. Install:
+  - the Vulkan loader: `apt-get install libvulkan1` (Debian/Ubuntu),
+    `dnf install vulkan-loader` (Fedora);
+  - the GPU's Vulkan driver (ICD). NVIDIA: the driver's Vulkan part, which
+    puts nvidia_icd.json under /usr/share/vulkan/icd.d or /etc/vulkan/icd.d
+    (Debian/Ubuntu: `apt-get install libnvidia-gl-<driver major>`, e.g.
+    libnvidia-gl-550 for driver 550; in a container, start it with
+    NVIDIA_DRIVER_CAPABILITIES=all, or at least `graphics`, so that the
+    NVIDIA container toolkit mounts the ICD); AMD and Intel: `apt-get
+    install mesa-vulkan-drivers`.
+  `vulkaninfo --summary` (package vulkan-tools) lists what the loader sees.
+TXT
+}
+
+echo "== Vulkan"
+if ! ldconfig -p 2>/dev/null | grep -q 'libvulkan\.so\.1'; then
+  echo "no Vulkan loader (libvulkan.so.1)"; vulkan_help; exit 1
 fi
+icds=$(ls /usr/share/vulkan/icd.d/*.json /etc/vulkan/icd.d/*.json /usr/local/share/vulkan/icd.d/*.json \
+  $(echo "${VK_ICD_FILENAMES:-}:${VK_DRIVER_FILES:-}" | tr ':' ' ') 2>/dev/null | sort -u)
+if [ -z "$icds" ]; then
+  echo "no Vulkan driver (ICD) file"; vulkan_help; exit 1
+fi
+echo "$icds" | sed 's/^/icd: /'
+
+echo "== build (release, up to $BUILD_TIMEOUT s)"
+if ! timeout "$BUILD_TIMEOUT" cargo build --release --bin trajtrack >"$OUT_DIR/build.log" 2>&1; then
+  tail -20 "$OUT_DIR/build.log"; echo "build failed or ran past $BUILD_TIMEOUT s (raise BUILD_TIMEOUT)"; exit 1
+fi
+
+echo "== adapter"
+if ! timeout 300 "$BIN" bench --config lite --batch 1 --frames 1 --warmup 0 --json \
+    >"$OUT_DIR/probe.json" 2>"$OUT_DIR/probe.log"; then
+  tail -5 "$OUT_DIR/probe.log"; echo "opening the adapter failed"
+  if grep -q "no GPU adapter" "$OUT_DIR/probe.log"; then vulkan_help; fi
+  exit 1
+fi
+# Gpu::describe: NAME (DEVICE TYPE, BACKEND, DRIVER DRIVER-INFO)
+adapter=$(sed -n 's/^ *"adapter": *"\(.*\)",*$/\1/p' "$OUT_DIR/probe.json" | head -1)
+echo "adapter: $adapter"
+echo "driver: $(echo "$adapter" | sed -n 's/.*([A-Za-z]*, [A-Za-z0-9]*, \(.*\))$/\1/p')"
+label=""
+case "$adapter" in
+  *"(Cpu,"*|*llvmpipe*|*lavapipe*|*SwiftShader*)
+    if [ "$ALLOW_SOFTWARE" != 1 ]; then
+      echo "refusing: $adapter is a software adapter; its numbers are no GPU result"
+      vulkan_help; exit 3
+    fi
+    label=" (SOFTWARE ADAPTER: NOT A GPU RESULT)"
+    echo "ALLOW_SOFTWARE=1: benchmarking the software adapter anyway" ;;
+esac
 
 echo "== trajtrack bench (full, lite; batch $BATCH; $WARMUP + $FRAMES frames; one run each)"
 rm -f "$OUT_DIR"/trajtrack-*.json
 for config in full lite; do
   for b in ${BATCH//,/ }; do
-    timeout 45 ./target/release/trajtrack bench --config "$config" --batch "$b" --frames "$FRAMES" \
+    timeout 45 "$BIN" bench --config "$config" --batch "$b" --frames "$FRAMES" \
       --warmup "$WARMUP" --json >"$OUT_DIR/trajtrack-$config-$b.json" 2>"$OUT_DIR/trajtrack-$config-$b.log" \
       || { tail -3 "$OUT_DIR/trajtrack-$config-$b.log"; echo "trajtrack bench $config batch $b failed or timed out"; \
            rm -f "$OUT_DIR/trajtrack-$config-$b.json"; }
@@ -46,14 +108,14 @@ else
 fi
 
 echo "== soak (lite, batch 1, $SOAK frames)"
-timeout 60 ./target/release/trajtrack bench --soak "$SOAK" --batch 1 --warmup "$WARMUP" \
+timeout 60 "$BIN" bench --soak "$SOAK" --batch 1 --warmup "$WARMUP" \
   >"$OUT_DIR/soak.txt" 2>"$OUT_DIR/soak.log" \
   && grep -E "soak:|host RSS|GPU allocated" "$OUT_DIR/soak.txt" \
   || { tail -2 "$OUT_DIR/soak.log"; echo "soak failed or timed out (last sample above)"; }
 
-"$PYTHON" - "$OUT_DIR" <<'PY' || cat "$OUT_DIR"/trajtrack-*.json
+"$PYTHON" - "$OUT_DIR" "$label" <<'PY' || cat "$OUT_DIR"/trajtrack-*.json
 import json, sys, os
-d = sys.argv[1]
+d, label = sys.argv[1], sys.argv[2]
 def load(name):
     p = os.path.join(d, name)
     return json.load(open(p)) if os.path.exists(p) and os.path.getsize(p) else None
@@ -64,7 +126,7 @@ if not runs:
 rust = dict(runs[0], configs=[c for r in runs for c in r["configs"]])
 torch = load("torch.json")
 ref = {(c["name"], c["batch"]): c for c in (torch or {}).get("configs", [])}
-print(f"trajtrack on {rust['adapter']}")
+print(f"trajtrack on {rust['adapter']}{label}")
 if torch:
     print(f"reference: {torch['adapter']}")
 print(f"{'model':<5} {'batch':>5} {'median ms':>9} {'p99 ms':>8} {'frames/s':>9} {'target-fr/s':>11} "

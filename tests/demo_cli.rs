@@ -1,11 +1,13 @@
 //! `trajtrack demo` end to end on a tiny simulated set with the small test
 //! weights: the table of the four trackers with the tracklet counts and
-//! static shares, the frame rates and the PNGs.
+//! static shares, the frame rates and the PNGs (the curves and one moving
+//! tracklet per category).
 
 mod tracker_common;
 
 use std::process::Command;
 use tracker_common::joined_weights;
+use trajtrack::eval::estimates::{GLOBAL_COLOUR, LOCAL_COLOUR};
 
 #[test]
 fn demo_prints_the_table_and_writes_the_pngs() {
@@ -45,9 +47,23 @@ fn demo_prints_the_table_and_writes_the_pngs() {
             "`{needle}` missing from:\n{stdout}"
         );
     }
-    for png in ["curves.png", "tracklet.png"] {
-        let p = tiny_skia::Pixmap::load_png(out_dir.join(png)).unwrap();
+    // The curves, and the longest moving tracklet of each category with its
+    // b_local and b_global boxes.
+    for png in ["curves.png", "tracklet-car.png", "tracklet-pedestrian.png"] {
+        let p = tiny_skia::Pixmap::load_png(out_dir.join(png))
+            .unwrap_or_else(|e| panic!("{png}: {e}\n{stdout}"));
         assert!(p.width() > 100 && p.height() > 100, "{png}");
+        if png != "curves.png" {
+            for rgb in [LOCAL_COLOUR, GLOBAL_COLOUR] {
+                let drawn = p
+                    .pixels()
+                    .iter()
+                    .filter(|c| [c.red(), c.green(), c.blue()] == rgb)
+                    .count();
+                assert!(drawn > 10, "{png}: {rgb:?} not drawn");
+            }
+        }
     }
+    assert!(!out_dir.join("tracklet.png").exists());
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -12,11 +12,10 @@ use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 use trajtrack::data::{Category, Tracklet, total_frames};
 use trajtrack::eval::SuccessPrecision;
+use trajtrack::eval::estimates::write_moving_tracklets;
 use trajtrack::eval::ope::summarize;
-use trajtrack::eval::plots::{render_tracklet, tracked_mean_iou};
 use trajtrack::gpu::Gpu;
 use trajtrack::render::curves::curves_png;
-use trajtrack::render::save_png;
 use trajtrack::sim::{Difficulty, SensorPreset, SimConfig, generate_scene, scene_tracklets};
 use trajtrack::tracker::refine::{BlendSettings, GlobalRule};
 
@@ -84,7 +83,7 @@ pub fn run(args: Args) -> CliResult {
     let mut runs: Vec<(String, Vec<SummaryRow>)> = Vec::new();
     let mut pooled: Vec<(String, SuccessPrecision)> = Vec::new();
     let mut rates = Vec::new();
-    let mut view = None;
+    let mut views = Vec::new();
     for method in [Method::Paper, Method::None, Method::Kalman, Method::Zero] {
         let bar = ProgressBar::new(frames as u64);
         bar.set_style(ProgressStyle::with_template(
@@ -119,7 +118,7 @@ pub fn run(args: Args) -> CliResult {
         }
         pooled.push((out.label.clone(), all));
         if method == Method::Paper {
-            view = Some(tracklet_png(&out, &args.out)?);
+            views = tracklet_pngs(&out, &args.out)?;
         }
         runs.push((out.label, summary(&out.records)));
     }
@@ -135,32 +134,24 @@ pub fn run(args: Args) -> CliResult {
     let series: Vec<(&str, &SuccessPrecision)> =
         pooled.iter().map(|(l, a)| (l.as_str(), a)).collect();
     curves_png(&series, &curves)?;
-    println!(
-        "wrote {} and {}",
-        curves.display(),
-        view.unwrap_or_default().display()
-    );
+    for path in std::iter::once(&curves).chain(&views) {
+        println!("wrote {}", path.display());
+    }
     println!("adapter: {}", gpu.describe());
     Ok(())
 }
 
-/// Draws the longest car tracklet of the `paper` run with the points of its
-/// first, middle and last frames; returns the PNG's path.
-fn tracklet_png(run: &RunOutput, dir: &Path) -> Result<PathBuf, Box<dyn std::error::Error>> {
-    std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
-    let record = run
-        .records
-        .iter()
-        .max_by_key(|r| (r.category == Category::Car.name(), r.frames.len()))
-        .ok_or("no tracklets")?;
-    let n = record.frames.len();
-    let clouds: Vec<(usize, _)> = [0, n / 2, n - 1]
-        .into_iter()
-        .filter_map(|f| Some((f, run.cloud(record, f)?)))
-        .collect();
-    let mean = tracked_mean_iou(record).unwrap_or(0.0);
-    let title = format!("{} {}  mean IoU {mean:.2}", record.category, record.id);
-    let path = dir.join("tracklet.png");
-    save_png(&render_tracklet(record, &clouds, &title)?, &path)?;
-    Ok(path)
+/// Draws, per category of the `paper` run, the longest moving tracklet with
+/// b_local, b_global and the chosen box ([`write_moving_tracklets`]); returns
+/// the PNGs written and prints a line for each category that has none.
+fn tracklet_pngs(run: &RunOutput, dir: &Path) -> Result<Vec<PathBuf>, Box<dyn std::error::Error>> {
+    let written = write_moving_tracklets(dir, &run.records, |r, f| run.cloud(r, f))?;
+    let mut paths = Vec::new();
+    for (category, path) in written {
+        match path {
+            Some(p) => paths.push(p),
+            None => println!("no moving {category} tracklet to draw (all static)"),
+        }
+    }
+    Ok(paths)
 }

@@ -7,6 +7,7 @@
 //! scores, [`travel::static_share`] says how many of a table's tracklets
 //! hardly move.
 
+pub mod estimates;
 pub mod ope;
 pub mod oracle;
 pub mod plots;

@@ -3,7 +3,7 @@
 //! truth, predictions and IMM samples.
 
 use super::SuccessPrecision;
-use super::ope::{TrackletRecord, summarize};
+use super::ope::{FrameRecord, TrackletRecord, summarize};
 use crate::geometry::{Box3, PointCloud};
 use crate::render::curves::curves_png;
 use crate::render::font::draw_text;
@@ -32,7 +32,7 @@ const ID_CHARS: usize = 64;
 
 /// A results-file box [x, y, z, w, l, h, yaw] as a [`Box3`]; `None` when not finite or of
 /// negative size.
-fn record_box(r: &[f64; 7]) -> Option<Box3> {
+pub(crate) fn record_box(r: &[f64; 7]) -> Option<Box3> {
     let b = Box3::new(
         DVec3::new(r[0], r[1], r[2]),
         DVec3::new(r[3], r[4], r[5]),
@@ -91,12 +91,16 @@ pub fn tracklet_view(record: &TrackletRecord) -> BevView {
     }
 }
 
-/// What to draw for `record`: the points of `clouds` (frame index, cloud; the boxes of
-/// those frames are drawn thick), every frame's ground-truth box in [`GT_COLOUR`] and
-/// predicted box in [`PRED_COLOUR`], the ground-truth and predicted centre tracks, and each
-/// frame's IMM samples as dots in [`SAMPLE_COLOUR`]. Non-finite boxes and samples are left
-/// out.
-pub fn tracklet_bev(record: &TrackletRecord, clouds: &[(usize, PointCloud)]) -> BevContent {
+/// What to draw for `record`: the points of `clouds` (frame index, cloud), every frame's
+/// ground-truth box in [`GT_COLOUR`] (thick on the frames whose points are drawn) followed by
+/// the boxes `frame_boxes(frame, points_drawn)` gives for it, the ground-truth and output
+/// centre tracks, and each frame's IMM samples as dots in [`SAMPLE_COLOUR`]. Non-finite
+/// boxes and samples are left out.
+pub(crate) fn bev_content(
+    record: &TrackletRecord,
+    clouds: &[(usize, PointCloud)],
+    mut frame_boxes: impl FnMut(&FrameRecord, bool) -> Vec<BevBox>,
+) -> BevContent {
     let points = clouds
         .iter()
         .flat_map(|(_, c)| (0..c.len()).map(|i| c.xyz(i)))
@@ -104,20 +108,19 @@ pub fn tracklet_bev(record: &TrackletRecord, clouds: &[(usize, PointCloud)]) -> 
     let mut boxes = Vec::new();
     let (mut gt_track, mut pred_track) = (Vec::new(), Vec::new());
     for f in &record.frames {
-        let highlight = clouds.iter().any(|(k, _)| *k == f.frame);
-        for (b, rgb, track) in [
-            (&f.gt, GT_COLOUR, &mut gt_track),
-            (&f.pred, PRED_COLOUR, &mut pred_track),
-        ] {
-            if let Some(bbox) = record_box(b) {
-                boxes.push(BevBox {
-                    bbox,
-                    rgb,
-                    highlight,
-                });
-                track.push(bbox.center.truncate());
-            }
+        let shown = clouds.iter().any(|(k, _)| *k == f.frame);
+        if let Some(bbox) = record_box(&f.gt) {
+            boxes.push(BevBox {
+                bbox,
+                rgb: GT_COLOUR,
+                highlight: shown,
+            });
+            gt_track.push(bbox.center.truncate());
         }
+        if let Some(bbox) = record_box(&f.pred) {
+            pred_track.push(bbox.center.truncate());
+        }
+        boxes.extend(frame_boxes(f, shown));
     }
     // Samples first, so the tracks are drawn over them; a one-point track is a dot.
     let mut tracks: Vec<BevTrack> = record
@@ -146,6 +149,59 @@ pub fn tracklet_bev(record: &TrackletRecord, clouds: &[(usize, PointCloud)]) -> 
     }
 }
 
+/// What to draw for `record`: the points of `clouds` (frame index, cloud; the boxes of
+/// those frames are drawn thick), every frame's ground-truth box in [`GT_COLOUR`] and
+/// predicted box in [`PRED_COLOUR`], the ground-truth and predicted centre tracks, and each
+/// frame's IMM samples as dots in [`SAMPLE_COLOUR`]. Non-finite boxes and samples are left
+/// out.
+pub fn tracklet_bev(record: &TrackletRecord, clouds: &[(usize, PointCloud)]) -> BevContent {
+    bev_content(record, clouds, |f, shown| {
+        record_box(&f.pred)
+            .map(|bbox| BevBox {
+                bbox,
+                rgb: PRED_COLOUR,
+                highlight: shown,
+            })
+            .into_iter()
+            .collect()
+    })
+}
+
+/// `content` rendered in [`tracklet_view`] of `record`, with `title`, the colour `key` and
+/// a line naming the frames of `clouds` (followed by `note`) written at the top.
+pub(crate) fn render_view(
+    record: &TrackletRecord,
+    content: &BevContent,
+    clouds: &[(usize, PointCloud)],
+    title: &str,
+    key: &[(&str, [u8; 3])],
+    note: &str,
+) -> Result<Pixmap, RenderError> {
+    let mut pixmap = render_bev(content, &tracklet_view(record))?;
+    draw_text(&mut pixmap, 10, 10, title, TEXT_COLOUR, 2);
+    let mut x = 10;
+    for (text, rgb) in key {
+        draw_text(&mut pixmap, x, 32, text, *rgb, 2);
+        x += 12 * (text.len() as i64 + 2);
+    }
+    let frames: Vec<String> = clouds.iter().map(|(k, _)| k.to_string()).collect();
+    let mut line = if frames.is_empty() {
+        String::new()
+    } else {
+        format!("POINTS OF FRAMES {}", frames.join(", "))
+    };
+    if !note.is_empty() {
+        if !line.is_empty() {
+            line.push_str("  ");
+        }
+        line.push_str(note);
+    }
+    if !line.is_empty() {
+        draw_text(&mut pixmap, 10, 54, &line, TEXT_COLOUR, 2);
+    }
+    Ok(pixmap)
+}
+
 /// [`tracklet_bev`] rendered in [`tracklet_view`], with `title` and a colour key written at
 /// the top.
 pub fn render_tracklet(
@@ -153,29 +209,18 @@ pub fn render_tracklet(
     clouds: &[(usize, PointCloud)],
     title: &str,
 ) -> Result<Pixmap, RenderError> {
-    let mut pixmap = render_bev(&tracklet_bev(record, clouds), &tracklet_view(record))?;
-    draw_text(&mut pixmap, 10, 10, title, TEXT_COLOUR, 2);
-    let frames: Vec<String> = clouds.iter().map(|(k, _)| k.to_string()).collect();
     let key = [
         ("GROUND TRUTH", GT_COLOUR),
         ("PREDICTION", PRED_COLOUR),
         ("IMM SAMPLES", SAMPLE_COLOUR),
     ];
-    let mut x = 10;
-    for (text, rgb) in key {
-        draw_text(&mut pixmap, x, 32, text, rgb, 2);
-        x += 12 * (text.len() as i64 + 2);
-    }
-    if !frames.is_empty() {
-        let text = format!("POINTS OF FRAMES {}", frames.join(", "));
-        draw_text(&mut pixmap, 10, 54, &text, TEXT_COLOUR, 2);
-    }
-    Ok(pixmap)
+    let content = tracklet_bev(record, clouds);
+    render_view(record, &content, clouds, title, &key, "")
 }
 
 /// `id` with every character other than ASCII letters, digits, '-', '_' and '.' replaced by
 /// '_', cut to [`ID_CHARS`] characters.
-fn sanitise(id: &str) -> String {
+pub(crate) fn sanitise(id: &str) -> String {
     id.chars()
         .take(ID_CHARS)
         .map(|c| {
@@ -189,7 +234,7 @@ fn sanitise(id: &str) -> String {
 }
 
 /// The frames whose points a tracklet view shows: the first, middle and last.
-fn cloud_frames(record: &TrackletRecord) -> Vec<usize> {
+pub(crate) fn cloud_frames(record: &TrackletRecord) -> Vec<usize> {
     let n = record.frames.len();
     let mut picks: Vec<usize> = [0, n / 2, n.saturating_sub(1)]
         .iter()

@@ -8,8 +8,25 @@ use std::sync::{Arc, Mutex};
 ///
 /// Its value is a case-insensitive substring of the adapter name (for example
 /// `llvmpipe` or `NVIDIA`). `WGPU_BACKEND` (wgpu's own variable) narrows the
-/// backends, e.g. `WGPU_BACKEND=vulkan`.
+/// backends, e.g. `WGPU_BACKEND=vulkan`; the other `WGPU_*` instance
+/// settings reach the instance too (see [`instance_descriptor`]).
 pub const ADAPTER_ENV: &str = "TRAJTRACK_ADAPTER";
+
+/// The instance settings for `backends`: wgpu's defaults for this build
+/// with its environment variables applied, i.e. the instance flags
+/// (`WGPU_VALIDATION`, `WGPU_DEBUG`, `WGPU_GPU_BASED_VALIDATION`,
+/// `WGPU_VALIDATION_INDIRECT_CALL`, `WGPU_DISCARD_HAL_LABELS`,
+/// `WGPU_ALLOW_UNDERLYING_NONCOMPLIANT_ADAPTER`,
+/// `WGPU_STRICT_WEBGPU_COMPLIANCE`: "0" clears a flag, any other value sets
+/// it) and the backend options (e.g. `WGPU_DX12_COMPILER`,
+/// `WGPU_GL_FENCE_BEHAVIOR`). `WGPU_VALIDATION_INDIRECT_CALL=0`, for
+/// example, turns off the check wgpu runs before every indirect dispatch.
+pub fn instance_descriptor(backends: wgpu::Backends) -> wgpu::InstanceDescriptor {
+    wgpu::InstanceDescriptor {
+        backends,
+        ..wgpu::InstanceDescriptor::new_without_display_handle_from_env()
+    }
+}
 
 /// How to choose an adapter.
 #[derive(Clone, Debug, Default)]
@@ -40,6 +57,8 @@ pub struct Gpu {
     pub info: wgpu::AdapterInfo,
     /// Why this adapter was chosen.
     pub reason: String,
+    /// The instance flags it runs under ([`instance_descriptor`]).
+    pub instance_flags: wgpu::InstanceFlags,
     /// Whether per-dispatch timestamps can be written inside a compute pass.
     pub timestamps: bool,
     /// Compiled pipelines by shader file, entry point and constants.
@@ -75,10 +94,9 @@ impl Gpu {
     async fn new_async(request: &AdapterRequest) -> Result<Self, GpuError> {
         // GL only when asked for: probing EGL on a headless box just logs errors.
         let backends = request.backends.unwrap_or(wgpu::Backends::PRIMARY);
-        let instance = wgpu::Instance::new(wgpu::InstanceDescriptor {
-            backends,
-            ..wgpu::InstanceDescriptor::new_without_display_handle()
-        });
+        let descriptor = instance_descriptor(backends);
+        let instance_flags = descriptor.flags;
+        let instance = wgpu::Instance::new(descriptor);
         let adapters = instance.enumerate_adapters(backends).await;
         let tried: Vec<String> = adapters
             .iter()
@@ -112,7 +130,7 @@ impl Gpu {
             None => format!("best device type available ({:?})", info.device_type),
         };
         log::info!(
-            "GPU adapter: {} ({:?}, {:?}, driver {} {}); chosen because {reason}",
+            "GPU adapter: {} ({:?}, {:?}, driver {} {}); chosen because {reason}; instance flags {instance_flags:?}",
             info.name,
             info.device_type,
             info.backend,
@@ -150,6 +168,7 @@ impl Gpu {
             queue,
             info,
             reason,
+            instance_flags,
             timestamps,
             kernels: Mutex::default(),
             uncaptured,

@@ -11,24 +11,7 @@ from safetensors import safe_open
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import convert_checkpoint as cc  # noqa: E402
-from trajtrack_ref.imm import IMM, ImmConfig  # noqa: E402
-from trajtrack_ref.losses import RLELoss  # noqa: E402
-from trajtrack_ref.stage1 import Stage1, preset  # noqa: E402
-
-
-def official_state(stage1_name: str, with_imm: bool = True) -> dict:
-    """Random tensors under the official names, RLE flow included."""
-    gen = torch.Generator().manual_seed(1)
-    state = {}
-    for k, v in Stage1(preset(stage1_name)).state_dict().items():
-        state[k] = torch.randint(0, 100, (), dtype=torch.int64) if v.dtype == torch.int64 else \
-            torch.randn(v.shape, generator=gen)
-    for k, v in RLELoss().state_dict().items():
-        state["head.criterion." + k] = v.clone()
-    if with_imm:
-        for k, v in IMM(ImmConfig()).state_dict().items():
-            state["imm." + k] = torch.randn(v.shape, generator=gen)
-    return state
+from make_checkpoint_fixtures import mmengine_checkpoint, official_state  # noqa: E402
 
 
 def legacy(state: dict) -> dict:
@@ -55,9 +38,8 @@ def test_synthetic_checkpoint_has_the_official_counts(car_state):
 @pytest.mark.parametrize("layout", ["krsc", "legacy"])
 def test_round_trip(tmp_path, car_state, layout):
     src = car_state if layout == "krsc" else legacy(car_state)
-    ckpt = {"meta": {"epoch": 40}, "state_dict": {"module." + k: v for k, v in src.items()}}
     path = tmp_path / "ckpt.pth"
-    torch.save(ckpt, path)
+    torch.save(mmengine_checkpoint(src), path)
     out = tmp_path / "out.safetensors"
     assert cc.main([str(path), str(out), "--preset", "nuscenes-car"]) == 0
     with safe_open(str(out), "pt") as f:
