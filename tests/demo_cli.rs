@@ -1,9 +1,13 @@
 //! `trajtrack demo` end to end on a tiny simulated set with the small test
 //! weights: the table of the four trackers with the tracklet counts and
-//! static shares, the frame rates and the PNGs.
+//! static shares, the frame rates and the PNGs; one progress bar per
+//! tracker on a terminal, none with `--quiet` or when stderr is not a
+//! terminal.
 
+mod cli_common;
 mod tracker_common;
 
+use cli_common::shows_progress_bar;
 use std::process::Command;
 use tracker_common::joined_weights;
 
@@ -45,9 +49,41 @@ fn demo_prints_the_table_and_writes_the_pngs() {
             "`{needle}` missing from:\n{stdout}"
         );
     }
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !shows_progress_bar(&stderr),
+        "a bar off a terminal:\n{stderr}"
+    );
     for png in ["curves.png", "tracklet.png"] {
         let p = tiny_skia::Pixmap::load_png(out_dir.join(png)).unwrap();
         assert!(p.width() > 100 && p.height() > 100, "{png}");
     }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn demo_shows_one_progress_bar_per_tracker_on_a_terminal_unless_quiet() {
+    let dir = cli_common::scratch("demo-progress");
+    let weights = joined_weights(&dir.join("weights"));
+    let png = dir.join("png");
+    let args = [
+        "demo",
+        "--scenes",
+        "1",
+        "--frames",
+        "2",
+        "--weights",
+        weights.to_str().unwrap(),
+        "--out",
+        png.to_str().unwrap(),
+    ];
+    let (shown, quiet) = cli_common::bar_on_terminal_unless_quiet(&args);
+    for tracker in ["paper", "none", "kalman", "zero"] {
+        assert!(
+            shown.contains(&format!("{tracker} [00:")),
+            "no bar of `{tracker}`:\n{shown}"
+        );
+    }
+    assert!(quiet.contains("Success / Precision"), "{quiet}");
     let _ = std::fs::remove_dir_all(&dir);
 }

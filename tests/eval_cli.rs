@@ -3,14 +3,22 @@
 //! equal to a recomputation from the per-frame records, shard/merge
 //! equality, the Kalman baseline following a moving car, and the zero-motion
 //! baseline holding the first box, with plots, its results loading without
-//! the count fields of older files.
+//! the count fields of older files. On what `trajtrack simulate` writes:
+//! `eval --data DIR` with no other flag on both formats, both KITTI folder
+//! levels, the manifest's split as the default, splits naming absent data,
+//! `--category all` skipping categories without weights, and the progress
+//! bar (drawn on a terminal only, never with `--quiet`).
 
+mod cli_common;
 mod tracker_common;
 
+use cli_common::{
+    bar_on_terminal_unless_quiet, fails_with, ok, scratch as empty_scratch, shows_progress_bar,
+    text, trajtrack, trajtrack_in,
+};
 use glam::DVec3;
 use serde_json::Value;
 use std::path::Path;
-use std::process::Command;
 use tracker_common::{joined_weights, surface};
 use trajtrack::data::nuscenes::write_dataset;
 use trajtrack::data::{AnnotatedBox, Category, FrameInput, SceneInput};
@@ -70,21 +78,13 @@ fn dataset(root: &Path) {
 }
 
 fn eval(args: &[&str]) -> Value {
-    let out = Command::new(env!("CARGO_BIN_EXE_trajtrack"))
-        .args(args)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    ok(&trajtrack(args));
     let path = args
         .iter()
         .position(|a| *a == "--out")
         .map(|i| args[i + 1])
         .unwrap();
-    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+    results(Path::new(path))
 }
 
 fn summary_of(v: &Value) -> Vec<(String, u64, f64, f64)> {
@@ -219,8 +219,7 @@ fn check_eval(dir: &Path, method: &str, extra: &[&str]) -> Value {
 }
 
 fn scratch(name: &str) -> std::path::PathBuf {
-    let dir = std::env::temp_dir().join(format!("trajtrack-eval-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let dir = empty_scratch(&format!("eval-{name}"));
     dataset(&dir);
     dir
 }
@@ -349,15 +348,195 @@ fn trajtrack_eval_paper_none_and_oracle() {
 
 #[test]
 fn eval_rejects_bad_arguments_with_a_message() {
-    let out = Command::new(env!("CARGO_BIN_EXE_trajtrack"))
-        .args(["eval", "--data", "/nonexistent-dir", "--out", "/tmp/x.json"])
-        .output()
-        .unwrap();
+    let out = trajtrack(&["eval", "--data", "/nonexistent-dir", "--out", "/tmp/x.json"]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent-dir"));
-    let out = Command::new(env!("CARGO_BIN_EXE_trajtrack"))
-        .args(["eval", "--data", "/tmp", "--shard", "3/2"])
-        .output()
-        .unwrap();
+    let out = trajtrack(&["eval", "--data", "/tmp", "--shard", "3/2"]);
     assert!(!out.status.success());
+}
+
+/// Simulates one validation scene of two frames in `format` (`nuscenes` or
+/// `kitti`, with the matching sensor preset) into `dir`.
+fn simulate(dir: &Path, format: &str) {
+    ok(&trajtrack(&[
+        "simulate",
+        "--preset",
+        format,
+        "--format",
+        format,
+        "--scenes",
+        "1",
+        "--frames",
+        "2",
+        "--out",
+        dir.to_str().unwrap(),
+    ]));
+}
+
+fn results(path: &Path) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+#[test]
+fn simulate_then_eval_with_no_other_flag_on_both_formats() {
+    for format in ["nuscenes", "kitti"] {
+        let dir = empty_scratch(&format!("eval-noflags-{format}"));
+        let data = dir.join("data");
+        simulate(&data, format);
+        let out = trajtrack_in(&dir, &["eval", "--data", data.to_str().unwrap()]);
+        let all = text(&out);
+        ok(&out);
+        assert!(
+            !all.lines().any(|l| l.trim_start().starts_with("error:")),
+            "{format}: an error line in\n{all}"
+        );
+        assert!(
+            !shows_progress_bar(&String::from_utf8_lossy(&out.stderr)),
+            "{format}: a progress bar on a stderr that is not a terminal:\n{all}"
+        );
+        let r = results(&dir.join("results.json"));
+        assert_ne!(r["adapter"], "cpu", "{format}: the network ran");
+        let tracklets = r["tracklets"].as_array().unwrap();
+        assert!(!tracklets.is_empty(), "{format}: no tracklets");
+        // The shipped weights cover cars and pedestrians: the other
+        // categories of the format's table are skipped, with the reason.
+        let without: &[&str] = if format == "kitti" {
+            // The manifest's validation split: test_tiny, sequence 19.
+            for t in tracklets {
+                assert!(t["id"].as_str().unwrap().starts_with("0019/"), "{t}");
+            }
+            &["Cyclist", "Van"]
+        } else {
+            &["Bus", "Trailer", "Truck"]
+        };
+        let skipped = r["skipped"].as_object().unwrap();
+        assert_eq!(
+            skipped.keys().map(String::as_str).collect::<Vec<_>>(),
+            without,
+            "{format}"
+        );
+        for category in without {
+            assert!(
+                all.contains(&format!("skipped: no weights for category {category}")),
+                "{format}: {category} not listed as skipped in\n{all}"
+            );
+        }
+        assert!(summary_of(&r).iter().any(|row| row.0 == "Car"), "{format}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
+
+#[test]
+fn eval_opens_both_kitti_folder_levels_and_names_the_sequences_present() {
+    let dir = empty_scratch("eval-kitti-levels");
+    let data = dir.join("data");
+    simulate(&data, "kitti");
+    let training = data.join("training");
+    let run = |folder: &Path, extra: &[&str], name: &str| {
+        let out = dir.join(format!("{name}.json"));
+        let mut args = vec![
+            "eval",
+            "--data",
+            folder.to_str().unwrap(),
+            "--refine",
+            "zero",
+        ];
+        args.extend(extra);
+        args.extend(["--out", out.to_str().unwrap()]);
+        eval(&args)["tracklets"].clone()
+    };
+    let top = run(&data, &[], "top");
+    assert!(!top.as_array().unwrap().is_empty());
+    assert_eq!(run(&training, &[], "training"), top, "both folder levels");
+    assert_eq!(
+        run(&training, &["--split", "19"], "seq"),
+        top,
+        "the manifest's split"
+    );
+    // Without the manifest the default is KITTI's `test` (sequences 19
+    // and 20), which names the absent sequence 20.
+    std::fs::remove_file(data.join("trajtrack-sim.json")).unwrap();
+    let out = trajtrack(&["eval", "--data", data.to_str().unwrap(), "--refine", "zero"]);
+    fails_with(
+        &out,
+        &[
+            "\"test\"",
+            "(0020)",
+            "present: 0019",
+            "select only present sequences: test_tiny",
+        ],
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_nuscenes_split_without_the_scenes_present_lists_them_and_the_splits_holding_them() {
+    let dir = empty_scratch("eval-nuscenes-split");
+    simulate(&dir, "nuscenes");
+    let out = trajtrack(&[
+        "eval",
+        "--data",
+        dir.to_str().unwrap(),
+        "--refine",
+        "zero",
+        "--split",
+        "train_track",
+    ]);
+    fails_with(
+        &out,
+        &[
+            "\"train_track\" holds none of the scenes present (scene-0003)",
+            "split names that select them: val",
+        ],
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn category_all_fails_only_when_no_category_has_weights() {
+    let dir = scratch("no-weights");
+    let named = |n: &str| dir.join(n).to_str().unwrap().to_string();
+    let (a, b) = (
+        named("a-bicycle.safetensors"),
+        named("b-motorcycle.safetensors"),
+    );
+    let out = trajtrack(&[
+        "eval",
+        "--data",
+        dir.to_str().unwrap(),
+        "--weights",
+        &a,
+        "--weights",
+        &b,
+    ]);
+    fails_with(
+        &out,
+        &[
+            "no category has weights",
+            "category Car",
+            "category Truck",
+            "*-car.safetensors",
+        ],
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn the_progress_bar_shows_on_a_terminal_unless_quiet() {
+    let dir = scratch("progress");
+    let d = dir.to_str().unwrap();
+    let out_json = dir.join("r.json");
+    let args = [
+        "eval",
+        "--data",
+        d,
+        "--refine",
+        "zero",
+        "--out",
+        out_json.to_str().unwrap(),
+    ];
+    let (shown, quiet) = bar_on_terminal_unless_quiet(&args);
+    assert!(shown.contains("/48 frames"), "{shown}");
+    assert!(quiet.contains("Success / Precision"), "{quiet}");
+    let _ = std::fs::remove_dir_all(&dir);
 }

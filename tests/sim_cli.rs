@@ -1,28 +1,14 @@
-//! `trajtrack simulate` and `trajtrack render` end to end, on tiny datasets.
+//! `trajtrack simulate` and `trajtrack render` end to end, on tiny datasets:
+//! render opens what simulate wrote at either KITTI folder level with no
+//! format or split, and simulate's progress bar shows on a terminal only
+//! without `--quiet`.
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
+mod cli_common;
 
-fn trajtrack(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_trajtrack"))
-        .args(args)
-        .output()
-        .expect("run trajtrack")
-}
-
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("trajtrack-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    dir
-}
-
-fn ok(out: &std::process::Output) {
-    assert!(
-        out.status.success(),
-        "failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-}
+use cli_common::{
+    bar_on_terminal_unless_quiet, fails_with, ok, scratch, shows_progress_bar, text, trajtrack,
+};
+use std::path::Path;
 
 fn png_size(path: &Path) -> u64 {
     std::fs::metadata(path).map(|m| m.len()).unwrap_or(0)
@@ -30,7 +16,7 @@ fn png_size(path: &Path) -> u64 {
 
 #[test]
 fn simulate_nuscenes_then_render_a_frame_and_a_tracklet() {
-    let dir = scratch("cli-nuscenes");
+    let dir = scratch("sim-nuscenes");
     let d = dir.to_str().unwrap();
     ok(&trajtrack(&[
         "simulate", "--scenes", "2", "--frames", "2", "--seed", "9", "--out", d,
@@ -45,8 +31,7 @@ fn simulate_nuscenes_then_render_a_frame_and_a_tracklet() {
     let frame_png = dir.join("frame.png");
     let fp = frame_png.to_str().unwrap();
     ok(&trajtrack(&[
-        "render", "--format", "nuscenes", "--root", d, "--frame", "1", "--pixels", "300", "--out",
-        fp,
+        "render", "--data", d, "--frame", "1", "--pixels", "300", "--out", fp,
     ]));
     assert!(png_size(&frame_png) > 1000);
     let track_png = dir.join("track.png");
@@ -84,11 +69,13 @@ fn simulate_nuscenes_then_render_a_frame_and_a_tracklet() {
 
 #[test]
 fn simulate_kitti_puts_validation_scenes_in_sequence_19() {
-    let dir = scratch("cli-kitti");
+    let dir = scratch("sim-kitti");
     let d = dir.to_str().unwrap();
-    ok(&trajtrack(&[
+    let out = trajtrack(&[
         "simulate", "--preset", "kitti", "--scenes", "2", "--frames", "2", "--out", d,
-    ]));
+    ]);
+    ok(&out);
+    assert!(!shows_progress_bar(&text(&out)), "a bar off a terminal");
     for seq in ["0000", "0019"] {
         assert!(
             dir.join(format!("training/label_02/{seq}.txt")).exists(),
@@ -99,30 +86,54 @@ fn simulate_kitti_puts_validation_scenes_in_sequence_19() {
                 .exists()
         );
     }
-    let png = dir.join("f.png");
-    let p = png.to_str().unwrap();
-    ok(&trajtrack(&[
+    // Both folder levels, the manifest's validation split (test_tiny) by
+    // default; the same frame gives the same picture.
+    let training = dir.join("training");
+    let mut pngs = Vec::new();
+    for (i, folder) in [&dir, &training].into_iter().enumerate() {
+        let png = dir.join(format!("f{i}.png"));
+        ok(&trajtrack(&[
+            "render",
+            "--data",
+            folder.to_str().unwrap(),
+            "--frame",
+            "0",
+            "--pixels",
+            "200",
+            "--out",
+            png.to_str().unwrap(),
+        ]));
+        assert!(png_size(&png) > 500);
+        pngs.push(std::fs::read(&png).unwrap());
+    }
+    assert_eq!(pngs[0], pngs[1], "both folder levels draw the same frame");
+    // A split naming an absent sequence lists the ones present.
+    let out = trajtrack(&[
         "render",
-        "--format",
-        "kitti",
-        "--root",
+        "--data",
         d,
         "--split",
-        "test_tiny",
-        "--frame",
-        "0",
-        "--pixels",
-        "200",
+        "train",
         "--out",
-        p,
-    ]));
-    assert!(png_size(&png) > 500);
+        dir.join("x.png").to_str().unwrap(),
+    ]);
+    fails_with(&out, &["present: 0000, 0019", "train_tiny, test_tiny"]);
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn simulate_shows_its_progress_bar_on_a_terminal_unless_quiet() {
+    let dir = scratch("sim-progress");
+    let d = dir.to_str().unwrap();
+    let args = ["simulate", "--scenes", "1", "--frames", "1", "--out", d];
+    let (shown, _) = bar_on_terminal_unless_quiet(&args);
+    assert!(shown.contains("1/1 scenes"), "{shown}");
     std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
 fn bad_arguments_are_rejected() {
-    let dir = scratch("cli-bad");
+    let dir = scratch("sim-bad");
     let d = dir.to_str().unwrap();
     let out = trajtrack(&["simulate", "--scenes", "0", "--out", d]);
     assert_eq!(out.status.code(), Some(1));

@@ -7,10 +7,10 @@
 
 use super::CliResult;
 use super::eval::{SummaryRow, print_table, summary};
+use super::progress;
 use super::runner::{Method, RunOutput, RunSettings, run_tracker};
-use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
-use trajtrack::data::{Category, Tracklet, total_frames};
+use trajtrack::data::{Category, DatasetFormat, Tracklet, total_frames};
 use trajtrack::eval::SuccessPrecision;
 use trajtrack::eval::ope::summarize;
 use trajtrack::eval::plots::{render_tracklet, tracked_mean_iou};
@@ -42,6 +42,9 @@ pub struct Args {
     /// Directory for the PNGs.
     #[arg(long, default_value = "demo-output")]
     out: PathBuf,
+    /// No progress bars on stderr.
+    #[arg(long)]
+    quiet: bool,
 }
 
 /// The simulated tracklets of the demo: every car and pedestrian whose
@@ -86,17 +89,14 @@ pub fn run(args: Args) -> CliResult {
     let mut rates = Vec::new();
     let mut view = None;
     for method in [Method::Paper, Method::None, Method::Kalman, Method::Zero] {
-        let bar = ProgressBar::new(frames as u64);
-        bar.set_style(ProgressStyle::with_template(
-            "{msg:>8} {bar:40} {pos}/{len} frames {per_sec}",
-        )?);
-        bar.set_message(format!("{method:?}").to_lowercase());
+        let bar = progress::bar(&method.name(), frames as u64, "frames", args.quiet)?;
         let settings = RunSettings {
             method,
             lambda: 0.5,
             global_rule: GlobalRule::default(),
             blend: BlendSettings::default(),
             batch: args.batch,
+            format: DatasetFormat::Nuscenes,
         };
         let out = run_tracker(
             Some(&gpu),

@@ -7,31 +7,20 @@
 //! baselines `kalman` (classical filter) and `zero` (the first box held).
 
 use super::CliResult;
-use super::runner::{Method, RunSettings, run_tracker};
-use indicatif::{ProgressBar, ProgressStyle};
+use super::dataset_args::DatasetArgs;
+use super::progress;
+use super::runner::{Method, RunSettings, run_tracker, weights_for};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use trajtrack::data::kitti::KittiTracking;
-use trajtrack::data::nuscenes::{NuScenes, trajtrack_min_points};
-use trajtrack::data::{Category, Tracklet, total_frames};
+use trajtrack::data::nuscenes::trajtrack_min_points;
+use trajtrack::data::{Category, DatasetFormat, Tracklet, total_frames};
 use trajtrack::eval::ope::{TrackletRecord, summarize};
 use trajtrack::eval::plots::write_eval_plots;
 use trajtrack::eval::travel::static_share;
 use trajtrack::eval::{CategoryScore, frame_weighted_mean};
 use trajtrack::gpu::Gpu;
 use trajtrack::tracker::refine::{BlendSettings, GlobalRule};
-
-/// Dataset layouts `eval` reads.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum Format {
-    /// Detect from the directory layout.
-    Auto,
-    /// KITTI tracking (`label_02/`, `calib/`, `velodyne/`).
-    Kitti,
-    /// nuScenes v1.0 (`<version>/*.json`, `samples/LIDAR_TOP/`).
-    Nuscenes,
-}
 
 /// Worst tracklets drawn by `--plot`.
 const WORST: usize = 5;
@@ -42,19 +31,14 @@ const WORST: usize = 5;
 pub struct Args {
     #[command(subcommand)]
     merge: Option<Merge>,
-    /// Dataset root (required unless merging).
+    /// Dataset folder: nuScenes dataroot, KITTI `training/` or the folder
+    /// holding it (required unless merging).
     #[arg(long)]
     data: Option<PathBuf>,
-    /// Dataset layout.
-    #[arg(long, value_enum, default_value_t = Format::Auto)]
-    format: Format,
-    /// nuScenes version directory.
-    #[arg(long, default_value = "v1.0-trainval")]
-    version: String,
-    /// Split: nuScenes `val`/`train_track`/..., KITTI `test`/`valid`/`train`.
-    #[arg(long, default_value = "val")]
-    split: String,
-    /// Category name, or `all` for the dataset's evaluation categories.
+    #[command(flatten)]
+    dataset: DatasetArgs,
+    /// Category name, or `all` for the dataset's evaluation categories (those
+    /// without weights are skipped and listed).
     #[arg(long, default_value = "all")]
     category: String,
     /// Tracker to evaluate.
@@ -86,6 +70,9 @@ pub struct Args {
     /// Results file (JSON).
     #[arg(long, default_value = "results.json")]
     out: PathBuf,
+    /// No progress bar on stderr.
+    #[arg(long)]
+    quiet: bool,
 }
 
 #[derive(clap::Subcommand)]
@@ -132,6 +119,9 @@ pub struct Results {
     pub weights_hash: BTreeMap<String, String>,
     /// Tracker label.
     pub tracker: String,
+    /// Categories of `--category all` left out, with the reason (no weights).
+    #[serde(default)]
+    pub skipped: BTreeMap<String, String>,
     /// Shard "i/n", if this is one.
     pub shard: Option<String>,
     /// Per tracklet, per frame.
@@ -239,54 +229,61 @@ fn parse_shard(s: &str) -> Result<(usize, usize), String> {
     Ok((i, n))
 }
 
-fn detect(root: &Path, version: &str) -> Result<Format, String> {
-    if root.join(version).join("sample.json").is_file() {
-        Ok(Format::Nuscenes)
-    } else if root.join("label_02").is_dir() {
-        Ok(Format::Kitti)
-    } else {
-        Err(format!(
-            "{}: neither nuScenes ({version}/sample.json) nor KITTI tracking (label_02/); pass --format",
-            root.display()
-        ))
-    }
+/// Categories left out, by name, with the reason.
+type Skipped = BTreeMap<String, String>;
+
+/// What `eval` evaluates: the tracklets, the dataset's layout, and the
+/// categories of `--category all` left out.
+struct Loaded {
+    tracklets: Vec<Tracklet>,
+    format: DatasetFormat,
+    skipped: Skipped,
 }
 
-fn load(args: &Args, root: &Path) -> Result<Vec<Tracklet>, Box<dyn std::error::Error>> {
-    let format = match args.format {
-        Format::Auto => detect(root, &args.version)?,
-        f => f,
-    };
-    let all = args.category.eq_ignore_ascii_case("all");
+fn load(args: &Args, root: &Path) -> Result<Loaded, Box<dyn std::error::Error>> {
+    let (dataset, split) = args.dataset.open(root)?;
+    let format = dataset.format();
+    let (categories, skipped) = categories(args, format)?;
     // No GT-centred pre-crop at test time: it would leak ground truth.
-    Ok(match format {
-        Format::Nuscenes => {
-            let ds = NuScenes::open(root, &args.version)?;
-            let categories = if all {
-                Category::NUSCENES_EVAL.to_vec()
-            } else {
-                vec![Category::parse(&args.category)?]
-            };
-            let mut out = Vec::new();
-            for c in categories {
-                out.extend(ds.tracklets(
-                    &args.split,
-                    c,
-                    trajtrack_min_points(&args.split),
-                    None,
-                )?);
-            }
-            out
-        }
-        _ => {
-            let categories = if all {
-                Category::KITTI_ALL.to_vec()
-            } else {
-                vec![Category::parse(&args.category)?]
-            };
-            KittiTracking::new(root).tracklets(&args.split, &categories, None)?
-        }
+    let tracklets = dataset.tracklets(&split, &categories, trajtrack_min_points(&split))?;
+    println!(
+        "{} ({}), split {split}: {} tracklets",
+        dataset.folder().display(),
+        format.name(),
+        tracklets.len()
+    );
+    Ok(Loaded {
+        tracklets,
+        format,
+        skipped,
     })
+}
+
+/// `--category`'s categories. For `all`: those of the format's tables
+/// that have weights (every one, for the baselines), and the others with
+/// the reason; an error when none has weights.
+fn categories(
+    args: &Args,
+    format: DatasetFormat,
+) -> Result<(Vec<Category>, Skipped), Box<dyn std::error::Error>> {
+    if !args.category.eq_ignore_ascii_case("all") {
+        return Ok((vec![Category::parse(&args.category)?], Skipped::new()));
+    }
+    let mut kept = Vec::new();
+    let mut skipped = Skipped::new();
+    for &c in format.eval_categories() {
+        match weights_for(c.name(), &args.weights, format) {
+            Err(reason) if args.refine.needs_weights() => {
+                skipped.insert(c.name().to_string(), reason);
+            }
+            _ => kept.push(c),
+        }
+    }
+    if kept.is_empty() {
+        let reasons: Vec<&str> = skipped.values().map(String::as_str).collect();
+        return Err(format!("no category has weights: {}", reasons.join("; ")).into());
+    }
+    Ok((kept, skipped))
 }
 
 fn write(path: &Path, results: &Results) -> CliResult {
@@ -333,7 +330,14 @@ pub fn run(args: Args) -> CliResult {
         return merge(inputs, out);
     }
     let root = args.data.clone().ok_or("--data is required")?;
-    let mut tracklets = load(&args, &root)?;
+    let Loaded {
+        mut tracklets,
+        format,
+        skipped,
+    } = load(&args, &root)?;
+    for reason in skipped.values() {
+        println!("skipped: {reason}");
+    }
     if let Some(s) = &args.shard {
         let (i, n) = parse_shard(s)?;
         tracklets = tracklets
@@ -348,16 +352,19 @@ pub fn run(args: Args) -> CliResult {
     } else {
         None
     };
-    let bar = ProgressBar::new(total_frames(&tracklets) as u64);
-    bar.set_style(ProgressStyle::with_template(
-        "{bar:40} {pos}/{len} frames {per_sec} eta {eta}",
-    )?);
+    let bar = progress::bar(
+        &args.refine.name(),
+        total_frames(&tracklets) as u64,
+        "frames",
+        args.quiet,
+    )?;
     let settings = RunSettings {
         method: args.refine,
         lambda: args.lambda,
         global_rule: args.global_rule,
         blend: args.blend.unwrap_or_default(),
         batch: args.batch,
+        format,
     };
     let run = run_tracker(gpu.as_ref(), tracklets, &settings, &args.weights, &bar)?;
     bar.finish_and_clear();
@@ -372,6 +379,7 @@ pub fn run(args: Args) -> CliResult {
         adapter: gpu.as_ref().map_or("cpu".to_string(), Gpu::describe),
         weights_hash: run.weights,
         tracker: run.label,
+        skipped,
         shard: args.shard.clone(),
         summary: summary(&run.records),
         tracklets: run.records,

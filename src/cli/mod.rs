@@ -1,8 +1,10 @@
 //! Command-line front end: one module per subcommand.
 
 mod bench;
+mod dataset_args;
 mod demo;
 mod eval;
+mod progress;
 mod render;
 mod runner;
 mod simulate;

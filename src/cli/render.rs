@@ -6,38 +6,22 @@
 //! every frame's box and the trajectory over the points near each box (within `--near` m).
 
 use super::CliResult;
+use super::dataset_args::DatasetArgs;
 use glam::DVec2;
 use std::path::PathBuf;
-use trajtrack::data::{Category, CloudSource, Tracklet, kitti, nuscenes};
+use trajtrack::data::{Category, CloudSource};
 use trajtrack::render::{
     BevBox, BevContent, BevTrack, BevView, category_colour, render_bev, save_png,
 };
 
-/// Dataset format on the command line.
-#[derive(Clone, Copy, Debug, clap::ValueEnum)]
-pub enum FormatArg {
-    /// nuScenes v1.0 dataroot.
-    Nuscenes,
-    /// KITTI tracking root (holding `training/`).
-    Kitti,
-}
-
 /// Arguments of `trajtrack render`.
 #[derive(clap::Args)]
 pub struct Args {
-    /// Dataset format.
-    #[arg(long, value_enum)]
-    format: FormatArg,
-    /// Dataset root: nuScenes dataroot, or the KITTI folder holding `training/`.
-    #[arg(long)]
-    root: PathBuf,
-    /// nuScenes version folder.
-    #[arg(long, default_value = "v1.0-trainval")]
-    version: String,
-    /// Split to read (nuScenes: val, train_track, …; KITTI: train, test, test_tiny, …, or a
-    /// bare sequence number such as 19).
-    #[arg(long, default_value = "val")]
-    split: String,
+    /// Dataset folder: nuScenes dataroot, KITTI `training/` or the folder holding it.
+    #[arg(long, visible_alias = "root")]
+    data: PathBuf,
+    #[command(flatten)]
+    dataset: DatasetArgs,
     /// Category of the tracklet (car, pedestrian, truck, …).
     #[arg(long, default_value = "car")]
     category: String,
@@ -72,33 +56,6 @@ const CONTEXT: [Category; 7] = [
     Category::Cyclist,
 ];
 
-/// Reads the tracklets of `classes` in the chosen split.
-fn read(args: &Args, classes: &[Category]) -> Result<Vec<Tracklet>, Box<dyn std::error::Error>> {
-    Ok(match args.format {
-        FormatArg::Kitti => {
-            let kitti_classes: Vec<Category> = classes
-                .iter()
-                .copied()
-                .filter(|c| c.kitti_type().is_some())
-                .collect();
-            let ds = kitti::KittiTracking::new(args.root.join("training"));
-            // A bare number reads that one sequence; anything else is a split name.
-            match args.split.parse::<u32>() {
-                Ok(seq) => ds.sequence_tracklets(seq, &kitti_classes, None)?,
-                Err(_) => ds.tracklets(&args.split, &kitti_classes, None)?,
-            }
-        }
-        FormatArg::Nuscenes => {
-            let ds = nuscenes::NuScenes::open(&args.root, &args.version)?;
-            let mut out = Vec::new();
-            for &c in classes.iter().filter(|c| !c.nuscenes_names().is_empty()) {
-                out.extend(ds.tracklets(&args.split, c, 0, None)?);
-            }
-            out
-        }
-    })
-}
-
 /// The file a frame's cloud comes from (identifies the sweep across tracklets).
 fn source_path(source: &CloudSource) -> Option<&std::path::Path> {
     match source {
@@ -111,10 +68,11 @@ fn source_path(source: &CloudSource) -> Option<&std::path::Path> {
 /// Runs `trajtrack render`.
 pub fn run(args: Args) -> CliResult {
     let category = Category::parse(&args.category)?;
-    let tracklets = read(&args, &[category])?;
+    let (dataset, split) = args.dataset.open(&args.data)?;
+    let tracklets = dataset.tracklets(&split, &[category], 0)?;
     let track = tracklets.get(args.tracklet).ok_or_else(|| {
         format!(
-            "tracklet {} not found: the split has {} {category} tracklets",
+            "tracklet {} not found: split {split} has {} {category} tracklets",
             args.tracklet,
             tracklets.len()
         )
@@ -143,7 +101,7 @@ pub fn run(args: Args) -> CliResult {
             let cloud = frame.cloud()?;
             content.points = (0..cloud.len()).map(|i| cloud.xyz(i)).collect();
             let here = source_path(frame.source());
-            for other in read(&args, &CONTEXT)? {
+            for other in dataset.tracklets(&split, &CONTEXT, 0)? {
                 for f in other
                     .frames
                     .iter()

@@ -5,7 +5,7 @@
 use indicatif::ProgressBar;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use trajtrack::data::Tracklet;
+use trajtrack::data::{DatasetFormat, Tracklet};
 use trajtrack::eval::ope::{TrackletRecord, run_ope};
 use trajtrack::eval::oracle::OracleTracker;
 use trajtrack::gpu::Gpu;
@@ -38,6 +38,11 @@ impl Method {
     pub fn needs_weights(&self) -> bool {
         !matches!(self, Method::Kalman | Method::Zero)
     }
+
+    /// The name on the command line (`paper`, `none`, …).
+    pub fn name(&self) -> String {
+        format!("{self:?}").to_lowercase()
+    }
 }
 
 /// Settings shared by every category's tracker.
@@ -53,6 +58,8 @@ pub struct RunSettings {
     pub blend: BlendSettings,
     /// Tracklets in flight at once.
     pub batch: usize,
+    /// The dataset's layout (picks the shipped weights).
+    pub format: DatasetFormat,
 }
 
 /// What a run produced.
@@ -87,8 +94,13 @@ impl RunOutput {
 
 /// The weight file for `category` among `files` (matched on the Stage 1
 /// preset name, e.g. `lite-car` for Car); a single file serves every
-/// category; otherwise `assets/lite-<category>.safetensors`.
-pub fn weights_for(category: &str, files: &[PathBuf]) -> Result<PathBuf, String> {
+/// category; with none, the shipped weights for `format`
+/// ([`shipped_weights`]).
+pub fn weights_for(
+    category: &str,
+    files: &[PathBuf],
+    format: DatasetFormat,
+) -> Result<PathBuf, String> {
     let c = category.to_ascii_lowercase();
     if let [only] = files {
         return Ok(only.clone());
@@ -101,26 +113,41 @@ pub fn weights_for(category: &str, files: &[PathBuf]) -> Result<PathBuf, String>
             return Ok(f.clone());
         }
     }
-    let shipped = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("assets")
-        .join(format!("lite-{c}.safetensors"));
-    if files.is_empty() && shipped.is_file() {
-        return Ok(shipped);
+    if !files.is_empty() {
+        return Err(format!(
+            "no weights for category {category}: no --weights file is named *-{c}.safetensors (or pass one file for all categories)"
+        ));
     }
-    Err(format!(
-        "no weights for category {category}: pass --weights FILE (one file for all categories, or files named *-{c}.safetensors)"
-    ))
+    shipped_weights(&c, format).ok_or_else(|| {
+        format!(
+            "no weights for category {category}: nothing shipped as assets/lite-{c}.safetensors; pass --weights FILE"
+        )
+    })
 }
 
-/// Runs `tracker` over `tracklets`, appending their records; returns the
-/// tracker's label.
+/// `assets/lite-kitti-<category>.safetensors` for KITTI when shipped, else
+/// `assets/lite-<category>.safetensors` when shipped.
+fn shipped_weights(category: &str, format: DatasetFormat) -> Option<PathBuf> {
+    let assets = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets");
+    let kitti = (format == DatasetFormat::Kitti).then(|| format!("lite-kitti-{category}"));
+    kitti
+        .into_iter()
+        .chain([format!("lite-{category}")])
+        .map(|stem| assets.join(format!("{stem}.safetensors")))
+        .find(|p| p.is_file())
+}
+
+/// Runs `tracker` over `tracklets`, appending their records and advancing
+/// the bar, which shows the message while they run; returns the tracker's
+/// label.
 fn drive<T: BatchTracker>(
     tracker: &mut T,
     tracklets: &mut [Tracklet],
     batch: usize,
-    bar: &ProgressBar,
+    (bar, message): (&ProgressBar, &str),
     records: &mut Vec<TrackletRecord>,
 ) -> Result<String, Box<dyn std::error::Error>> {
+    bar.set_message(message.to_string());
     let start = bar.position();
     run_ope(
         tracker,
@@ -160,17 +187,19 @@ pub fn run_tracker(
             let t = std::time::Instant::now();
             let records = &mut out.records;
             out.label = if settings.method == Method::Zero {
-                drive(&mut ZeroTracker::default(), &mut group, batch, bar, records)?
+                let mut tracker = ZeroTracker::default();
+                drive(&mut tracker, &mut group, batch, (bar, &category), records)?
             } else {
                 let mut tracker = KalmanTracker::new(KalmanConfig::default());
-                drive(&mut tracker, &mut group, batch, bar, records)?
+                drive(&mut tracker, &mut group, batch, (bar, &category), records)?
             };
             out.seconds += t.elapsed().as_secs_f64();
             out.tracklets.extend(group);
             continue;
         }
         let gpu = gpu.ok_or("this method needs a GPU adapter")?;
-        let path = weights_for(&category, weight_files)?;
+        let path = weights_for(&category, weight_files, settings.format)?;
+        bar.set_message(format!("{category}: loading weights, building the tracker"));
         let model = TrajTrackModel::load(&path)?;
         out.weights
             .insert(category.clone(), model.weights_hash.clone());
@@ -187,12 +216,14 @@ pub fn run_tracker(
             ..TrajTrackConfig::default()
         };
         let t = std::time::Instant::now();
+        let records = &mut out.records;
+        let progress = (bar, category.as_str());
         out.label = if settings.method == Method::Oracle {
             let mut tracker = OracleTracker::new(gpu, &model, config)?;
-            drive(&mut tracker, &mut group, batch, bar, &mut out.records)?
+            drive(&mut tracker, &mut group, batch, progress, records)?
         } else {
             let mut tracker = TrajTrackBatch::new(gpu, &model, config)?;
-            drive(&mut tracker, &mut group, batch, bar, &mut out.records)?
+            drive(&mut tracker, &mut group, batch, progress, records)?
         };
         out.seconds += t.elapsed().as_secs_f64();
         out.tracklets.extend(group);

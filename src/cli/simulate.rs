@@ -9,7 +9,7 @@
 //! reader split finds them.
 
 use super::CliResult;
-use indicatif::{ProgressBar, ProgressStyle};
+use super::progress;
 use std::path::{Path, PathBuf};
 use trajtrack::data::{Category, kitti, nuscenes};
 use trajtrack::eval::ope::box_record;
@@ -83,6 +83,9 @@ pub struct Args {
     /// `--scenes` scenes (no LiDAR sweep, no scene-name limit) to `--out` as JSON lines.
     #[arg(long)]
     trajectories_only: bool,
+    /// No progress bar on stderr.
+    #[arg(long)]
+    quiet: bool,
 }
 
 /// Runs `trajtrack simulate`.
@@ -121,19 +124,13 @@ pub fn run(args: Args) -> CliResult {
         seed: args.seed,
     };
     if args.trajectories_only {
-        return write_trajectories(&args.out, &config, format, args.scenes);
+        return write_trajectories(&args.out, &config, format, args.scenes, args.quiet);
     }
     let names = scene_names(format, n_train, n_val)?;
     std::fs::create_dir_all(&args.out)
         .map_err(|e| format!("creating {}: {e}", args.out.display()))?;
 
-    let bar = ProgressBar::new(args.scenes as u64);
-    bar.set_style(
-        ProgressStyle::with_template(
-            "{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} scenes {msg}",
-        )
-        .map_err(|e| e.to_string())?,
-    );
+    let bar = progress::bar("simulate", args.scenes as u64, "scenes", args.quiet)?;
     let mut pending = Vec::new();
     for (i, name) in names.iter().enumerate() {
         bar.set_message(name.clone());
@@ -194,6 +191,7 @@ fn write_trajectories(
     config: &SimConfig,
     format: OutputFormat,
     scenes: usize,
+    quiet: bool,
 ) -> CliResult {
     use std::io::Write;
     if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
@@ -201,7 +199,7 @@ fn write_trajectories(
     }
     let file = std::fs::File::create(out).map_err(|e| format!("{}: {e}", out.display()))?;
     let mut w = std::io::BufWriter::new(file);
-    let bar = ProgressBar::new(scenes as u64);
+    let bar = progress::bar("simulate", scenes as u64, "scenes", quiet)?;
     let frame_dt = sim::SensorSpec::preset(config.preset).frame_dt();
     let mut count = 0usize;
     for i in 0..scenes {

@@ -88,6 +88,51 @@ pub enum DataError {
     /// A split name the dataset does not define.
     #[error("unknown split {0:?}")]
     UnknownSplit(String),
+    /// A folder that holds neither dataset layout.
+    #[error(
+        "{path}: neither a nuScenes dataroot ({version}/sample.json) nor KITTI tracking (label_02/ or training/label_02/)"
+    )]
+    UnknownLayout {
+        /// The folder.
+        path: PathBuf,
+        /// The nuScenes version folder looked for.
+        version: String,
+    },
+    /// A KITTI split naming sequences that the folder lacks.
+    #[error(
+        "{folder}: split {split:?} names sequences that are not present ({}); present: {}; split names that select only present sequences: {} (or a sequence number)",
+        listing(.missing),
+        listing(.present),
+        listing(.selecting)
+    )]
+    AbsentSequences {
+        /// The KITTI `training/` folder.
+        folder: PathBuf,
+        /// The split asked for.
+        split: String,
+        /// The split's sequences without a label file.
+        missing: Vec<String>,
+        /// The sequences with a label file.
+        present: Vec<String>,
+        /// The split names whose sequences are all present.
+        selecting: Vec<String>,
+    },
+    /// A nuScenes split that holds none of the dataset's scenes.
+    #[error(
+        "{folder}: split {split:?} holds none of the scenes present ({}); split names that select them: {}",
+        listing(.present),
+        listing(.selecting)
+    )]
+    NoSceneInSplit {
+        /// The dataroot.
+        folder: PathBuf,
+        /// The split asked for.
+        split: String,
+        /// The scenes of the dataset.
+        present: Vec<String>,
+        /// The split names holding at least one of them.
+        selecting: Vec<String>,
+    },
     /// A category name trajtrack does not know.
     #[error("unknown category {0:?}")]
     UnknownCategory(String),
@@ -102,6 +147,17 @@ pub enum DataError {
     /// Writer input that cannot form a valid dataset.
     #[error("invalid writer input: {0}")]
     InvalidInput(String),
+}
+
+/// At most the first 12 of `items`, comma-separated, with the total when
+/// some are left out; "none" when empty.
+fn listing(items: &[String]) -> String {
+    const SHOWN: usize = 12;
+    match items.len() {
+        0 => "none".to_string(),
+        n if n <= SHOWN => items.join(", "),
+        n => format!("{}, … ({n} in all)", items[..SHOWN].join(", ")),
+    }
 }
 
 impl DataError {

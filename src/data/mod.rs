@@ -10,6 +10,10 @@
 //!   [`nuscenes::NuScenes::tracklets`] gives boxes and clouds in the global
 //!   frame. The official splits are embedded ([`nuscenes::split_scenes`]).
 //!
+//! [`Dataset::open`] opens either layout from its folder (nuScenes
+//! dataroot, KITTI `training/` or the folder holding it), detecting the
+//! format, and picks the split a simulated set names for validation.
+//!
 //! A [`Tracklet`] is the [`Frame`]s of one object; each frame holds the GT
 //! box and loads its [`PointCloud`] on the first [`Frame::cloud`] call.
 //!
@@ -40,6 +44,7 @@ mod error;
 mod frame;
 pub mod kitti;
 pub mod nuscenes;
+mod open;
 mod scene;
 
 pub use crate::geometry::PointCloud;
@@ -50,4 +55,5 @@ pub use bin::{
 pub use category::Category;
 pub use error::DataError;
 pub use frame::{CloudSource, Frame, FrameMeta, Tracklet, total_frames};
+pub use open::{Dataset, DatasetFormat, SIM_MANIFEST};
 pub use scene::{AnnotatedBox, FrameInput, SceneInput};

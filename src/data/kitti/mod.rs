@@ -8,5 +8,5 @@ mod writer;
 
 pub use calib::{KittiCalib, TR_VELO_CAM, VeloToCam, parse_calib};
 pub use label::{LABEL_COLUMNS, LabelRow, format_label_line, parse_label_line, parse_labels};
-pub use reader::{KittiTracking, split_sequences};
+pub use reader::{KittiTracking, SPLIT_NAMES, split_sequences};
 pub use writer::{IDEAL_TR_VELO_CAM, KittiWriteOptions, write_dataset};

@@ -6,6 +6,17 @@ use super::calib::{VeloToCam, parse_calib};
 use super::label::{LabelRow, parse_labels};
 use crate::data::{Category, CloudSource, DataError, Frame, FrameMeta, Tracklet};
 
+/// The split names [`split_sequences`] tells apart (any other name reads
+/// all 21 sequences).
+pub const SPLIT_NAMES: [&str; 6] = [
+    "train",
+    "train_tiny",
+    "valid",
+    "valid_tiny",
+    "test",
+    "test_tiny",
+];
+
 /// The sequences of a KITTI split string, matched case-insensitively:
 /// TRAIN → 0–16 (TINY: 0), VALID → 17–18 (TINY: 18), TEST → 19–20
 /// (TINY: 19), anything else → all 21 (spec §4.3).
@@ -34,6 +45,29 @@ impl KittiTracking {
     /// The dataset under `root` (nothing is read yet).
     pub fn new(root: impl Into<PathBuf>) -> Self {
         Self { root: root.into() }
+    }
+
+    /// The folder (`training/`).
+    pub fn root(&self) -> &Path {
+        &self.root
+    }
+
+    /// The sequences present: the numbers of the `label_02/SSSS.txt`
+    /// files, ascending.
+    pub fn sequences(&self) -> Result<Vec<u32>, DataError> {
+        let dir = self.root.join("label_02");
+        let entries = std::fs::read_dir(&dir).map_err(|e| DataError::io(&dir, e))?;
+        let mut out = Vec::new();
+        for entry in entries {
+            let name = entry.map_err(|e| DataError::io(&dir, e))?.file_name();
+            let name = name.to_string_lossy();
+            let sequence = name.strip_suffix(".txt").filter(|s| s.len() == 4);
+            if let Some(n) = sequence.and_then(|s| s.parse().ok()) {
+                out.push(n);
+            }
+        }
+        out.sort_unstable();
+        Ok(out)
     }
 
     /// `label_02/SSSS.txt`.
