@@ -1,5 +1,9 @@
 //! Throughput of each op on the adapter in use (criterion, wall clock per
-//! program run), plus the GPU-timestamp GFLOP/s where the adapter has them.
+//! program run), plus the GPU-timestamp GFLOP/s where the adapter has them;
+//! and the voxelization of degenerate clouds (all points in one voxel, as
+//! no-return points at the origin give) against the same number of points
+//! spread over the grid, at growing sizes: both cost time linear in the
+//! points.
 //!
 //! Run: `cargo bench --bench ops`. Select the adapter with TRAJTRACK_ADAPTER.
 
@@ -13,6 +17,8 @@ use trajtrack::ops::layer_norm::layer_norm;
 use trajtrack::ops::linear::{LinearShape, linear};
 use trajtrack::ops::pool::global_max_pool;
 use trajtrack::ops::softmax::softmax;
+use trajtrack::ops::sparse::SparseGrid;
+use trajtrack::ops::voxelize::{Cropped, VoxelGrid, voxelize};
 
 /// Repetitions of the op inside one program, so one submit is amortised.
 const REPS: usize = 4;
@@ -141,5 +147,69 @@ fn ops(c: &mut Criterion) {
     bench_one(c, &gpu, "add_relu 65536", n as f64, p);
 }
 
-criterion_group!(benches, ops);
+/// A voxelization of `points` (one batch item, all kept) on the car grid.
+fn voxel_program<'g>(gpu: &'g Gpu, points: &[[f32; 4]]) -> Program<'g> {
+    let n = points.len();
+    let vg = VoxelGrid::from_range([-4.8, -4.8, -1.5, 4.8, 4.8, 1.5], [0.075, 0.075, 0.15]);
+    let grid = SparseGrid {
+        batch: 1,
+        d: 21,
+        h: 128,
+        w: 128,
+    };
+    let mut b = ProgramBuilder::new(gpu);
+    let crop = Cropped {
+        batch: 1,
+        slots: n,
+        pts: b.tensor("pts", n * 4),
+        item: b.tensor("item", n),
+        counts: b.tensor("counts", 2),
+    };
+    let v = voxelize(&mut b, "vox", &vg, grid, n.min(grid.keys()), &crop).expect("voxelize");
+    b.read_back(v.feat);
+    let p = b.build().expect("build");
+    p.write(crop.pts, points).expect("upload");
+    p.write(crop.item, &vec![0u32; n]).expect("upload");
+    p
+}
+
+fn voxel_mean(c: &mut Criterion) {
+    let gpu = Gpu::from_env().expect("GPU adapter");
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+    let mut g = c.benchmark_group("voxelize");
+    g.sample_size(10);
+    for n in [8_192usize, 65_536, 262_144] {
+        let origin = vec![[0.01f32, -0.02, 0.03, 1.0]; n];
+        let spread: Vec<[f32; 4]> = (0..n)
+            .map(|_| {
+                [
+                    rng.random_range(-4.7f32..4.7),
+                    rng.random_range(-4.7f32..4.7),
+                    rng.random_range(-1.4f32..1.4),
+                    1.0,
+                ]
+            })
+            .collect();
+        for (case, points) in [("one_voxel", origin), ("spread", spread)] {
+            let mut p = voxel_program(&gpu, &points);
+            p.run().expect("warm-up run");
+            p.run().expect("run");
+            if let Some(prof) = p.profile() {
+                let us = prof.total_us();
+                println!(
+                    "voxelize {case} {n}: GPU {us:.1} µs, {:.2} ns/point on {}",
+                    us * 1e3 / n as f64,
+                    gpu.info.name
+                );
+            }
+            g.throughput(Throughput::Elements(n as u64));
+            g.bench_function(format!("{case}_{n}"), |bench| {
+                bench.iter(|| p.run().expect("run"))
+            });
+        }
+    }
+    g.finish();
+}
+
+criterion_group!(benches, ops, voxel_mean);
 criterion_main!(benches);

@@ -20,8 +20,6 @@ use trajtrack::ops::voxelize::{CropItem, CropShape, VoxelGrid, crop, voxelize};
 /// nuScenes car crop range and voxel size (spec §2.4).
 const RANGE: [f32; 6] = [-4.8, -4.8, -1.5, 4.8, 4.8, 1.5];
 const VOXEL: [f32; 3] = [0.075, 0.075, 0.15];
-/// Point slots per frame.
-const PCAP: usize = 16384;
 /// Site capacities of the four stages for the 2 frames (strided convs grow the set).
 const CAPS: [usize; 4] = [8192, 16384, 8192, 1536];
 
@@ -123,7 +121,6 @@ fn build<'g>(gpu: &'g Gpu, ch: [usize; 4], cloud: &[f32], items: &[CropItem]) ->
     };
     let cs = CropShape {
         batch: 2,
-        pcap: PCAP,
         cloud_points: cloud.len() / 4,
         range: RANGE,
     };
@@ -285,7 +282,7 @@ fn sparse(c: &mut Criterion) {
             .collect();
         let kept = net.program.read::<u32>(net.crop_counts).to_vec();
         let crop_flag = kept[2];
-        assert_eq!(crop_flag, 0, "a frame has more than {PCAP} points");
+        assert_eq!(crop_flag, 0, "the crop items do not tile the cloud");
         let (work, computed) = macs(&net);
         println!(
             "{name} {ch:?}: {} cloud points, {:?} in the crops, sites per stage (kept, total, overflow) {counts:?}, {:.1} M MAC in convs ({:.0} % of the tiles' MACs)",

@@ -116,7 +116,6 @@ fn step_macs(w: &Stage1Weights, prev: &PointCloud, this: &PointCloud, refs: &[Bo
     let items = crop_items(refs, prev.len(), this.len(), pcap);
     let shape = CropShape {
         batch: items.len(),
-        pcap,
         cloud_points: cloud.len() / 4,
         range: cfg.point_cloud_range,
     };
@@ -238,7 +237,8 @@ fn stage1(c: &mut Criterion) {
         this.len()
     );
     write_inputs(&prev, &this, &refs);
-    let max_points = prev.len().max(this.len());
+    // Room for every target's whole cut of both clouds.
+    let max_points = 2 * TARGETS * prev.len().max(this.len());
     let mut rows = Vec::new();
     let presets = std::env::var(PRESETS_ENV).unwrap_or_else(|_| "lite-car,nuscenes-car".into());
     for preset in presets.split(',') {

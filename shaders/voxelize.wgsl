@@ -1,11 +1,12 @@
 // Crop into the reference box frame, dynamic voxelization and the
 // per-voxel mean of all 4 point features (spec §2.3, §2.5, §3).
 //
-// Points of batch item b live in slots [b·pcap, (b+1)·pcap) in the order of
-// their source cloud; `keep[slot]` says whether the slot holds a kept point.
-// The voxel mean sums a voxel's points in ascending slot order (a linked
-// list built with atomicExchange, walked by smallest-index-first), so the
-// features are bitwise identical from run to run.
+// All batch items share the cloud's rows: item b owns rows
+// [first_b, first_b + count_b) (ascending, disjoint), and the crop keeps
+// every row in its slot (slot = row), with `item[slot]` the item of a kept
+// point or NONE. The voxel mean is an exact 64-bit integer sum of scaled
+// features (atomics, order-free), so it is bitwise identical from run to
+// run and costs O(1) per point however many points share a voxel.
 
 const NONE: u32 = 0xffffffffu;
 
@@ -16,11 +17,11 @@ struct CropItem {
     cx: f32,
     cy: f32,
     cz: f32,
-    // First point of the item's cloud in `cloud`.
+    // First row of the item in `cloud`.
     first: u32,
     // Box rotation R (box → global), row-major.
     r: array<f32, 9>,
-    // Points of the item's cloud.
+    // Rows of the item.
     count: u32,
     _pad0: u32,
     _pad1: u32,
@@ -28,14 +29,14 @@ struct CropItem {
 
 struct Crop {
     batch: u32,
-    pcap: u32,
-    // Points in `cloud` (its length / 4).
-    cloud_points: u32,
+    // Rows in `cloud` (its length / 4), the point slots.
+    points: u32,
     _pad0: u32,
-    lo: vec3<f32>,
     _pad1: u32,
-    hi: vec3<f32>,
+    lo: vec3<f32>,
     _pad2: u32,
+    hi: vec3<f32>,
+    _pad3: u32,
 }
 
 @group(0) @binding(0) var<storage, read> c: Crop;
@@ -43,10 +44,10 @@ struct Crop {
 @group(0) @binding(1) var<storage, read> cr_cloud: array<f32>;
 @group(0) @binding(2) var<storage, read> cr_items: array<CropItem>;
 @group(0) @binding(3) var<storage, read_write> cr_pts: array<vec4<f32>>;
-@group(0) @binding(4) var<storage, read_write> cr_keep: array<u32>;
+@group(0) @binding(4) var<storage, read_write> cr_item: array<u32>;
 @group(0) @binding(5) var<storage, read_write> cr_count: array<atomic<u32>>;
 
-// counts[b] = 0 for every item, and the overflow flag counts[batch] = 0.
+// counts[b] = 0 for every item, and the invalid-items flag counts[batch] = 0.
 @compute @workgroup_size(64)
 fn crop_reset(@builtin(global_invocation_id) gid: vec3<u32>) {
     if gid.x <= c.batch {
@@ -54,23 +55,36 @@ fn crop_reset(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
 }
 
+// The item owning `row`: the last item whose range starts at or before it,
+// if the row lies inside that range (binary search; items ascend by first).
+fn item_of(row: u32) -> u32 {
+    var lo = 0u;
+    var hi = c.batch;
+    while hi - lo > 1u {
+        let mid = (lo + hi) / 2u;
+        if cr_items[mid].first <= row {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    let it = cr_items[lo];
+    return select(NONE, lo, it.first <= row && row - it.first < it.count);
+}
+
 // p′ = Rᵀ·(p − c); kept iff lo < p′ < hi on x, y, z (strict). Intensity as is.
 @compute @workgroup_size(64)
 fn crop(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let i = gid.x;
-    let b = gid.y;
-    if i >= c.pcap || b >= c.batch {
+    let row = gid.x;
+    if row >= c.points {
         return;
     }
-    let item = cr_items[b];
-    if i == 0u && (item.count > c.pcap || item.first + item.count > c.cloud_points) {
-        atomicOr(&cr_count[c.batch], 1u);
-    }
-    let slot = b * c.pcap + i;
+    let b = item_of(row);
     var kept = false;
     var q = vec4<f32>(0.0);
-    if i < item.count && item.first + i < c.cloud_points {
-        let s = (item.first + i) * 4u;
+    if b != NONE {
+        let item = cr_items[b];
+        let s = row * 4u;
         let d = vec3<f32>(cr_cloud[s] - item.cx, cr_cloud[s + 1u] - item.cy, cr_cloud[s + 2u] - item.cz);
         let r = item.r;
         let v = vec3<f32>(
@@ -81,27 +95,40 @@ fn crop(@builtin(global_invocation_id) gid: vec3<u32>) {
         kept = all(c.lo < v) && all(v < c.hi);
         q = vec4<f32>(v, cr_cloud[s + 3u]);
     }
-    cr_pts[slot] = select(vec4<f32>(0.0), q, kept);
-    cr_keep[slot] = select(0u, 1u, kept);
+    cr_pts[row] = select(vec4<f32>(0.0), q, kept);
+    cr_item[row] = select(NONE, b, kept);
     if kept {
         atomicAdd(&cr_count[b], 1u);
     }
 }
 
-@group(0) @binding(1) var<storage, read> ce_count: array<u32>;
-@group(0) @binding(2) var<storage, read_write> ce_pts: array<vec4<f32>>;
-@group(0) @binding(3) var<storage, read_write> ce_keep: array<u32>;
+@group(0) @binding(1) var<storage, read> ce_items: array<CropItem>;
+@group(0) @binding(2) var<storage, read_write> ce_count: array<atomic<u32>>;
+@group(0) @binding(3) var<storage, read_write> ce_pts: array<vec4<f32>>;
+@group(0) @binding(4) var<storage, read_write> ce_item: array<u32>;
 
-// An item that kept no point gets the single point (0, 0, 0, 0) in its first slot.
+// Flags an item without rows, outside the buffer or not after the item
+// before it; an item that kept no point gets the single point (0, 0, 0, 0)
+// in its first slot.
 @compute @workgroup_size(64)
 fn crop_empty(@builtin(global_invocation_id) gid: vec3<u32>) {
     let b = gid.x;
     if b >= c.batch {
         return;
     }
-    if ce_count[b] == 0u {
-        ce_pts[b * c.pcap] = vec4<f32>(0.0);
-        ce_keep[b * c.pcap] = 1u;
+    let it = ce_items[b];
+    var bad = it.count == 0u || it.count > c.points || it.first > c.points - it.count;
+    if b > 0u {
+        let before = ce_items[b - 1u];
+        bad = bad || before.first > it.first || it.first - before.first < before.count;
+    }
+    if bad {
+        atomicOr(&ce_count[c.batch], 1u);
+        return;
+    }
+    if atomicLoad(&ce_count[b]) == 0u {
+        ce_pts[it.first] = vec4<f32>(0.0);
+        ce_item[it.first] = b;
     }
 }
 
@@ -109,7 +136,8 @@ fn crop_empty(@builtin(global_invocation_id) gid: vec3<u32>) {
 
 struct Vox {
     batch: u32,
-    pcap: u32,
+    // Point slots.
+    slots: u32,
     // Spatial shape [D, H, W] of the key.
     d: u32,
     h: u32,
@@ -124,23 +152,25 @@ struct Vox {
     _pad: u32,
 }
 
+// A voxel's accumulator: [n, max |f| × 4 (f32 bits), (low, high) × 4].
+const ACC: u32 = 13u;
+
 @group(0) @binding(0) var<storage, read> v: Vox;
 @group(0) @binding(1) var<storage, read> vx_pts: array<vec4<f32>>;
-@group(0) @binding(2) var<storage, read> vx_keep: array<u32>;
+@group(0) @binding(2) var<storage, read> vx_item: array<u32>;
 @group(0) @binding(3) var<storage, read_write> vx_bits: array<atomic<u32>>;
 @group(0) @binding(4) var<storage, read_write> vx_pkey: array<u32>;
 
 // c = ⌊(p − lo)/size⌋ in f32 with true division; outside [0, n) the point is dropped.
 @compute @workgroup_size(64)
 fn mark(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let i = gid.x;
-    let b = gid.y;
-    if i >= v.pcap || b >= v.batch {
+    let slot = gid.x;
+    if slot >= v.slots {
         return;
     }
-    let slot = b * v.pcap + i;
+    let b = vx_item[slot];
     var key = NONE;
-    if vx_keep[slot] != 0u {
+    if b != NONE {
         let q = vx_pts[slot];
         let f = floor((q.xyz - v.lo) / v.size);
         let n = vec3<f32>(f32(v.nx), f32(v.ny), f32(v.nz));
@@ -154,81 +184,136 @@ fn mark(@builtin(global_invocation_id) gid: vec3<u32>) {
 }
 
 @group(0) @binding(1) var<storage, read> rs_count: array<u32>;
-@group(0) @binding(2) var<storage, read_write> rs_head: array<u32>;
+@group(0) @binding(2) var<storage, read_write> rs_acc: array<u32>;
 
-// Empties every voxel's point list.
+// Empties every voxel's accumulator.
 @compute @workgroup_size(64)
 fn reset(@builtin(global_invocation_id) gid: vec3<u32>) {
     if gid.x < min(rs_count[0], v.cap) {
-        rs_head[gid.x] = NONE;
+        for (var j = 0u; j < ACC; j++) {
+            rs_acc[gid.x * ACC + j] = 0u;
+        }
     }
 }
 
-@group(0) @binding(1) var<storage, read> lk_pkey: array<u32>;
-@group(0) @binding(2) var<storage, read> lk_bits: array<u32>;
-@group(0) @binding(3) var<storage, read> lk_prefix: array<u32>;
-@group(0) @binding(4) var<storage, read_write> lk_head: array<atomic<u32>>;
-@group(0) @binding(5) var<storage, read_write> lk_next: array<u32>;
+@group(0) @binding(1) var<storage, read> ga_pts: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read> ga_pkey: array<u32>;
+@group(0) @binding(3) var<storage, read> ga_bits: array<u32>;
+@group(0) @binding(4) var<storage, read> ga_prefix: array<u32>;
+@group(0) @binding(5) var<storage, read_write> ga_acc: array<atomic<u32>>;
+@group(0) @binding(6) var<storage, read_write> ga_psite: array<u32>;
 
 // Site index of an active key (the lookup of sparse_set.wgsl), NONE past cap.
 fn lookup(key: u32) -> u32 {
-    let m = lk_bits[key >> 5u];
-    let i = lk_prefix[key >> 5u] + countOneBits(m & ((1u << (key & 31u)) - 1u));
+    let m = ga_bits[key >> 5u];
+    let i = ga_prefix[key >> 5u] + countOneBits(m & ((1u << (key & 31u)) - 1u));
     return select(NONE, i, i < v.cap);
 }
 
-// Pushes every voxelized point onto its voxel's list.
+// Each voxelized point: its site, and its voxel's count and largest |feature|
+// (non-negative f32 bits order as the values do).
 @compute @workgroup_size(64)
-fn link(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let i = gid.x;
-    let b = gid.y;
-    if i >= v.pcap || b >= v.batch {
+fn gather(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let slot = gid.x;
+    if slot >= v.slots {
         return;
     }
-    let slot = b * v.pcap + i;
-    let key = lk_pkey[slot];
-    if key == NONE {
+    let key = ga_pkey[slot];
+    var o = NONE;
+    if key != NONE {
+        o = lookup(key);
+    }
+    ga_psite[slot] = o;
+    if o == NONE {
         return;
     }
-    let o = lookup(key);
-    if o != NONE {
-        lk_next[slot] = atomicExchange(&lk_head[o], slot);
+    atomicAdd(&ga_acc[o * ACC], 1u);
+    let q = abs(ga_pts[slot]);
+    for (var j = 0u; j < 4u; j++) {
+        atomicMax(&ga_acc[o * ACC + 1u + j], bitcast<u32>(q[j]));
     }
 }
 
-@group(0) @binding(1) var<storage, read> mn_pts: array<vec4<f32>>;
-@group(0) @binding(2) var<storage, read> mn_head: array<u32>;
-@group(0) @binding(3) var<storage, read> mn_next: array<u32>;
-@group(0) @binding(4) var<storage, read> mn_count: array<u32>;
-@group(0) @binding(5) var<storage, read_write> mn_feat: array<vec4<f32>>;
+// The power of two that scales a voxel's features so that n of them sum
+// below 2^62: |f| < 2^e, n < 2^l, f·2^k < 2^(62 − l). Exponents below −60
+// are raised to it (such features add nothing an f32 mean could hold).
+fn scale_exponent(amax: f32, n: u32) -> i32 {
+    let e = max(frexp(amax).exp, -60);
+    let l = 32 - i32(countLeadingZeros(n));
+    return 62 - l - e;
+}
 
-// Mean of each voxel's points, summed in ascending slot order.
+@group(0) @binding(1) var<storage, read> ac_pts: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read> ac_psite: array<u32>;
+@group(0) @binding(3) var<storage, read_write> ac_acc: array<atomic<u32>>;
+
+// −v of a 64-bit two's-complement (low, high).
+fn negate64(v: vec2<u32>) -> vec2<u32> {
+    return vec2<u32>(0u - v.x, ~v.y + select(0u, 1u, v.x == 0u));
+}
+
+// Adds f·2^k (truncated to an integer, exact in f32 above 2^24) to the
+// 64-bit sum at `at`, as |f|·2^k split into 32-bit halves, negated in two's
+// complement when f < 0; the carry of the low word goes to the high word.
+fn add64(at: u32, f: f32, k: i32) {
+    let x = ldexp(abs(f), k);
+    let hi_f = floor(x / 4294967296.0);
+    var q = vec2<u32>(u32(x - hi_f * 4294967296.0), u32(hi_f));
+    if f < 0.0 {
+        q = negate64(q);
+    }
+    let old = atomicAdd(&ac_acc[at], q.x);
+    let carry = select(0u, 1u, old + q.x < old);
+    atomicAdd(&ac_acc[at + 1u], q.y + carry);
+}
+
+// Each voxelized point's features into its voxel's 64-bit sums.
+@compute @workgroup_size(64)
+fn accumulate(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let slot = gid.x;
+    if slot >= v.slots {
+        return;
+    }
+    let o = ac_psite[slot];
+    if o == NONE {
+        return;
+    }
+    let n = atomicLoad(&ac_acc[o * ACC]);
+    let q = ac_pts[slot];
+    for (var j = 0u; j < 4u; j++) {
+        let amax = bitcast<f32>(atomicLoad(&ac_acc[o * ACC + 1u + j]));
+        add64(o * ACC + 5u + 2u * j, q[j], scale_exponent(amax, n));
+    }
+}
+
+@group(0) @binding(1) var<storage, read> mn_count: array<u32>;
+@group(0) @binding(2) var<storage, read> mn_acc: array<u32>;
+@group(0) @binding(3) var<storage, read_write> mn_feat: array<vec4<f32>>;
+
+// The signed 64-bit (low, high) as f32: magnitude, then sign.
+fn to_f32(lo: u32, hi: u32) -> f32 {
+    let negative = (hi >> 31u) != 0u;
+    var q = vec2<u32>(lo, hi);
+    if negative {
+        q = negate64(q);
+    }
+    let m = f32(q.y) * 4294967296.0 + f32(q.x);
+    return select(m, -m, negative);
+}
+
+// Mean of each voxel's points: sum · 2^−k / n.
 @compute @workgroup_size(64)
 fn mean(@builtin(global_invocation_id) gid: vec3<u32>) {
     let o = gid.x;
-    if o >= mn_count[0] {
+    if o >= min(mn_count[0], v.cap) {
         return;
     }
-    let limit = v.batch * v.pcap;
-    var n = 0u;
-    var s = mn_head[o];
-    while s != NONE && n < limit {
-        n++;
-        s = mn_next[s];
+    let n = mn_acc[o * ACC];
+    var f = vec4<f32>(0.0);
+    for (var j = 0u; j < 4u; j++) {
+        let amax = bitcast<f32>(mn_acc[o * ACC + 1u + j]);
+        let s = to_f32(mn_acc[o * ACC + 5u + 2u * j], mn_acc[o * ACC + 6u + 2u * j]);
+        f[j] = ldexp(s, -scale_exponent(amax, n)) / f32(max(n, 1u));
     }
-    var sum = vec4<f32>(0.0);
-    var prev = 0u;
-    for (var r = 0u; r < n; r++) {
-        var best = NONE;
-        s = mn_head[o];
-        for (var j = 0u; j < n; j++) {
-            if (r == 0u || s > prev) && s < best {
-                best = s;
-            }
-            s = mn_next[s];
-        }
-        sum += mn_pts[best];
-        prev = best;
-    }
-    mn_feat[o] = sum / f32(max(n, 1u));
+    mn_feat[o] = f;
 }

@@ -30,7 +30,7 @@ fn stage1_and_imm_share_one_submit() {
     };
 
     let mut b = ProgramBuilder::new(gpu());
-    let s1 = record_stage1(&mut b, &stage1, 1, 1024).unwrap();
+    let s1 = record_stage1(&mut b, &stage1, 1, 2048).unwrap();
     let s1_dispatches = b.step_count();
     let imm_t = record_imm(&mut b, &imm.model, imm.targets.len(), k).unwrap();
     let mut p = b.build().unwrap();

@@ -23,7 +23,7 @@ use trajtrack::ops::sparse_conv::{
     to_dense_bev_ref,
 };
 use trajtrack::ops::voxelize::{
-    CropItem, CropShape, Cropped, VoxelGrid, Voxels, crop, crop_ref, voxelize, voxelize_ref,
+    CropItem, CropShape, Cropped, NONE, VoxelGrid, Voxels, crop, crop_ref, voxelize, voxelize_ref,
 };
 
 /// Relative L2 tolerance of conv features (f32 accumulation vs f64).
@@ -34,28 +34,40 @@ const MEAN_TOL: f64 = 1e-6;
 // ---- helpers -----------------------------------------------------------------
 
 /// Cropped-point tensors written directly by the test (no crop step).
-fn points_input(b: &mut ProgramBuilder, batch: usize, pcap: usize) -> Cropped {
+fn points_input(b: &mut ProgramBuilder, batch: usize, slots: usize) -> Cropped {
     Cropped {
         batch,
-        pcap,
-        pts: b.tensor("pts", batch * pcap * 4),
-        keep: b.tensor("keep", batch * pcap),
+        slots,
+        pts: b.tensor("pts", slots * 4),
+        item: b.tensor("item", slots),
         counts: b.tensor("counts", batch + 1),
     }
 }
 
-/// Host data of `points_input`: per item its points in slots, the rest
-/// unkept and filled with garbage that must be ignored.
-fn points_data(pcap: usize, items: &[Vec<[f32; 4]>]) -> (Vec<f32>, Vec<u32>) {
-    let mut pts = vec![1e30f32; items.len() * pcap * 4];
-    let mut keep = vec![0u32; items.len() * pcap];
-    for (b, item) in items.iter().enumerate() {
-        for (i, p) in item.iter().enumerate() {
-            pts[(b * pcap + i) * 4..][..4].copy_from_slice(p);
-            keep[b * pcap + i] = 1;
+/// Unkept slots `points_data` puts after each item's points.
+const GAP: usize = 2;
+
+/// Slots `points_data` needs for `items`.
+fn slots_for(items: &[Vec<[f32; 4]>]) -> usize {
+    items.iter().map(|i| i.len() + GAP).sum::<usize>().max(1)
+}
+
+/// Host data of `points_input` (`slots` ≥ [`slots_for`]): the items' points
+/// one run after the other, each followed by [`GAP`] unkept slots, and the
+/// rest unkept; unkept slots hold garbage that must be ignored.
+fn points_data(slots: usize, items: &[Vec<[f32; 4]>]) -> (Vec<f32>, Vec<u32>) {
+    let mut pts = vec![1e30f32; slots * 4];
+    let mut item = vec![NONE; slots];
+    let mut at = 0;
+    for (b, points) in items.iter().enumerate() {
+        for p in points {
+            pts[at * 4..][..4].copy_from_slice(p);
+            item[at] = b as u32;
+            at += 1;
         }
+        at += GAP;
     }
-    (pts, keep)
+    (pts, item)
 }
 
 /// The unit voxel grid of `grid` (cell (x, y, z) = [x, x+1) × …).
@@ -65,6 +77,19 @@ fn unit_grid(grid: &SparseGrid) -> VoxelGrid {
         size: [1.0; 3],
         dims: [grid.w, grid.h, grid.d],
     }
+}
+
+/// The car voxelizer grid (range ±4.8 × ±4.8 × ±1.5 m, 0.075 × 0.075 ×
+/// 0.15 m voxels) and spconv's key grid for `batch` items.
+fn car_grid(batch: usize) -> (VoxelGrid, SparseGrid) {
+    let vg = VoxelGrid::from_range([-4.8, -4.8, -1.5, 4.8, 4.8, 1.5], [0.075, 0.075, 0.15]);
+    let grid = SparseGrid {
+        batch,
+        d: 21,
+        h: 128,
+        w: 128,
+    };
+    (vg, grid)
 }
 
 /// Random sorted site keys, each cell active with probability `density`.
@@ -89,27 +114,27 @@ struct SiteInput {
     voxels: Voxels,
     crop: Cropped,
     pts: Vec<f32>,
-    keep: Vec<u32>,
+    item: Vec<u32>,
 }
 
 impl SiteInput {
     fn new(b: &mut ProgramBuilder, name: &str, grid: SparseGrid, keys: &[u32], cap: usize) -> Self {
         let items = centre_points(&grid, keys);
-        let pcap = items.iter().map(Vec::len).max().unwrap_or(0).max(1);
-        let crop = points_input(b, grid.batch, pcap);
+        let slots = slots_for(&items);
+        let crop = points_input(b, grid.batch, slots);
         let voxels = voxelize(b, name, &unit_grid(&grid), grid, cap, &crop).unwrap();
-        let (pts, keep) = points_data(pcap, &items);
+        let (pts, item) = points_data(slots, &items);
         Self {
             voxels,
             crop,
             pts,
-            keep,
+            item,
         }
     }
 
     fn upload(&self, p: &Program) {
         p.write(self.crop.pts, &self.pts).unwrap();
-        p.write(self.crop.keep, &self.keep).unwrap();
+        p.write(self.crop.item, &self.item).unwrap();
     }
 }
 
@@ -296,24 +321,35 @@ fn crop_matches_reference() {
         rotation(-2.9, 0.05, -0.03),
         rotation(1.9, 0.0, 0.0),
     ];
-    // Three clouds of odd sizes (the third empty); five items, one far from its cloud.
-    let sizes = [157usize, 203, 0];
-    let mut cloud = Vec::new();
-    let mut firsts = Vec::new();
-    for (i, &n) in sizes.iter().enumerate() {
-        firsts.push((cloud.len() / 4) as u32);
-        cloud.extend(cloud_around(&mut r, n, centers[i], &rots[i], &range));
-    }
-    let items = [
-        CropItem::new(centers[0], rots[0], firsts[0], sizes[0] as u32),
-        CropItem::new(centers[1], rots[1], firsts[1], sizes[1] as u32),
-        CropItem::new([900.0, 0.0, 0.0], rots[0], firsts[0], sizes[0] as u32),
-        CropItem::new(centers[2], rots[2], firsts[2], sizes[2] as u32),
-        CropItem::new(centers[0], rots[1], firsts[1], sizes[1] as u32),
+    // Five items of odd sizes in one shared cloud, each on its own rows with
+    // unowned rows between some: one far from its points, one with a single
+    // row outside its range (an empty frame's row), one box looking at
+    // another's points; 7 spare rows at the end.
+    let boxes = [
+        (centers[0], rots[0], 157, centers[0]),
+        (centers[1], rots[1], 203, centers[1]),
+        ([900.0, 0.0, 0.0], rots[0], 157, centers[0]),
+        (
+            centers[2],
+            rots[2],
+            1,
+            [centers[2][0], centers[2][1], 900.0],
+        ),
+        (centers[0], rots[1], 203, centers[1]),
     ];
+    let mut cloud = Vec::new();
+    let mut items = Vec::new();
+    for (i, &(center, rot, n, around)) in boxes.iter().enumerate() {
+        let first = (cloud.len() / 4) as u32;
+        cloud.extend(cloud_around(&mut r, n, around, &rot, &range));
+        items.push(CropItem::new(center, rot, first, n as u32));
+        if i % 2 == 0 {
+            cloud.extend(uniform(&mut r, 4 * 3));
+        }
+    }
+    cloud.extend(uniform(&mut r, 4 * 7));
     let s = CropShape {
         batch: items.len(),
-        pcap: 211,
         cloud_points: cloud.len() / 4,
         range,
     };
@@ -323,26 +359,28 @@ fn crop_matches_reference() {
         b.tensor("items", items.len() * 16),
     );
     let out = crop(&mut b, &s, tc, ti).unwrap();
-    for t in [out.pts, out.keep, out.counts] {
+    for t in [out.pts, out.item, out.counts] {
         b.read_back(t);
     }
     let mut p = b.build().unwrap();
     p.write(tc, &cloud).unwrap();
     p.write(ti, &items).unwrap();
-    p.write(out.pts, &poison(s.batch * s.pcap * 4)).unwrap();
+    p.write(out.pts, &poison(s.cloud_points * 4)).unwrap();
     p.run().unwrap();
     let reference = crop_ref(&s, &cloud, &items);
-    let (pts, keep, counts) = (
+    let (pts, item, counts) = (
         p.read::<f32>(out.pts),
-        p.read::<u32>(out.keep),
+        p.read::<u32>(out.item),
         p.read::<u32>(out.counts),
     );
-    assert_eq!(counts[s.batch], 0, "overflow flag");
+    assert_eq!(counts[s.batch], 0, "invalid-items flag");
+    let owned: usize = items.iter().map(|it| it.count as usize).sum();
+    assert!(s.cloud_points > owned, "some rows belong to no item");
     for (bt, (kept, before)) in reference.iter().enumerate() {
         assert_eq!(counts[bt] as usize, *before, "item {bt}: kept count");
-        let got: Vec<[f32; 4]> = (0..s.pcap)
-            .filter(|&i| keep[bt * s.pcap + i] == 1)
-            .map(|i| std::array::from_fn(|j| pts[(bt * s.pcap + i) * 4 + j]))
+        let got: Vec<[f32; 4]> = (0..s.cloud_points)
+            .filter(|&i| item[i] == bt as u32)
+            .map(|i| std::array::from_fn(|j| pts[i * 4 + j]))
             .collect();
         assert_eq!(
             got.len(),
@@ -356,7 +394,10 @@ fn crop_matches_reference() {
         }
     }
     assert_eq!(counts[2], 0, "far box keeps nothing");
-    assert_eq!(counts[3], 0, "empty cloud keeps nothing");
+    assert_eq!(counts[3], 0, "a row outside the range keeps nothing");
+    let claimed = item.iter().filter(|&&b| b != NONE).count();
+    let kept: usize = reference.iter().map(|(k, _)| k.len()).sum();
+    assert_eq!(claimed, kept, "slots of no item stay unkept");
     assert!(
         reference[0].1 > 10 && reference[1].1 > 10,
         "crops are not trivial"
@@ -364,28 +405,42 @@ fn crop_matches_reference() {
 }
 
 #[test]
-fn crop_flags_clouds_larger_than_capacity() {
+fn crop_flags_invalid_items() {
+    // Valid: ascending disjoint runs with gaps. Invalid: an item with no
+    // row, one past the buffer, one overlapping the item before, one
+    // before it. Each is flagged; the valid one keeps its points.
     let range = [-1.0f32, -1.0, -1.0, 1.0, 1.0, 1.0];
     let cloud = vec![0.0f32; 4 * 40];
-    let items = [
-        CropItem::new([0.0; 3], rotation(0.0, 0.0, 0.0), 0, 30),
-        CropItem::new([0.0; 3], rotation(0.0, 0.0, 0.0), 0, 40),
-    ];
-    let s = CropShape {
-        batch: 2,
-        pcap: 32,
-        cloud_points: 40,
-        range,
+    let id = rotation(0.0, 0.0, 0.0);
+    let run = |items: &[CropItem]| {
+        let s = CropShape {
+            batch: items.len(),
+            cloud_points: 40,
+            range,
+        };
+        let mut b = ProgramBuilder::new(gpu());
+        let (tc, ti) = (
+            b.tensor("cloud", cloud.len()),
+            b.tensor("items", 16 * items.len()),
+        );
+        let out = crop(&mut b, &s, tc, ti).unwrap();
+        b.read_back(out.counts);
+        let mut p = b.build().unwrap();
+        p.write(tc, &cloud).unwrap();
+        p.write(ti, items).unwrap();
+        p.run().unwrap();
+        p.read::<u32>(out.counts).to_vec()
     };
-    let mut b = ProgramBuilder::new(gpu());
-    let (tc, ti) = (b.tensor("cloud", cloud.len()), b.tensor("items", 32));
-    let out = crop(&mut b, &s, tc, ti).unwrap();
-    b.read_back(out.counts);
-    let mut p = b.build().unwrap();
-    p.write(tc, &cloud).unwrap();
-    p.write(ti, &items).unwrap();
-    p.run().unwrap();
-    assert_eq!(p.read::<u32>(out.counts), &[30, 32, 1]);
+    let item = |first, count| CropItem::new([0.0; 3], id, first, count);
+    assert_eq!(run(&[item(0, 30), item(33, 7)]), [30, 7, 0]);
+    for bad in [
+        [item(0, 30), item(30, 0)],
+        [item(0, 30), item(33, 8)],
+        [item(0, 30), item(29, 5)],
+        [item(10, 30), item(0, 5)],
+    ] {
+        assert_eq!(run(&bad)[2], 1, "{bad:?}");
+    }
 }
 
 // ---- voxelization ------------------------------------------------------------
@@ -425,17 +480,17 @@ fn voxel_program(
     cap: usize,
     items: &[Vec<[f32; 4]>],
 ) -> (Program<'static>, Voxels) {
-    let pcap = items.iter().map(Vec::len).max().unwrap_or(0).max(1) + 3;
+    let slots = slots_for(items) + 3;
     let mut b = ProgramBuilder::new(gpu());
-    let input = points_input(&mut b, grid.batch, pcap);
+    let input = points_input(&mut b, grid.batch, slots);
     let v = voxelize(&mut b, "vox", vg, grid, cap, &input).unwrap();
     for t in [v.set.keys, v.set.count, v.feat] {
         b.read_back(t);
     }
     let p = b.build().unwrap();
-    let (pts, keep) = points_data(pcap, items);
+    let (pts, item) = points_data(slots, items);
     p.write(input.pts, &pts).unwrap();
-    p.write(input.keep, &keep).unwrap();
+    p.write(input.item, &item).unwrap();
     p.write(v.feat, &poison(cap * 4)).unwrap();
     (p, v)
 }
@@ -474,13 +529,7 @@ fn voxel_means_match_reference() {
 #[test]
 fn voxelization_is_deterministic_and_order_independent() {
     let mut r = rng("voxel determinism");
-    let vg = VoxelGrid::from_range([-4.8, -4.8, -1.5, 4.8, 4.8, 1.5], [0.075, 0.075, 0.15]);
-    let grid = SparseGrid {
-        batch: 2,
-        d: 21,
-        h: 128,
-        w: 128,
-    };
+    let (vg, grid) = car_grid(2);
     let mut items = clustered_points(&mut r, &vg, &[1500, 777]);
     let (mut p, v) = voxel_program(&vg, grid, 4000, &items);
     p.run().unwrap();
@@ -506,12 +555,11 @@ fn voxelization_is_deterministic_and_order_independent() {
         &keys[..n],
         "keys, shuffled points"
     );
-    let f64s: Vec<f64> = feat[..n * 4].iter().map(|&v| v as f64).collect();
-    assert_close(
-        "means, shuffled points",
-        &rows(&q, &w.set, w.feat, 4),
-        &f64s,
-        MEAN_TOL,
+    // The sums are exact integer sums: the order of the points cannot matter.
+    let shuffled = q.read::<f32>(w.feat)[..n * 4].iter().zip(&feat[..n * 4]);
+    assert!(
+        shuffled.clone().all(|(a, b)| a.to_bits() == b.to_bits()),
+        "features, shuffled points"
     );
 }
 
@@ -561,15 +609,17 @@ fn empty_crop_becomes_the_centre_voxel() {
     let center = [100.0, 50.0, 1.0];
     let rot = rotation(0.3, 0.0, 0.0);
     let cloud = cloud_around(&mut r, 300, center, &rot, &range);
-    // Item 0 looks at an empty cloud, item 1 at the 300 points.
+    // Item 0 looks at one row outside its range (an empty frame's row),
+    // item 1 at the 300 points.
+    let mut cloud = cloud;
+    cloud.splice(0..0, [center[0] as f32, center[1] as f32, 1000.0, 0.0]);
     let items = [
-        CropItem::new(center, rot, 0, 0),
-        CropItem::new(center, rot, 0, 300),
+        CropItem::new(center, rot, 0, 1),
+        CropItem::new(center, rot, 1, 300),
     ];
     let s = CropShape {
         batch: 2,
-        pcap: 300,
-        cloud_points: 300,
+        cloud_points: 301,
         range,
     };
     let mut b = ProgramBuilder::new(gpu());
@@ -950,10 +1000,10 @@ fn small_backbone_matches_the_chained_references() {
         relu: true,
     };
     // GPU: voxelize → subm 4→c0 → down c0→c1 → block (subm, subm + identity) → down c1→c2 → BEV.
-    let pcap = 301;
+    let slots = slots_for(&items);
     let mut b = ProgramBuilder::new(gpu());
     let mut up = Vec::new();
-    let input = points_input(&mut b, grid.batch, pcap);
+    let input = points_input(&mut b, grid.batch, slots);
     let vox = voxelize(&mut b, "s0", &vg, grid, 600, &input).unwrap();
     let s0 = vox.set;
     let t0 = subm_table(&mut b, "s0", &s0).unwrap();
@@ -1021,9 +1071,9 @@ fn small_backbone_matches_the_chained_references() {
         b.read_back(t);
     }
     let mut p = b.build().unwrap();
-    let (pts, keep) = points_data(pcap, &items);
+    let (pts, item) = points_data(slots, &items);
     p.write(input.pts, &pts).unwrap();
-    p.write(input.keep, &keep).unwrap();
+    p.write(input.item, &item).unwrap();
     for (t, v) in &up {
         p.write(*t, v).unwrap();
     }
@@ -1066,5 +1116,63 @@ fn small_backbone_matches_the_chained_references() {
         p.read::<f32>(bev),
         &to_dense_bev_ref(&y3),
         TOL,
+    );
+}
+
+#[test]
+fn tens_of_thousands_of_points_in_one_voxel_cost_one_pass() {
+    // 70,001 identical points (no-return points at the origin) in one voxel
+    // of item 0, 30,011 points spread inside one voxel (a reflective sign)
+    // of item 1, and a few random points: each pass is O(1) per point, so
+    // this runs as fast as any other 100k points. The means must match the
+    // f64 reference (MEAN_TOL) and be bitwise the same on a second run.
+    let mut r = rng("dense voxel");
+    let (vg, grid) = car_grid(2);
+    let origin = vec![[0.01f32, -0.02, 0.03, 7.5]; 70_001];
+    let sign: Vec<[f32; 4]> = (0..30_011)
+        .map(|_| {
+            [
+                1.5 + r.random_range(0.001f32..0.074),
+                -0.75 - r.random_range(0.001f32..0.074),
+                0.3 + r.random_range(0.001f32..0.149),
+                r.random_range(200.0f32..255.0),
+            ]
+        })
+        .collect();
+    let dense_cells = [vg.cell(&origin[0]), vg.cell(&sign[0])];
+    let mut items = vec![origin, sign];
+    for (item, extra) in items
+        .iter_mut()
+        .zip(clustered_points(&mut r, &vg, &[13, 29]))
+    {
+        item.extend(
+            extra
+                .into_iter()
+                .filter(|p| !dense_cells.contains(&vg.cell(p))),
+        );
+    }
+    let (mut p, v) = voxel_program(&vg, grid, 200, &items);
+    p.run().unwrap();
+    let reference = voxelize_ref(&vg, grid, &items);
+    let n = reference.sites.len();
+    assert_eq!(p.read::<u32>(v.set.count)[..3], [n as u32, n as u32, 0]);
+    let feat = rows(&p, &v.set, v.feat, 4);
+    assert_close("dense voxel means", &feat, &flatten(&reference), MEAN_TOL);
+    let [x, y, z] = dense_cells[0].unwrap();
+    let key = grid.key(0, z, y, x);
+    let row = reference.sites.keys().position(|&k| k == key).unwrap();
+    eprintln!("origin voxel mean {:?}", &feat[row * 4..row * 4 + 4]);
+    for (j, want) in [0.01f32, -0.02, 0.03, 7.5].iter().enumerate() {
+        let got = feat[row * 4 + j];
+        assert!((got - want).abs() <= want.abs() * 2e-7, "{got} vs {want}");
+    }
+    p.run().unwrap();
+    let again = rows(&p, &v.set, v.feat, 4);
+    assert!(
+        again
+            .iter()
+            .zip(&feat)
+            .all(|(a, b)| a.to_bits() == b.to_bits()),
+        "second run"
     );
 }

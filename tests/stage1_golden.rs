@@ -13,7 +13,7 @@ use glam::DVec3;
 use rand::Rng;
 use safetensors::tensor::TensorView;
 use safetensors::{Dtype, SafeTensors};
-use stage1_common::{clouds, fixture, fixture_paths, io_tensor};
+use stage1_common::{clouds, dense_fixture, fixture, fixture_paths, io_tensor};
 use trajtrack::geometry::{Box3, PointCloud};
 use trajtrack::gpu::ProgramBuilder;
 use trajtrack::model::stage1::backbone::{capacities, sparse_backbone};
@@ -24,7 +24,7 @@ use trajtrack::model::stage1::names::stage1_tensors;
 use trajtrack::model::stage1::program::Stage1Program;
 use trajtrack::model::weights::{TensorSelection, TensorSpec, WeightFile, WeightsError};
 use trajtrack::ops::sparse::SparseGrid;
-use trajtrack::ops::voxelize::{CropItem, CropShape, crop};
+use trajtrack::ops::voxelize::{CropItem, CropShape, VoxelGrid, crop, voxelize};
 
 #[test]
 fn dense_tail_matches_pytorch_reference() {
@@ -99,7 +99,6 @@ fn backbone_outputs(w: &Stage1Weights, io: &WeightFile) -> (Vec<f32>, Vec<StageO
     let ti = b.constant("items", &items);
     let shape = CropShape {
         batch: 2,
-        pcap: n.0.max(n.1),
         cloud_points: n.0 + n.1,
         range: cfg.point_cloud_range,
     };
@@ -228,20 +227,10 @@ fn a_whole_stage1_step_matches_the_reference_and_moves_the_box() {
     // the network in one submit and apply c + R·(dx, dy, dz).
     let (w, io) = fixture();
     let reference = Box3::new(DVec3::new(20.0, 5.0, 0.8), DVec3::new(1.9, 4.5, 1.6), 0.4);
-    let to_global = |pts: PointCloud| {
-        let v: Vec<[f32; 4]> = pts
-            .points()
-            .iter()
-            .map(|p| {
-                let g = reference.to_parent(DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64));
-                [g.x as f32, g.y as f32, g.z as f32, p[3]]
-            })
-            .collect();
-        PointCloud::from_points(v)
-    };
     let (prev, this) = clouds(&io);
-    let (prev, this) = (to_global(prev), to_global(this));
-    let mut step = Stage1Program::new(gpu(), &w, 2, 1024).unwrap();
+    let (prev, this) = (to_global(&reference, prev), to_global(&reference, this));
+    // 4096 rows: both targets' crops of both frames, shared.
+    let mut step = Stage1Program::new(gpu(), &w, 2, 4096).unwrap();
     // Two targets with the same box: batching must not mix them.
     let out = step.run(&prev, &this, &[reference, reference]).unwrap();
     let expected = io_reference(&io, "output", &[1, 6]);
@@ -265,9 +254,114 @@ fn a_whole_stage1_step_matches_the_reference_and_moves_the_box() {
     }
     // Bad input: too many targets and an oversized cloud are typed errors.
     assert!(step.run(&prev, &this, &[reference; 3]).is_err());
-    // 2000 points at the box centre: more than the 1024 a frame holds.
-    let big = PointCloud::from_points(vec![[20.0, 5.0, 0.8, 0.0]; 2000]);
+    // 4000 points at the box centre: more than the 4096 rows hold with the
+    // current frame and the unused target.
+    let big = PointCloud::from_points(vec![[20.0, 5.0, 0.8, 0.0]; 4000]);
     assert!(step.run(&big, &this, &[reference]).is_err());
+}
+
+/// Box-frame points of `reference` back in the global frame.
+fn to_global(reference: &Box3, pts: PointCloud) -> PointCloud {
+    let v: Vec<[f32; 4]> = pts
+        .points()
+        .iter()
+        .map(|p| {
+            let g = reference.to_parent(DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64));
+            [g.x as f32, g.y as f32, g.z as f32, p[3]]
+        })
+        .collect();
+    PointCloud::from_points(v)
+}
+
+/// Relative L2 tolerance of voxel means against the f64 NumPy means.
+const MEAN_TOL: f64 = 1e-6;
+
+#[test]
+fn a_crop_of_more_than_8192_points_matches_the_reference_uncut() {
+    // The released model voxelizes every point of a crop. The dense
+    // fixture's current crop holds more than 8,192 points: its voxel means
+    // (GPU crop + voxelize, all points) and the whole step's output must
+    // match PyTorch (which saw all of them; an 8,192-point cap moves the
+    // output by ~3e-2, see train/make_stage1_fixtures.py).
+    let (w, _) = fixture();
+    let io = dense_fixture();
+    let cfg = &w.config;
+    let (prev, this) = clouds(&io);
+    let n = this.len();
+    assert!(n > 8192, "{n} points");
+
+    // Voxel means of the current crop, one batch item, identity box.
+    let identity = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+    let mut b = ProgramBuilder::new(gpu());
+    let tc = b.constant("cloud", this.as_flat());
+    let ti = b.constant("items", &[CropItem::new([0.0; 3], identity, 0, n as u32)]);
+    let shape = CropShape {
+        batch: 1,
+        cloud_points: n,
+        range: cfg.point_cloud_range,
+    };
+    let cropped = crop(&mut b, &shape, tc, ti).unwrap();
+    let [d, h, wd] = cfg.grid_size;
+    let grid = SparseGrid {
+        batch: 1,
+        d,
+        h,
+        w: wd,
+    };
+    let vg = VoxelGrid::from_range(cfg.point_cloud_range, cfg.voxel_size);
+    let vox = voxelize(&mut b, "voxels", &vg, grid, n, &cropped).unwrap();
+    for t in [cropped.counts, vox.set.count, vox.set.keys, vox.feat] {
+        b.read_back(t);
+    }
+    let mut p = b.build().unwrap();
+    p.write(vox.feat, &poison(n * 4)).unwrap();
+    p.run().unwrap();
+    assert_eq!(
+        p.read::<u32>(cropped.counts),
+        &[n as u32, 0],
+        "every point is kept"
+    );
+    let sites = p.read::<u32>(vox.set.count)[0] as usize;
+    let coords = io
+        .check(
+            &[TensorSpec::int64("voxel_coords", &[sites, 3])],
+            &TensorSelection {
+                scope: "voxel_coords".into(),
+                ..Default::default()
+            },
+        )
+        .unwrap_or_else(|e| panic!("the GPU has {sites} voxels, NumPy not: {e}"))
+        .get("voxel_coords")
+        .unwrap()
+        .to_f64();
+    let keys: Vec<u32> = coords
+        .chunks_exact(3)
+        .map(|c| grid.key(0, c[0] as usize, c[1] as usize, c[2] as usize))
+        .collect();
+    assert_eq!(
+        &p.read::<u32>(vox.set.keys)[..sites],
+        &keys[..],
+        "voxel keys"
+    );
+    let expected = io_reference(&io, "voxel_features", &[sites, 4]);
+    let got = &p.read::<f32>(vox.feat)[..sites * 4];
+    print_max_relative("dense voxel means", got, &expected);
+    assert_close("dense voxel means vs NumPy", got, &expected, MEAN_TOL);
+
+    // The whole step in a global frame: every point reaches the network.
+    let reference = Box3::new(DVec3::new(12.0, -3.0, 0.8), DVec3::new(1.9, 4.5, 1.6), -0.2);
+    let (prev, this) = (to_global(&reference, prev), to_global(&reference, this));
+    let mut step = Stage1Program::new(gpu(), &w, 1, prev.len() + n).unwrap();
+    let out = step.run(&prev, &this, &[reference]).unwrap();
+    assert_eq!(out[0].crop_points, [prev.len() as u32, n as u32]);
+    let expected = io_reference(&io, "output", &[1, 6]);
+    assert_close(
+        "dense Stage 1 step vs PyTorch",
+        &out[0].raw,
+        &expected,
+        1e-3,
+    );
+    assert_offset_within(&out[0].raw, &expected, OFFSET_TOL_M);
 }
 
 /// A tensor to serialize: name, dtype, shape, raw little-endian bytes.

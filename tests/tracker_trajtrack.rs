@@ -12,8 +12,11 @@ use glam::DVec3;
 use tracker_common::{car, frame, joined_weights};
 use trajtrack::eval::oracle::OracleTracker;
 use trajtrack::geometry::{Box3, PointCloud};
+use trajtrack::model::stage1::program::near_box;
 use trajtrack::tracker::refine::{BlendSettings, GlobalRule, Refinement};
-use trajtrack::tracker::trajtrack::{TrackerError, TrajTrackConfig, TrajTrackModel};
+use trajtrack::tracker::trajtrack::{
+    TrackerError, TrajTrackBatch, TrajTrackConfig, TrajTrackModel, fit_rows,
+};
 use trajtrack::tracker::{BatchTracker, Chosen, TargetOutput, Tracker};
 
 fn model() -> TrajTrackModel {
@@ -236,8 +239,11 @@ fn bad_input_is_reported_and_never_mixes_targets() {
     let out = tracker.step(&frame(&last)).unwrap();
     assert!(out.targets.iter().all(|t| !t.lost && t.crop_points[1] > 0));
 
-    // An oversized crop (2000 points inside the first target's crop, 512
-    // allowed) is subsampled deterministically and counted.
+    // An oversized frame: after an empty frame (empty previous crops), 2000
+    // points inside the first target's crop need more than the 512 rows
+    // allowed, so every crop is cut deterministically to the largest
+    // common size that fits (fit_rows) and the drops are counted.
+    let out = tracker.step(&PointCloud::default()).unwrap();
     let c = out.targets[0].pred.center;
     let dense: Vec<[f32; 4]> = (0..2000)
         .map(|i| {
@@ -251,10 +257,21 @@ fn bad_input_is_reported_and_never_mixes_targets() {
         })
         .collect();
     let big = PointCloud::from_points(dense);
+    let range = model.stage1.config.point_cloud_range;
+    let near: Vec<usize> = out
+        .targets
+        .iter()
+        .map(|t| near_box(big.points(), &t.pred, &range).len())
+        .collect();
+    assert_eq!(near[0], 2000);
+    let rows: Vec<usize> = near.iter().flat_map(|&n| [1, n.max(1)]).collect();
+    let m = fit_rows(&rows, 512).expect("the frame is over the budget");
     let out = tracker.step(&big).unwrap();
-    assert_eq!(out.targets[0].subsampled, 2000 - 512);
+    for (t, &n) in out.targets.iter().zip(&near) {
+        assert_eq!(t.subsampled, n - n.min(m), "target {}", t.id);
+    }
     assert_eq!(
-        out.targets[0].crop_points[1], 512,
+        out.targets[0].crop_points[1] as usize, m,
         "the kept points are all in the crop"
     );
     assert!(out.targets.iter().all(|t| t.pred.center.is_finite()));
@@ -276,4 +293,39 @@ fn the_oracle_refuses_to_run_without_ground_truth() {
     ));
     let out = oracle.step_with_truth(&[(0, &cloud)], &[a1]).unwrap();
     assert_eq!(out[0].samples.len(), model.imm.config().num_samples);
+}
+
+#[test]
+fn a_dense_crop_grows_the_program_and_is_never_cut() {
+    // 70,001 points on the side of a car (a close car in a 128-beam sweep
+    // holds about as many): the default program starts smaller, grows to
+    // what the frame needs and keeps every point.
+    let model = model();
+    let a = car(8.0, 2.0);
+    let mut batch = TrajTrackBatch::new(gpu(), &model, TrajTrackConfig::default()).unwrap();
+    batch.start_slot(0, 1, &a, &frame(&[a])).unwrap();
+    let before = batch.point_capacity();
+    let n = 70_001;
+    let dense: Vec<[f32; 4]> = (0..n)
+        .map(|i| {
+            let (u, v) = (
+                (i % 331) as f64 / 330.0 - 0.5,
+                (i / 331) as f64 / 212.0 - 0.5,
+            );
+            let g = a.to_parent(DVec3::new(0.95, 4.4 * u, 1.4 * v));
+            [g.x as f32, g.y as f32, g.z as f32, 0.5]
+        })
+        .collect();
+    let out = batch
+        .step_refined(&[(0, &PointCloud::from_points(dense))])
+        .unwrap();
+    let (p, _) = &out[0];
+    eprintln!(
+        "point rows: {before} -> {} (limit {})",
+        batch.point_capacity(),
+        batch.point_limit()
+    );
+    assert!(before < n && batch.point_capacity() > n);
+    assert_eq!(p.subsampled, 0);
+    assert_eq!(p.crop_points[1] as usize, n);
 }

@@ -9,6 +9,12 @@
   sparse stage's output (`sparse.convK.features` [N, C] and
   `sparse.convK.coords` [N, 4] = (b, z, y, x), int64, K = 1..4), the BEV map
   [2, C·D, 16, 16], the fused feature [1, F] and the head output [1, 6].
+- `<stem>_dense.safetensors`: the same weights on a current crop of more
+  than 8,192 points (a close car in a 64-beam sweep holds 14,000 to
+  15,000), all of them voxelized as the released model does:
+  `points_prev`, `points_this`, `point_counts`, `wlh`, the current frame's
+  voxel means `voxel_features` [M, 4] at `voxel_coords` [M, 3] = (z, y, x),
+  int64, and the head output `output` [1, 6].
 
 Run (torch + spconv 2.3.8 CPU):
   python train/make_stage1_fixtures.py              # tiny-car → tests/fixtures/stage1 (committed)
@@ -96,6 +102,45 @@ def record_sparse_stages(model: Stage1) -> dict:
     return kept
 
 
+def forward(model: Stage1, cfg: Stage1Config, prev: np.ndarray, this: np.ndarray, wlh: torch.Tensor):
+    """Voxelizes both crops (every point) and runs the network: the voxel
+    features and coords (b, z, y, x) of both frames, BEV, fused feature, output."""
+    vf, vc = [], []
+    for b, pts in enumerate([prev, this]):
+        f, c = voxelize(pts, cfg)
+        vf.append(f)
+        vc.append(np.concatenate([np.full((len(c), 1), b, np.int32), c], 1))
+    feats = torch.from_numpy(np.concatenate(vf))
+    coords = torch.from_numpy(np.concatenate(vc))
+    with torch.no_grad():
+        bev, fused, out = model.forward_voxels(feats, coords, 2, wlh)
+    return feats, coords, bev, fused, out
+
+
+def write_dense(model: Stage1, cfg: Stage1Config, out_dir: Path, stem: str) -> None:
+    """The `<stem>_dense.safetensors` fixture: a current crop of more than 8,192 points."""
+    rng = np.random.default_rng(9)
+    ref_center, ref_yaw = np.array([12.0, -3.0, 0.8]), -0.2
+    prev = crop_in_range(car_scan(rng, ref_center + [0.1, 0.0, 0.0], -0.2, 600), ref_center, ref_yaw, cfg.point_cloud_range)
+    this = crop_in_range(car_scan(rng, ref_center + [0.6, -0.1, 0.0], -0.18, 9400), ref_center, ref_yaw, cfg.point_cloud_range)
+    n = len(this)
+    assert n > 8192, n
+    wlh = torch.tensor([[1.9, 4.5, 1.6]], dtype=torch.float32)
+    feats, coords, _, _, out = forward(model, cfg, prev, this, wlh)
+    current = (coords[:, 0] == 1).numpy()
+    # What the old 8,192-point cap (every (n/8192)-th point) gave, for the record.
+    capped = forward(model, cfg, prev, this[np.arange(8192) * n // 8192], wlh)[4]
+    io = {
+        "points_prev": torch.from_numpy(prev), "points_this": torch.from_numpy(this), "wlh": wlh,
+        "point_counts": torch.tensor([len(prev), n], dtype=torch.float32),
+        "voxel_features": feats[current].contiguous(), "voxel_coords": coords[current][:, 1:].long().contiguous(),
+        "output": out.contiguous(),
+    }
+    save_file(io, str(out_dir / f"{stem}_dense.safetensors"))
+    print(f"dense: prev {len(prev)} pts, this {n} pts, {int(current.sum())} current voxels, "
+          f"output {out.numpy().round(4)}; capped at 8,192 points: max |diff| {float((capped - out).abs().max()):.3e}")
+
+
 def main(preset: str, out_dir: Path) -> None:
     out_dir.mkdir(parents=True, exist_ok=True)
     cfg = PRESETS[preset]
@@ -111,15 +156,7 @@ def main(preset: str, out_dir: Path) -> None:
     this = crop_in_range(car_scan(rng, ref_center + [0.9, 0.3, 0.0], 0.42, 800), ref_center, ref_yaw, cfg.point_cloud_range)
     wlh = torch.tensor([[1.9, 4.5, 1.6]], dtype=torch.float32)
 
-    vf, vc = [], []
-    for b, pts in enumerate([prev, this]):
-        f, c = voxelize(pts, cfg)
-        vf.append(f)
-        vc.append(np.concatenate([np.full((len(c), 1), b, np.int32), c], 1))
-    feats = torch.from_numpy(np.concatenate(vf))
-    coords = torch.from_numpy(np.concatenate(vc))
-    with torch.no_grad():
-        bev, fused, out = model.forward_voxels(feats, coords, 2, wlh)
+    feats, coords, bev, fused, out = forward(model, cfg, prev, this, wlh)
 
     state = {k: v.contiguous() for k, v in model.state_dict().items()}
     save_file(state, str(out_dir / f"{stem}.safetensors"), metadata={"config": json.dumps({"stage1": cfg.to_json_dict()})})
@@ -132,6 +169,7 @@ def main(preset: str, out_dir: Path) -> None:
     }
     save_file(io, str(out_dir / f"{stem}_io.safetensors"))
     print(f"prev {len(prev)} pts, this {len(this)} pts, voxels {len(feats)}, output {out.numpy().round(4)}")
+    write_dense(model, cfg, out_dir, stem)
 
 
 if __name__ == "__main__":

@@ -2,10 +2,14 @@
 //! reference box frame (spec §2.3, §2.5) and dynamic voxelization with the
 //! per-voxel mean of all 4 features (spec §3), into an [`ActiveSet`].
 //!
-//! A batch item is one (target, frame) pair; items that share a frame share
-//! its cloud in one uploaded buffer. Item b's cropped points occupy slots
-//! `[b·pcap, (b+1)·pcap)` in source order, with a keep mask, so nothing is
-//! compacted and the voxel sums run in a fixed order.
+//! A batch item is one (target, frame) pair. All items share one point
+//! budget: the uploaded cloud holds every item's rows, item b owning rows
+//! `[first_b, first_b + count_b)` (ascending, disjoint, at least one row
+//! each), and the crop keeps each row in place (slot = row), so a frame may
+//! spend its budget on one dense crop or spread it over the batch. Nothing
+//! is compacted, and the voxel sums are exact integer sums, so the features
+//! are bitwise identical from run to run and cost time linear in the points
+//! of a voxel.
 
 use super::sparse::{ActiveSet, MAX_GROUPS, SITE_GROUP, SparseGrid, SparseRef};
 use super::{check_len, groups, params};
@@ -14,24 +18,31 @@ use crate::shader;
 use bytemuck::{Pod, Zeroable};
 use std::collections::BTreeMap;
 
-/// One batch item of the crop: its reference box and its cloud's points.
+/// u32 marker of "no item" / "no voxel" in the per-slot tensors.
+pub const NONE: u32 = u32::MAX;
+
+/// Most point slots one crop or voxelization holds: one invocation per slot
+/// in a single dispatch of at most 65,535 workgroups of 64.
+pub const MAX_SLOTS: usize = MAX_GROUPS * 64;
+
+/// One batch item of the crop: its reference box and its cloud's rows.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct CropItem {
     /// Box center c (global), rounded to f32 (the subtraction is f32, spec §2.3).
     pub center: [f32; 3],
-    /// Index of the item's first point in the cloud buffer.
+    /// Index of the item's first row in the cloud buffer.
     pub first: u32,
     /// Box rotation R (box → global), row-major.
     pub rot: [f32; 9],
-    /// Points of the item's cloud.
+    /// Rows of the item (≥ 1: the empty-crop point needs a slot).
     pub count: u32,
     /// Padding to 64 bytes.
     pub pad: [u32; 2],
 }
 
 impl CropItem {
-    /// An item for the box (center, rotation matrix R box→global) over points
+    /// An item for the box (center, rotation matrix R box→global) over rows
     /// `first..first + count` of the cloud buffer.
     pub fn new(center: [f64; 3], rot: [[f64; 3]; 3], first: u32, count: u32) -> Self {
         Self {
@@ -49,9 +60,7 @@ impl CropItem {
 pub struct CropShape {
     /// Batch items.
     pub batch: usize,
-    /// Point slots per item (capacity of one frame's cloud).
-    pub pcap: usize,
-    /// Points in the uploaded cloud buffer (all frames, N×4).
+    /// Rows in the uploaded cloud buffer (N×4), the point budget of all items.
     pub cloud_points: usize,
     /// Crop range in the box frame [xmin, ymin, zmin, xmax, ymax, zmax] (strict).
     pub range: [f32; 6],
@@ -62,49 +71,51 @@ pub struct CropShape {
 pub struct Cropped {
     /// Batch items.
     pub batch: usize,
-    /// Point slots per item.
-    pub pcap: usize,
-    /// Box-frame points `[batch, pcap, 4]` (x, y, z, intensity), zeros where not kept.
+    /// Point slots (the cloud's rows, shared by all items).
+    pub slots: usize,
+    /// Box-frame points `[slots, 4]` (x, y, z, intensity), zeros where not kept.
     pub pts: TensorId,
-    /// Keep mask `[batch, pcap]` (u32 0/1), after the empty-crop rule.
-    pub keep: TensorId,
+    /// Item of each kept point `[slots]` (u32), [`NONE`] where not kept, after
+    /// the empty-crop rule.
+    pub item: TensorId,
     /// `[batch + 1]` (u32): kept points per item **before** the empty-crop
-    /// substitution (for the `flag` decision), then an overflow flag (1 when
-    /// an item's cloud has more than `pcap` points or lies outside the buffer).
+    /// substitution (for the `flag` decision), then an invalid-items flag
+    /// (1 when an item has no row, lies outside the buffer or overlaps or
+    /// precedes the item before it).
     pub counts: TensorId,
 }
 
-/// Appends the crop: `cloud` is `[cloud_points, 4]`, `items` `[batch]` of [`CropItem`].
+/// Appends the crop: `cloud` is `[cloud_points, 4]`, `items` `[batch]` of
+/// [`CropItem`] in ascending, disjoint row ranges.
 pub fn crop(
     b: &mut ProgramBuilder,
     s: &CropShape,
     cloud: TensorId,
     items: TensorId,
 ) -> Result<Cropped, GpuError> {
-    if s.batch == 0 || s.pcap == 0 || s.pcap.div_ceil(64) > MAX_GROUPS || s.batch > MAX_GROUPS {
+    if s.batch == 0 || s.cloud_points == 0 || s.cloud_points > MAX_SLOTS || s.batch > MAX_GROUPS {
         return Err(GpuError::Shape {
             tensor: b.label(items).to_string(),
             message: format!(
-                "crop of {} items × {} points is empty or too big",
-                s.batch, s.pcap
+                "crop of {} items over {} points is empty or exceeds {MAX_SLOTS} points",
+                s.batch, s.cloud_points
             ),
         });
     }
     check_len(b, cloud, s.cloud_points * 4, "point cloud")?;
     check_len(b, items, s.batch * 16, "crop items")?;
-    let slots = s.batch * s.pcap;
     let out = Cropped {
         batch: s.batch,
-        pcap: s.pcap,
-        pts: b.tensor("crop.pts", slots * 4),
-        keep: b.tensor("crop.keep", slots),
+        slots: s.cloud_points,
+        pts: b.tensor("crop.pts", s.cloud_points * 4),
+        item: b.tensor("crop.item", s.cloud_points),
         counts: b.tensor("crop.counts", s.batch + 1),
     };
     let r = s.range.map(f32::to_bits);
     let p = params(&[
         s.batch as u32,
-        s.pcap as u32,
         s.cloud_points as u32,
+        0,
         0,
         r[0],
         r[1],
@@ -120,11 +131,12 @@ pub fn crop(
     let items_grid = Dispatch::Direct([groups(s.batch + 1, 64), 1, 1]);
     b.step("crop", k, &p, &[out.counts], items_grid);
     let k = b.gpu().kernel(&sh, "crop", &[])?;
-    let bind = [cloud, items, out.pts, out.keep, out.counts];
-    let slots_grid = Dispatch::Direct([groups(s.pcap, 64), s.batch as u32, 1]);
+    let bind = [cloud, items, out.pts, out.item, out.counts];
+    let slots_grid = Dispatch::Direct([groups(s.cloud_points, 64), 1, 1]);
     b.step("crop", k, &p, &bind, slots_grid);
     let k = b.gpu().kernel(&sh, "crop_empty", &[])?;
-    b.step("crop", k, &p, &[out.counts, out.pts, out.keep], items_grid);
+    let bind = [items, out.counts, out.pts, out.item];
+    b.step("crop", k, &p, &bind, items_grid);
     Ok(out)
 }
 
@@ -135,12 +147,9 @@ pub fn crop_ref(s: &CropShape, cloud: &[f32], items: &[CropItem]) -> Vec<(Vec<[f
     items
         .iter()
         .map(|it| {
-            let n = (it.count as usize).min(s.pcap);
             let mut kept = Vec::new();
-            for i in 0..n {
-                let Some(p) =
-                    cloud.get((it.first as usize + i) * 4..(it.first as usize + i + 1) * 4)
-                else {
+            for row in it.first as usize..(it.first as usize + it.count as usize) {
+                let Some(p) = cloud.get(row * 4..(row + 1) * 4) else {
                     break;
                 };
                 let d = [0, 1, 2].map(|a| (p[a] - it.center[a]) as f64);
@@ -195,6 +204,11 @@ impl VoxelGrid {
     }
 }
 
+/// u32 words of a voxel's accumulator: its point count, the largest |value|
+/// of each of the 4 features (f32 bits), then each feature's 64-bit sum
+/// (low word, high word).
+pub const ACC_WORDS: usize = 13;
+
 /// GPU tensors of the voxelization.
 #[derive(Clone, Copy, Debug)]
 pub struct Voxels {
@@ -202,17 +216,24 @@ pub struct Voxels {
     pub set: ActiveSet,
     /// Mean features `[set.cap, 4]` (x, y, z, intensity), row i = site i.
     pub feat: TensorId,
-    /// Site key of every point slot, or `NONE` (scratch).
+    /// Site key of every point slot, or [`NONE`] (scratch).
     pub point_keys: TensorId,
-    /// Head of each voxel's point list (scratch).
-    pub head: TensorId,
-    /// Next point of each slot's list (scratch).
-    pub next: TensorId,
+    /// Site index of every point slot, or [`NONE`] (scratch).
+    pub point_sites: TensorId,
+    /// Per-site accumulators `[set.cap, ACC_WORDS]` (scratch).
+    pub acc: TensorId,
 }
 
 /// Appends the dynamic voxelization of `crop` on `vg`, keyed on `grid`
 /// (spconv's spatial shape, which may be larger than the voxelizer grid),
 /// with at most `cap` voxels, and the per-voxel mean of the 4 features.
+///
+/// The mean is exact up to one rounding per point: each feature of a voxel
+/// is scaled by a power of two picked from the voxel's point count and
+/// largest |value| (so the sum fits 63 bits), summed as a 64-bit integer
+/// with atomics (order-free, so bitwise reproducible), then divided. Every
+/// pass costs O(1) per point, however many points share a voxel. The
+/// features must be finite (a [`crate::geometry::PointCloud`] is).
 pub fn voxelize(
     b: &mut ProgramBuilder,
     name: &str,
@@ -231,21 +252,26 @@ pub fn voxelize(
             ),
         });
     }
+    if crop.slots == 0 || crop.slots > MAX_SLOTS {
+        return Err(GpuError::Shape {
+            tensor: name.to_string(),
+            message: format!("{} point slots: none or more than {MAX_SLOTS}", crop.slots),
+        });
+    }
     let set = ActiveSet::declare(b, name, grid, cap)?;
-    let slots = crop.batch * crop.pcap;
-    check_len(b, crop.pts, slots * 4, "cropped points")?;
-    check_len(b, crop.keep, slots, "keep mask")?;
+    check_len(b, crop.pts, crop.slots * 4, "cropped points")?;
+    check_len(b, crop.item, crop.slots, "point items")?;
     let v = Voxels {
         set,
         feat: b.tensor(format!("{name}.feat"), cap * 4),
-        point_keys: b.tensor(format!("{name}.point_keys"), slots),
-        head: b.tensor(format!("{name}.head"), cap),
-        next: b.tensor(format!("{name}.next"), slots),
+        point_keys: b.tensor(format!("{name}.point_keys"), crop.slots),
+        point_sites: b.tensor(format!("{name}.point_sites"), crop.slots),
+        acc: b.tensor(format!("{name}.acc"), cap * ACC_WORDS),
     };
     let (lo, size) = (vg.lo.map(f32::to_bits), vg.size.map(f32::to_bits));
     let p = params(&[
         crop.batch as u32,
-        crop.pcap as u32,
+        crop.slots as u32,
         grid.d as u32,
         grid.h as u32,
         grid.w as u32,
@@ -262,19 +288,29 @@ pub fn voxelize(
         0,
     ]);
     let sh = shader!("voxelize.wgsl");
-    let slots_grid = Dispatch::Direct([groups(crop.pcap, 64), crop.batch as u32, 1]);
+    let slots_grid = Dispatch::Direct([groups(crop.slots, 64), 1, 1]);
     set.clear(b)?;
     let k = b.gpu().kernel(&sh, "mark", &[])?;
-    let bind = [crop.pts, crop.keep, set.bits, v.point_keys];
+    let bind = [crop.pts, crop.item, set.bits, v.point_keys];
     b.step("voxelize", k, &p, &bind, slots_grid);
     set.finish(b)?;
     let k = b.gpu().kernel(&sh, "reset", &[])?;
-    b.step("voxelize", k, &p, &[set.count, v.head], set.per_site());
-    let k = b.gpu().kernel(&sh, "link", &[])?;
-    let bind = [v.point_keys, set.bits, set.prefix, v.head, v.next];
+    b.step("voxelize", k, &p, &[set.count, v.acc], set.per_site());
+    let k = b.gpu().kernel(&sh, "gather", &[])?;
+    let bind = [
+        crop.pts,
+        v.point_keys,
+        set.bits,
+        set.prefix,
+        v.acc,
+        v.point_sites,
+    ];
+    b.step("voxelize", k, &p, &bind, slots_grid);
+    let k = b.gpu().kernel(&sh, "accumulate", &[])?;
+    let bind = [crop.pts, v.point_sites, v.acc];
     b.step("voxelize", k, &p, &bind, slots_grid);
     let k = b.gpu().kernel(&sh, "mean", &[])?;
-    let bind = [crop.pts, v.head, v.next, set.count, v.feat];
+    let bind = [set.count, v.acc, v.feat];
     b.step("voxelize", k, &p, &bind, set.per_site());
     debug_assert_eq!(SITE_GROUP, 64, "workgroup size of voxelize.wgsl");
     Ok(v)

@@ -52,7 +52,10 @@ pub struct TargetOutput {
     pub samples: Vec<[f64; 2]>,
     /// Previous- and current-frame points inside the target's crop.
     pub crop_points: [u32; 2],
-    /// Current-frame points dropped by the deterministic subsample.
+    /// Points of the target's two crops dropped by the deterministic
+    /// subsample, because the frame needed more point rows than the
+    /// tracker's limit (`TrajTrackConfig::max_points`, capped by the adapter;
+    /// 0 below it).
     pub subsampled: usize,
     /// The crop has been empty for `lost_after` frames in a row: the target
     /// probably left the sensor's range (it is still tracked until removed).

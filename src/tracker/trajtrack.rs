@@ -16,9 +16,10 @@ use crate::model::imm::{
 };
 use crate::model::stage1::load::{Stage1Weights, load_stage1};
 use crate::model::stage1::program::{
-    Stage1Error, Stage1Item, Stage1Tensors, near_box, record_stage1,
+    Stage1Error, Stage1Item, Stage1Tensors, near_box, point_rows, record_stage1,
 };
 use crate::model::weights::{WeightFile, WeightsError};
+use crate::ops::voxelize::MAX_SLOTS;
 
 /// Largest cloud a frame may hold; larger ones are an error.
 pub const MAX_CLOUD_POINTS: usize = 1 << 24;
@@ -119,10 +120,14 @@ pub struct TrajTrackConfig {
     pub global_rule: GlobalRule,
     /// Targets in flight (the GPU batch).
     pub capacity: usize,
-    /// Points per target and frame the GPU holds, after the exact cut around
-    /// the reference box; a crop with more is subsampled deterministically
-    /// (every (n / max)-th point, see [`subsample`]) and the dropped points
-    /// are counted.
+    /// Most point rows a frame's program may hold, shared by every target
+    /// and both frames of each (the crops after the exact cut around the
+    /// reference box, [`near_box`]). The program starts small and grows, in
+    /// powers of two, to what a frame needs, up to this and the adapter's
+    /// binding limits ([`TrajTrackBatch::point_limit`]). Only a frame that
+    /// needs more is subsampled: every crop is cut to the largest common
+    /// size that fits ([`fit_rows`], [`subsample`]) and the dropped points
+    /// are counted in [`Proposal::subsampled`].
     pub max_points: usize,
     /// A target whose current crop is empty this many frames in a row is
     /// reported lost (it keeps being tracked until removed).
@@ -147,21 +152,42 @@ impl Default for TrajTrackConfig {
             refinement: Refinement::default(),
             global_rule: GlobalRule::default(),
             capacity: 1,
-            max_points: 8192,
+            max_points: MAX_SLOTS,
             lost_after: 5,
         }
     }
 }
 
+/// Point rows the frame program holds before any frame asked for more.
+const INITIAL_POINTS: usize = 1 << 14;
+
 /// Keeps `max` of `points`, those at indices ⌊j·n/max⌋, j = 0..max (all of
-/// them when they fit). Returns the points kept and the number dropped.
-pub fn subsample(points: Vec<[f32; 4]>, max: usize) -> (Vec<[f32; 4]>, usize) {
+/// them when they fit).
+pub fn subsample(points: &[[f32; 4]], max: usize) -> Vec<[f32; 4]> {
     let n = points.len();
     if n <= max {
-        return (points, 0);
+        return points.to_vec();
     }
-    let kept = (0..max).map(|j| points[j * n / max]).collect();
-    (kept, n - max)
+    (0..max).map(|j| points[j * n / max]).collect()
+}
+
+/// The largest m with Σ min(nᵢ, m) ≤ `budget` over the crop sizes nᵢ, or
+/// `None` when every crop fits whole.
+pub fn fit_rows(sizes: &[usize], budget: usize) -> Option<usize> {
+    if sizes.iter().sum::<usize>() <= budget {
+        return None;
+    }
+    let mut sorted = sizes.to_vec();
+    sorted.sort_unstable();
+    let mut left = budget;
+    for (i, &n) in sorted.iter().enumerate() {
+        let rest = sorted.len() - i;
+        if n * rest > left {
+            return Some(left / rest);
+        }
+        left -= n;
+    }
+    None
 }
 
 /// Host and GPU time of the last frame, milliseconds.
@@ -189,7 +215,8 @@ pub struct Proposal {
     pub samples: Vec<[f64; 2]>,
     /// Previous- and current-frame points inside the crop.
     pub crop_points: [u32; 2],
-    /// Current-frame points dropped by the subsample.
+    /// Points of the previous and current crop dropped because the frame's
+    /// crops needed more rows than [`TrajTrackBatch::point_limit`] (0 below it).
     pub subsampled: usize,
     /// Stage 1's raw σ logits for x and y (the head's outputs 3 and 4).
     pub sigma_logits: [f32; 2],
@@ -209,7 +236,8 @@ struct Slot {
     /// The newest outputs, oldest first; `frames` outputs in all.
     history: VecDeque<Box3>,
     frames: usize,
-    /// Previous-frame points near the last output (the next reference).
+    /// Previous-frame points near the last output (the next reference),
+    /// whole: the point budget is applied frame by frame.
     prev: Vec<[f32; 4]>,
     empty_streak: usize,
 }
@@ -227,6 +255,11 @@ impl Slot {
 
 /// TrajTrack for up to `capacity` targets at once.
 pub struct TrajTrackBatch<'g> {
+    gpu: &'g Gpu,
+    /// Kept to rebuild the program when a frame needs more point rows.
+    stage1_weights: Stage1Weights,
+    imm_weights: ImmReference,
+    point_limit: usize,
     program: Program<'g>,
     stage1: Stage1Tensors,
     imm: ImmGpuTensors,
@@ -248,11 +281,31 @@ impl<'g> TrajTrackBatch<'g> {
         let capacity = config.capacity.max(1);
         let imm_config = model.imm.config().clone();
         let samples = config.latent().sample_count(&imm_config);
-        let mut b = ProgramBuilder::new(gpu);
-        let stage1 = record_stage1(&mut b, &model.stage1, capacity, config.max_points)?;
-        let imm = record_imm(&mut b, &model.imm, capacity, samples)?;
+        let limits = gpu.device.limits();
+        let binding = limits
+            .max_storage_buffer_binding_size
+            .min(limits.max_buffer_size);
+        // The largest per-point tensors hold 4 f32 (16 bytes) a row.
+        let point_limit = config
+            .max_points
+            .min(MAX_SLOTS)
+            .min(usize::try_from(binding / 16).unwrap_or(usize::MAX));
+        if point_limit < 2 * capacity {
+            return Err(Stage1Error::CloudTooLarge {
+                points: 2 * capacity,
+                capacity: point_limit,
+            }
+            .into());
+        }
+        let points = INITIAL_POINTS.max(2 * capacity).min(point_limit);
+        let (program, stage1, imm) =
+            build_frame(gpu, &model.stage1, &model.imm, capacity, samples, points)?;
         Ok(Self {
-            program: b.build()?,
+            gpu,
+            stage1_weights: model.stage1.clone(),
+            imm_weights: model.imm.clone(),
+            point_limit,
+            program,
             stage1,
             imm,
             imm_config,
@@ -262,6 +315,38 @@ impl<'g> TrajTrackBatch<'g> {
             slots: vec![None; capacity],
             timings: StageTimings::default(),
         })
+    }
+
+    /// Most point rows a frame may hold, all targets and both frames
+    /// together: `max_points`, [`MAX_SLOTS`] and the adapter's storage
+    /// binding and buffer sizes (16 bytes a row), whichever is smallest.
+    pub fn point_limit(&self) -> usize {
+        self.point_limit
+    }
+
+    /// Point rows the frame program holds now (it grows up to
+    /// [`point_limit`](Self::point_limit) as frames need).
+    pub fn point_capacity(&self) -> usize {
+        self.stage1.points
+    }
+
+    /// Rebuilds the frame program with room for `rows` point rows (the next
+    /// power of two, within the limit) if it holds fewer.
+    fn reserve_points(&mut self, rows: usize) -> Result<(), TrackerError> {
+        let points = rows.next_power_of_two().min(self.point_limit);
+        if points <= self.stage1.points {
+            return Ok(());
+        }
+        let (program, stage1, imm) = build_frame(
+            self.gpu,
+            &self.stage1_weights,
+            &self.imm_weights,
+            self.config.capacity,
+            self.samples,
+            points,
+        )?;
+        (self.program, self.stage1, self.imm) = (program, stage1, imm);
+        Ok(())
     }
 
     /// The settings in force.
@@ -296,7 +381,7 @@ impl<'g> TrajTrackBatch<'g> {
         check_cloud(cloud)?;
         let mut history = VecDeque::with_capacity(self.history_keep());
         history.push_back(*first);
-        let (prev, _) = self.cut(cloud, first);
+        let prev = self.cut(cloud, first);
         self.slots[slot] = Some(Slot {
             key,
             history,
@@ -327,13 +412,9 @@ impl<'g> TrajTrackBatch<'g> {
         self.imm_config.history_len + self.imm_config.alignment.current_future_index + 1
     }
 
-    /// The points of `cloud` near `reference` (exact cut, [`near_box`]),
-    /// subsampled to `max_points`; with the number dropped.
-    fn cut(&self, cloud: &PointCloud, reference: &Box3) -> (Vec<[f32; 4]>, usize) {
-        subsample(
-            near_box(cloud.points(), reference, &self.range),
-            self.config.max_points,
-        )
+    /// The points of `cloud` near `reference` (exact cut, [`near_box`]).
+    fn cut(&self, cloud: &PointCloud, reference: &Box3) -> Vec<[f32; 4]> {
+        near_box(cloud.points(), reference, &self.range)
     }
 
     fn check_slot(&self, slot: usize, running: bool) -> Result<(), TrackerError> {
@@ -383,15 +464,56 @@ impl<'g> TrajTrackBatch<'g> {
             });
             future.push(window.future_index);
         }
+        let sizes: Vec<usize> = inputs
+            .iter()
+            .zip(&currents)
+            .flat_map(|(&(slot, _), this)| {
+                [
+                    self.slots[slot].as_ref().expect("checked").prev.len(),
+                    this.len(),
+                ]
+            })
+            .collect();
+        let capacity = self.config.capacity;
+        self.reserve_points(point_rows(capacity, &sizes))?;
+        // Past the limit every crop is cut to a common size; the unused
+        // targets' empty-crop rows come off the budget first.
+        let budget = self.stage1.points - 2 * (capacity - inputs.len());
+        let rows: Vec<usize> = sizes.iter().map(|&n| n.max(1)).collect();
+        let fit = fit_rows(&rows, budget);
+        let cut: Vec<Vec<[f32; 4]>> = match fit {
+            Some(m) => inputs
+                .iter()
+                .zip(&currents)
+                .flat_map(|(&(slot, _), this)| {
+                    let prev = &self.slots[slot].as_ref().expect("checked").prev;
+                    [subsample(prev, m), subsample(this, m)]
+                })
+                .collect(),
+            None => Vec::new(),
+        };
         let items: Vec<Stage1Item> = inputs
             .iter()
             .zip(&refs)
             .zip(&currents)
-            .map(|((&(slot, _), r), (this, _))| Stage1Item {
-                reference: *r,
-                prev: &self.slots[slot].as_ref().expect("checked").prev,
-                this,
+            .enumerate()
+            .map(|(i, ((&(slot, _), r), this))| match fit {
+                Some(_) => Stage1Item {
+                    reference: *r,
+                    prev: &cut[2 * i],
+                    this: &cut[2 * i + 1],
+                },
+                None => Stage1Item {
+                    reference: *r,
+                    prev: &self.slots[slot].as_ref().expect("checked").prev,
+                    this,
+                },
             })
+            .collect();
+        let dropped: Vec<usize> = items
+            .iter()
+            .zip(sizes.chunks_exact(2))
+            .map(|(it, n)| n[0] + n[1] - it.prev.len() - it.this.len())
             .collect();
         self.stage1.write_items(&self.program, &items)?;
         let latent = self.config.latent();
@@ -412,8 +534,8 @@ impl<'g> TrajTrackBatch<'g> {
             .iter()
             .zip(&trajectories)
             .zip(&future)
-            .zip(refs.iter().zip(&currents))
-            .map(|(((s1, traj), &k), (reference, (_, dropped)))| {
+            .zip(refs.iter().zip(&dropped))
+            .map(|(((s1, traj), &k), (reference, dropped))| {
                 let samples: Vec<[f64; 2]> = (0..traj.samples)
                     .filter_map(|j| traj.position(j, k))
                     .collect();
@@ -452,7 +574,7 @@ impl<'g> TrajTrackBatch<'g> {
     ) -> Result<(), TrackerError> {
         self.check_slot(slot, true)?;
         let keep = self.history_keep();
-        let (prev, _) = self.cut(current, &pred);
+        let prev = self.cut(current, &pred);
         let s = self.slots[slot].as_mut().expect("checked");
         s.history.push_back(pred);
         while s.history.len() > keep {
@@ -548,4 +670,20 @@ impl BatchTracker for TrajTrackBatch<'_> {
             .map(|(p, d)| step_output(p, d))
             .collect())
     }
+}
+
+/// The frame program: Stage 1 for `capacity` targets over `points` rows,
+/// then the IMM, in one compute pass.
+fn build_frame<'g>(
+    gpu: &'g Gpu,
+    stage1: &Stage1Weights,
+    imm: &ImmReference,
+    capacity: usize,
+    samples: usize,
+    points: usize,
+) -> Result<(Program<'g>, Stage1Tensors, ImmGpuTensors), TrackerError> {
+    let mut b = ProgramBuilder::new(gpu);
+    let s1 = record_stage1(&mut b, stage1, capacity, points)?;
+    let imm = record_imm(&mut b, imm, capacity, samples)?;
+    Ok((b.build()?, s1, imm))
 }

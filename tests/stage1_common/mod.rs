@@ -39,6 +39,16 @@ pub fn fixture_paths() -> (PathBuf, PathBuf) {
     (PathBuf::from(weights), io.clone())
 }
 
+/// The dense-crop fixture next to the io file (`<stem>_dense.safetensors`):
+/// a current crop of more than 8,192 points under the same weights.
+pub fn dense_fixture() -> WeightFile {
+    let (_, io) = fixture_paths();
+    let dense = io
+        .to_string_lossy()
+        .replace("_io.safetensors", "_dense.safetensors");
+    WeightFile::open(dense).unwrap()
+}
+
 /// The fixture's weights and inputs/outputs.
 pub fn fixture() -> (Stage1Weights, WeightFile) {
     let (weights, io) = fixture_paths();

@@ -70,6 +70,7 @@ impl ParamSource for &TensorSet {
 }
 
 /// `Linear(inp → out)`: y = x·Wᵀ + b, W of shape `[out, inp]`.
+#[derive(Clone)]
 pub(crate) struct Linear {
     pub(crate) weight: Vec<f64>,
     pub(crate) bias: Vec<f64>,
@@ -126,6 +127,7 @@ pub(crate) fn mean_rows(x: &[f64], width: usize) -> Vec<f64> {
 }
 
 /// LayerNorm over the last axis with affine weight and bias.
+#[derive(Clone)]
 pub(crate) struct LayerNorm {
     pub(crate) weight: Vec<f64>,
     pub(crate) bias: Vec<f64>,
@@ -154,6 +156,7 @@ impl LayerNorm {
 }
 
 /// Standard multi-head attention without any mask (spec §3.1).
+#[derive(Clone)]
 pub(crate) struct Attention {
     pub(crate) query: Linear,
     pub(crate) key: Linear,
@@ -215,6 +218,7 @@ impl Attention {
 }
 
 /// The ReLU feed-forward block linear2(ReLU(linear1(x))).
+#[derive(Clone)]
 pub(crate) struct FeedForward {
     pub(crate) linear1: Linear,
     pub(crate) linear2: Linear,
@@ -243,6 +247,7 @@ impl FeedForward {
 /// Post-norm transformer layer with ReLU feed-forward: the encoder layer
 /// (spec §3.2) without cross-attention, the decoder layer (spec §3.3) with
 /// it. No attention is masked.
+#[derive(Clone)]
 pub(crate) struct TransformerLayer {
     pub(crate) self_attn: Attention,
     /// `multihead_attn` over the memory, decoder layers only.
@@ -301,6 +306,7 @@ impl TransformerLayer {
 
 /// Concatenated sinusoidal encoding followed by `fc` (spec §3.5). The `pe`
 /// buffer is loaded from the file, not recomputed.
+#[derive(Clone)]
 pub(crate) struct PositionalEncoding {
     pub(crate) pe: Vec<f64>,
     pub(crate) fc: Linear,
@@ -335,6 +341,7 @@ impl PositionalEncoding {
 
 /// `out_mlp` (Linear + ReLU for every hidden width, the last included)
 /// followed by `out_fc` (spec §3.6).
+#[derive(Clone)]
 pub(crate) struct OutputHead {
     pub(crate) mlp: Vec<Linear>,
     pub(crate) out_fc: Linear,

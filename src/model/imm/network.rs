@@ -60,6 +60,7 @@ pub(crate) fn module_names(variant: ImmVariant) -> ModuleNames {
 }
 
 /// What turns the encoded tokens into decoder features.
+#[derive(Clone)]
 pub(crate) enum Body {
     /// Transformer encoder over the past, transformer decoder over the future.
     Trajformer {
@@ -71,6 +72,7 @@ pub(crate) enum Body {
 }
 
 /// The inference path of the IMM.
+#[derive(Clone)]
 pub(crate) struct ImmNetwork {
     pub(crate) past_input_fc: Linear,
     pub(crate) past_pos: PositionalEncoding,

@@ -123,6 +123,7 @@ pub fn tensor_selection(config: &ImmConfig) -> TensorSelection {
 }
 
 /// The IMM with its weights, evaluated in f64 on the CPU.
+#[derive(Clone)]
 pub struct ImmReference {
     config: ImmConfig,
     network: ImmNetwork,

@@ -28,14 +28,18 @@ pub enum Stage1Error {
         /// Targets the program was built for.
         capacity: usize,
     },
-    /// A cloud larger than the program's point capacity.
-    #[error("a cloud of {points} points exceeds the capacity of {capacity}")]
+    /// A step whose clouds need more rows than the program's point budget.
+    #[error("the step's clouds need {points} point rows, the program holds {capacity}")]
     CloudTooLarge {
-        /// Points in the cloud.
+        /// Rows the step needs ([`point_rows`]).
         points: usize,
-        /// Points per cloud the program holds.
+        /// Rows the program holds, shared by all targets and both frames.
         capacity: usize,
     },
+    /// The crop items were out of order or outside the cloud (a bug of the
+    /// upload, flagged by the GPU).
+    #[error("the crop items overlap or lie outside the cloud buffer")]
+    BadItems,
     /// A site capacity of the sparse backbone overflowed on the GPU.
     #[error("the sparse backbone overflowed a site capacity (stage {stage})")]
     Overflow {
@@ -61,9 +65,10 @@ pub struct Stage1Output {
 pub struct Stage1Tensors {
     /// Targets the step was recorded for.
     pub targets: usize,
-    /// Points per target and frame it holds.
-    pub max_points: usize,
-    /// Input: every item's points packed, at most [2·targets·max_points, 4].
+    /// Point rows it holds, shared by every target and both frames.
+    pub points: usize,
+    /// Input: every item's points packed, [points, 4]; item i owns a
+    /// contiguous run of rows, at least one.
     pub cloud: TensorId,
     /// Input: 2 × targets [`CropItem`]s (item 2t previous, 2t + 1 current frame).
     pub items: TensorId,
@@ -71,29 +76,30 @@ pub struct Stage1Tensors {
     pub wlh: TensorId,
     /// Output: the head's 6 numbers per target, [targets, 6] (read back).
     pub out: TensorId,
-    /// Output: crop counts per item and the crop overflow flag (read back).
+    /// Output: crop counts per item and the invalid-items flag (read back).
     pub crop_counts: TensorId,
     /// Output: each sparse stage's counts, whose element 2 is its overflow flag (read back).
     pub stage_counts: Vec<TensorId>,
 }
 
 /// Appends a whole Stage 1 step to `b`, so it can share one compute pass
-/// (and one submit) with other work of the frame, such as the IMM.
+/// (and one submit) with other work of the frame, such as the IMM. The
+/// step holds `points` rows of points in all, which its targets share: one
+/// dense crop may use nearly all of them (see [`point_rows`]).
 pub fn record_stage1(
     b: &mut ProgramBuilder,
     w: &Stage1Weights,
     targets: usize,
-    max_points: usize,
+    points: usize,
 ) -> Result<Stage1Tensors, GpuError> {
     let cfg = &w.config;
-    let cloud = b.tensor("clouds", 2 * targets * max_points * 4);
+    let cloud = b.tensor("clouds", points * 4);
     let items = b.tensor("crop items", 2 * targets * 16);
     let wlh = b.tensor("wlh", targets * 3);
     b.scope(Some("crop"));
     let shape = CropShape {
         batch: 2 * targets,
-        pcap: max_points,
-        cloud_points: 2 * targets * max_points,
+        cloud_points: points,
         range: cfg.point_cloud_range,
     };
     let cropped = crop(b, &shape, cloud, items)?;
@@ -111,7 +117,7 @@ pub fn record_stage1(
     }
     Ok(Stage1Tensors {
         targets,
-        max_points,
+        points,
         cloud,
         items,
         wlh,
@@ -131,6 +137,15 @@ pub struct Stage1Item<'a> {
     pub prev: &'a [[f32; 4]],
     /// Current-frame points.
     pub this: &'a [[f32; 4]],
+}
+
+/// Rows a step needs in a program for `targets` targets, given the point
+/// counts of its crops (previous and current frame of each item, in turn):
+/// each crop its points, at least one (the empty-crop point needs a slot),
+/// and two rows per unused target.
+pub fn point_rows(targets: usize, crops: &[usize]) -> usize {
+    let used: usize = crops.iter().map(|&n| n.max(1)).sum();
+    used + 2 * targets.saturating_sub(crops.len() / 2)
 }
 
 /// The points of `points` that can pass the crop of `reference` with
@@ -186,8 +201,9 @@ impl Stage1Tensors {
         self.write_items(p, &items)
     }
 
-    /// Uploads one step's inputs, one [`Stage1Item`] per target; each
-    /// frame's points of an item must fit `max_points`.
+    /// Uploads one step's inputs, one [`Stage1Item`] per target; all
+    /// frames together must fit the program's `points` ([`point_rows`]).
+    /// Unused targets get empty crops; their outputs are dropped.
     pub fn write_items(&self, p: &Program, items: &[Stage1Item]) -> Result<(), Stage1Error> {
         if items.len() > self.targets {
             return Err(Stage1Error::TooManyTargets {
@@ -195,14 +211,24 @@ impl Stage1Tensors {
                 capacity: self.targets,
             });
         }
-        let mut cloud: Vec<f32> = Vec::new();
+        let crops: Vec<usize> = items
+            .iter()
+            .flat_map(|i| [i.prev.len(), i.this.len()])
+            .collect();
+        let rows = point_rows(self.targets, &crops);
+        if rows > self.points {
+            return Err(Stage1Error::CloudTooLarge {
+                points: rows,
+                capacity: self.points,
+            });
+        }
+        let mut cloud: Vec<f32> = Vec::with_capacity(4 * rows);
         let mut crops: Vec<CropItem> = Vec::with_capacity(2 * self.targets);
         let mut wlh = Vec::with_capacity(3 * self.targets);
         let fallback = Box3::new(DVec3::ZERO, DVec3::ONE, 0.0);
         for t in 0..self.targets {
-            // Unused slots repeat the last item; their outputs are dropped.
-            let item = items.get(t).or(items.last());
-            let r = item.map_or(fallback, |i| i.reference);
+            let item = items.get(t);
+            let r = item.or(items.last()).map_or(fallback, |i| i.reference);
             let (s, c) = r.yaw.sin_cos();
             let rot = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]];
             let center = r.center.to_array();
@@ -210,21 +236,16 @@ impl Stage1Tensors {
                 item.map_or(&[][..], |i| i.prev),
                 item.map_or(&[][..], |i| i.this),
             ] {
-                if frame.len() > self.max_points {
-                    return Err(Stage1Error::CloudTooLarge {
-                        points: frame.len(),
-                        capacity: self.max_points,
-                    });
-                }
                 let first = (cloud.len() / 4) as u32;
-                // Repeated slots point at the same rows instead of copying them.
-                let first = if t < items.len() || items.is_empty() {
-                    cloud.extend(frame.iter().flatten());
-                    first
-                } else {
-                    crops[crops.len() - 2].first
-                };
-                crops.push(CropItem::new(center, rot, first, frame.len() as u32));
+                cloud.extend(frame.iter().flatten());
+                if frame.is_empty() {
+                    // The empty-crop point's slot: a row 1 km above the box,
+                    // outside any crop range.
+                    let [x, y, z] = center.map(|v| v as f32);
+                    cloud.extend([x, y, z + 1.0e3, 0.0]);
+                }
+                let count = (cloud.len() / 4) as u32 - first;
+                crops.push(CropItem::new(center, rot, first, count));
             }
             wlh.extend([r.size.x as f32, r.size.y as f32, r.size.z as f32]);
         }
@@ -243,6 +264,9 @@ impl Stage1Tensors {
         }
         let raw = p.read::<f32>(self.out);
         let counts = p.read::<u32>(self.crop_counts);
+        if counts[2 * self.targets] != 0 {
+            return Err(Stage1Error::BadItems);
+        }
         Ok(refs
             .iter()
             .enumerate()
@@ -267,15 +291,16 @@ pub struct Stage1Program<'g> {
 }
 
 impl<'g> Stage1Program<'g> {
-    /// Builds the program: all buffers, pipelines and weights are created here.
+    /// Builds the program for `points` rows shared by all targets and
+    /// frames: all buffers, pipelines and weights are created here.
     pub fn new(
         gpu: &'g Gpu,
         w: &Stage1Weights,
         targets: usize,
-        max_points: usize,
+        points: usize,
     ) -> Result<Self, GpuError> {
         let mut b = ProgramBuilder::new(gpu);
-        let tensors = record_stage1(&mut b, w, targets, max_points)?;
+        let tensors = record_stage1(&mut b, w, targets, points)?;
         Ok(Self {
             program: b.build()?,
             tensors,
