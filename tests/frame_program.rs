@@ -14,7 +14,7 @@ use stage1_common::{clouds, fixture, io_tensor};
 use trajtrack::geometry::Box3;
 use trajtrack::gpu::ProgramBuilder;
 use trajtrack::model::imm::{Latent, record_imm};
-use trajtrack::model::stage1::program::record_stage1;
+use trajtrack::model::stage1::program::{VOXELS_PER_ITEM, record_stage1};
 
 #[test]
 fn stage1_and_imm_share_one_submit() {
@@ -30,7 +30,7 @@ fn stage1_and_imm_share_one_submit() {
     };
 
     let mut b = ProgramBuilder::new(gpu());
-    let s1 = record_stage1(&mut b, &stage1, 1, 2048).unwrap();
+    let s1 = record_stage1(&mut b, &stage1, 1, 2048, VOXELS_PER_ITEM).unwrap();
     let s1_dispatches = b.step_count();
     let imm_t = record_imm(&mut b, &imm.model, imm.targets.len(), k).unwrap();
     let mut p = b.build().unwrap();

@@ -297,14 +297,15 @@ fn the_oracle_refuses_to_run_without_ground_truth() {
 
 #[test]
 fn a_dense_crop_grows_the_program_and_is_never_cut() {
-    // 70,001 points on the side of a car (a close car in a 128-beam sweep
-    // holds about as many): the default program starts smaller, grows to
-    // what the frame needs and keeps every point.
+    // 70,001 points on the ground under and around a car (a close car in a
+    // 128-beam sweep holds about as many), in ~14,000 voxels: the default
+    // program starts smaller in points and voxels, grows to what the frame
+    // needs and keeps every point.
     let model = model();
     let a = car(8.0, 2.0);
     let mut batch = TrajTrackBatch::new(gpu(), &model, TrajTrackConfig::default()).unwrap();
     batch.start_slot(0, 1, &a, &frame(&[a])).unwrap();
-    let before = batch.point_capacity();
+    let (before, voxels) = (batch.point_capacity(), batch.voxels_per_crop());
     let n = 70_001;
     let dense: Vec<[f32; 4]> = (0..n)
         .map(|i| {
@@ -312,7 +313,7 @@ fn a_dense_crop_grows_the_program_and_is_never_cut() {
                 (i % 331) as f64 / 330.0 - 0.5,
                 (i / 331) as f64 / 212.0 - 0.5,
             );
-            let g = a.to_parent(DVec3::new(0.95, 4.4 * u, 1.4 * v));
+            let g = a.to_parent(DVec3::new(9.0 * u, 9.0 * v, -0.7));
             [g.x as f32, g.y as f32, g.z as f32, 0.5]
         })
         .collect();
@@ -321,11 +322,14 @@ fn a_dense_crop_grows_the_program_and_is_never_cut() {
         .unwrap();
     let (p, _) = &out[0];
     eprintln!(
-        "point rows: {before} -> {} (limit {})",
+        "point rows: {before} -> {} (limit {}), voxels per crop: {voxels} -> {}",
         batch.point_capacity(),
-        batch.point_limit()
+        batch.point_limit(),
+        batch.voxels_per_crop()
     );
     assert!(before < n && batch.point_capacity() > n);
+    assert!(batch.voxels_per_crop() > voxels);
+    assert!(p.local.center.is_finite());
     assert_eq!(p.subsampled, 0);
     assert_eq!(p.crop_points[1] as usize, n);
 }

@@ -14,9 +14,10 @@ use crate::gpu::{Gpu, GpuError, Program, ProgramBuilder};
 use crate::model::imm::{
     ImmConfig, ImmError, ImmGpuTensors, ImmReference, ImmTarget, Latent, record_imm,
 };
+use crate::model::stage1::backbone::capacities;
 use crate::model::stage1::load::{Stage1Weights, load_stage1};
 use crate::model::stage1::program::{
-    Stage1Error, Stage1Item, Stage1Tensors, near_box, point_rows, record_stage1,
+    Stage1Error, Stage1Item, Stage1Tensors, VOXELS_PER_ITEM, near_box, point_rows, record_stage1,
 };
 use crate::model::weights::{WeightFile, WeightsError};
 use crate::ops::voxelize::MAX_SLOTS;
@@ -298,8 +299,13 @@ impl<'g> TrajTrackBatch<'g> {
             .into());
         }
         let points = INITIAL_POINTS.max(2 * capacity).min(point_limit);
-        let (program, stage1, imm) =
-            build_frame(gpu, &model.stage1, &model.imm, capacity, samples, points)?;
+        let (program, stage1, imm) = build_frame(
+            gpu,
+            &model.stage1,
+            &model.imm,
+            (capacity, samples),
+            (points, VOXELS_PER_ITEM),
+        )?;
         Ok(Self {
             gpu,
             stage1_weights: model.stage1.clone(),
@@ -330,6 +336,12 @@ impl<'g> TrajTrackBatch<'g> {
         self.stage1.points
     }
 
+    /// Voxels per crop the frame program's site capacities hold now (shared
+    /// by all crops; doubled when a frame overflows them).
+    pub fn voxels_per_crop(&self) -> usize {
+        self.stage1.voxels_per_crop
+    }
+
     /// Rebuilds the frame program with room for `rows` point rows (the next
     /// power of two, within the limit) if it holds fewer.
     fn reserve_points(&mut self, rows: usize) -> Result<(), TrackerError> {
@@ -337,13 +349,26 @@ impl<'g> TrajTrackBatch<'g> {
         if points <= self.stage1.points {
             return Ok(());
         }
+        self.rebuild(points, self.stage1.voxels_per_crop)
+    }
+
+    /// Rebuilds the frame program with twice the voxels per crop. False
+    /// when no site capacity would grow (they are all the grid's size) or
+    /// the larger program does not fit the adapter; the old one stays.
+    fn grow_voxels(&mut self) -> bool {
+        let (batch, cfg) = (2 * self.config.capacity, &self.stage1_weights.config);
+        let voxels = 2 * self.stage1.voxels_per_crop;
+        let grows = capacities(cfg, batch, voxels) != capacities(cfg, batch, voxels / 2);
+        grows && self.rebuild(self.stage1.points, voxels).is_ok()
+    }
+
+    fn rebuild(&mut self, points: usize, voxels_per_crop: usize) -> Result<(), TrackerError> {
         let (program, stage1, imm) = build_frame(
             self.gpu,
             &self.stage1_weights,
             &self.imm_weights,
-            self.config.capacity,
-            self.samples,
-            points,
+            (self.config.capacity, self.samples),
+            (points, voxels_per_crop),
         )?;
         (self.program, self.stage1, self.imm) = (program, stage1, imm);
         Ok(())
@@ -464,71 +489,59 @@ impl<'g> TrajTrackBatch<'g> {
             });
             future.push(window.future_index);
         }
-        let sizes: Vec<usize> = inputs
-            .iter()
-            .zip(&currents)
-            .flat_map(|(&(slot, _), this)| {
-                [
-                    self.slots[slot].as_ref().expect("checked").prev.len(),
-                    this.len(),
-                ]
-            })
-            .collect();
+        // Both crops of every input, whole: previous, current.
+        let mut crops: Vec<Vec<[f32; 4]>> = Vec::with_capacity(2 * inputs.len());
+        for (&(slot, _), this) in inputs.iter().zip(currents) {
+            crops.push(self.slots[slot].as_ref().expect("checked").prev.clone());
+            crops.push(this);
+        }
+        let sizes: Vec<usize> = crops.iter().map(Vec::len).collect();
         let capacity = self.config.capacity;
         self.reserve_points(point_rows(capacity, &sizes))?;
         // Past the limit every crop is cut to a common size; the unused
         // targets' empty-crop rows come off the budget first.
         let budget = self.stage1.points - 2 * (capacity - inputs.len());
         let rows: Vec<usize> = sizes.iter().map(|&n| n.max(1)).collect();
-        let fit = fit_rows(&rows, budget);
-        let cut: Vec<Vec<[f32; 4]>> = match fit {
-            Some(m) => inputs
-                .iter()
-                .zip(&currents)
-                .flat_map(|(&(slot, _), this)| {
-                    let prev = &self.slots[slot].as_ref().expect("checked").prev;
-                    [subsample(prev, m), subsample(this, m)]
-                })
-                .collect(),
-            None => Vec::new(),
-        };
-        let items: Vec<Stage1Item> = inputs
-            .iter()
-            .zip(&refs)
-            .zip(&currents)
-            .enumerate()
-            .map(|(i, ((&(slot, _), r), this))| match fit {
-                Some(_) => Stage1Item {
-                    reference: *r,
-                    prev: &cut[2 * i],
-                    this: &cut[2 * i + 1],
-                },
-                None => Stage1Item {
-                    reference: *r,
-                    prev: &self.slots[slot].as_ref().expect("checked").prev,
-                    this,
-                },
-            })
-            .collect();
-        let dropped: Vec<usize> = items
-            .iter()
+        if let Some(m) = fit_rows(&rows, budget) {
+            for c in crops.iter_mut().filter(|c| c.len() > m) {
+                *c = subsample(c, m);
+            }
+        }
+        let dropped: Vec<usize> = crops
+            .chunks_exact(2)
             .zip(sizes.chunks_exact(2))
-            .map(|(it, n)| n[0] + n[1] - it.prev.len() - it.this.len())
+            .map(|(c, n)| n[0] + n[1] - c[0].len() - c[1].len())
             .collect();
-        self.stage1.write_items(&self.program, &items)?;
         let latent = self.config.latent();
-        let call = self.imm.write(
-            &self.program,
-            &self.imm_config,
-            self.config.capacity,
-            self.samples,
-            &imm_targets,
-            &latent,
-        )?;
-        let t1 = Instant::now();
-        self.program.run()?;
-        let t2 = Instant::now();
-        let local = self.stage1.read(&self.program, &refs)?;
+        // A frame with more voxels than the sites hold runs again on a
+        // program with twice the voxels per crop, while that can grow.
+        let (local, call, t1, t2) = loop {
+            let items: Vec<Stage1Item> = refs
+                .iter()
+                .zip(crops.chunks_exact(2))
+                .map(|(r, c)| Stage1Item {
+                    reference: *r,
+                    prev: &c[0],
+                    this: &c[1],
+                })
+                .collect();
+            self.stage1.write_items(&self.program, &items)?;
+            let call = self.imm.write(
+                &self.program,
+                &self.imm_config,
+                capacity,
+                self.samples,
+                &imm_targets,
+                &latent,
+            )?;
+            let t1 = Instant::now();
+            self.program.run()?;
+            let t2 = Instant::now();
+            match self.stage1.read(&self.program, &refs) {
+                Err(Stage1Error::Overflow { .. }) if self.grow_voxels() => continue,
+                local => break (local?, call, t1, t2),
+            }
+        };
         let trajectories = self.imm.read(&self.program, &self.imm_config, &call);
         let proposals = local
             .iter()
@@ -672,18 +685,17 @@ impl BatchTracker for TrajTrackBatch<'_> {
     }
 }
 
-/// The frame program: Stage 1 for `capacity` targets over `points` rows,
-/// then the IMM, in one compute pass.
+/// The frame program: Stage 1 for `capacity` targets over `points` rows
+/// and `voxels_per_crop`, then the IMM with `samples`, in one compute pass.
 fn build_frame<'g>(
     gpu: &'g Gpu,
     stage1: &Stage1Weights,
     imm: &ImmReference,
-    capacity: usize,
-    samples: usize,
-    points: usize,
+    (capacity, samples): (usize, usize),
+    (points, voxels_per_crop): (usize, usize),
 ) -> Result<(Program<'g>, Stage1Tensors, ImmGpuTensors), TrackerError> {
     let mut b = ProgramBuilder::new(gpu);
-    let s1 = record_stage1(&mut b, stage1, capacity, points)?;
+    let s1 = record_stage1(&mut b, stage1, capacity, points, voxels_per_crop)?;
     let imm = record_imm(&mut b, imm, capacity, samples)?;
     Ok((b.build()?, s1, imm))
 }

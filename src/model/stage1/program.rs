@@ -11,7 +11,8 @@ use crate::gpu::{Gpu, GpuError, Profile, Program, ProgramBuilder, TensorId};
 use crate::ops::voxelize::{CropItem, CropShape, crop};
 use glam::DVec3;
 
-/// Voxels per batch item that the first stage is sized for.
+/// Voxels per crop (batch item) that the first stage is sized for unless
+/// told otherwise; the sites of a step are shared by all its crops.
 pub const VOXELS_PER_ITEM: usize = 4096;
 
 /// What went wrong in a Stage 1 step.
@@ -67,6 +68,8 @@ pub struct Stage1Tensors {
     pub targets: usize,
     /// Point rows it holds, shared by every target and both frames.
     pub points: usize,
+    /// Voxels per crop its site capacities are sized for ([`capacities`]).
+    pub voxels_per_crop: usize,
     /// Input: every item's points packed, [points, 4]; item i owns a
     /// contiguous run of rows, at least one.
     pub cloud: TensorId,
@@ -85,12 +88,14 @@ pub struct Stage1Tensors {
 /// Appends a whole Stage 1 step to `b`, so it can share one compute pass
 /// (and one submit) with other work of the frame, such as the IMM. The
 /// step holds `points` rows of points in all, which its targets share: one
-/// dense crop may use nearly all of them (see [`point_rows`]).
+/// dense crop may use nearly all of them (see [`point_rows`]); its site
+/// capacities hold `voxels_per_crop` voxels per crop, also shared.
 pub fn record_stage1(
     b: &mut ProgramBuilder,
     w: &Stage1Weights,
     targets: usize,
     points: usize,
+    voxels_per_crop: usize,
 ) -> Result<Stage1Tensors, GpuError> {
     let cfg = &w.config;
     let cloud = b.tensor("clouds", points * 4);
@@ -108,7 +113,7 @@ pub fn record_stage1(
         cfg,
         &w.backbone,
         &cropped,
-        capacities(cfg, 2 * targets, VOXELS_PER_ITEM),
+        capacities(cfg, 2 * targets, voxels_per_crop),
     )?;
     let out = dense_tail(b, cfg, &w.dense, targets, backbone.bev, wlh)?;
     let stage_counts: Vec<TensorId> = backbone.sets.iter().map(|s| s.count).collect();
@@ -118,6 +123,7 @@ pub fn record_stage1(
     Ok(Stage1Tensors {
         targets,
         points,
+        voxels_per_crop,
         cloud,
         items,
         wlh,
@@ -292,7 +298,8 @@ pub struct Stage1Program<'g> {
 
 impl<'g> Stage1Program<'g> {
     /// Builds the program for `points` rows shared by all targets and
-    /// frames: all buffers, pipelines and weights are created here.
+    /// frames and [`VOXELS_PER_ITEM`] voxels per crop: all buffers,
+    /// pipelines and weights are created here.
     pub fn new(
         gpu: &'g Gpu,
         w: &Stage1Weights,
@@ -300,7 +307,7 @@ impl<'g> Stage1Program<'g> {
         points: usize,
     ) -> Result<Self, GpuError> {
         let mut b = ProgramBuilder::new(gpu);
-        let tensors = record_stage1(&mut b, w, targets, points)?;
+        let tensors = record_stage1(&mut b, w, targets, points, VOXELS_PER_ITEM)?;
         Ok(Self {
             program: b.build()?,
             tensors,
