@@ -257,7 +257,7 @@ impl Slot {
 /// TrajTrack for up to `capacity` targets at once.
 pub struct TrajTrackBatch<'g> {
     gpu: &'g Gpu,
-    /// Kept to rebuild the program when a frame needs more point rows.
+    /// Kept to rebuild the program when a frame needs more point rows or voxels.
     stage1_weights: Stage1Weights,
     imm_weights: ImmReference,
     point_limit: usize,
@@ -500,7 +500,7 @@ impl<'g> TrajTrackBatch<'g> {
         self.reserve_points(point_rows(capacity, &sizes))?;
         // Past the limit every crop is cut to a common size; the unused
         // targets' empty-crop rows come off the budget first.
-        let budget = self.stage1.points - 2 * (capacity - inputs.len());
+        let budget = self.stage1.points - 2 * capacity.saturating_sub(inputs.len());
         let rows: Vec<usize> = sizes.iter().map(|&n| n.max(1)).collect();
         if let Some(m) = fit_rows(&rows, budget) {
             for c in crops.iter_mut().filter(|c| c.len() > m) {
