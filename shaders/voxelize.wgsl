@@ -23,8 +23,11 @@ struct CropItem {
     r: array<f32, 9>,
     // Rows of the item.
     count: u32,
+    // The rest of the center: c − (cx, cy, cz) rounded to f32.
+    lx: f32,
+    ly: f32,
+    lz: f32,
     _pad0: u32,
-    _pad1: u32,
 }
 
 struct Crop {
@@ -72,7 +75,7 @@ fn item_of(row: u32) -> u32 {
     return select(NONE, lo, it.first <= row && row - it.first < it.count);
 }
 
-// p′ = Rᵀ·(p − c); kept iff lo < p′ < hi on x, y, z (strict). Intensity as is.
+// p′ = Rᵀ·(p − c) with c = c_hi + c_lo; kept iff lo < p′ < hi on x, y, z (strict). Intensity as is.
 @compute @workgroup_size(64)
 fn crop(@builtin(global_invocation_id) gid: vec3<u32>) {
     let row = gid.x;
@@ -85,7 +88,9 @@ fn crop(@builtin(global_invocation_id) gid: vec3<u32>) {
     if b != NONE {
         let item = cr_items[b];
         let s = row * 4u;
-        let d = vec3<f32>(cr_cloud[s] - item.cx, cr_cloud[s + 1u] - item.cy, cr_cloud[s + 2u] - item.cz);
+        // (p − c_hi) − c_lo: exact first difference near the box, one rounding.
+        let near = vec3<f32>(cr_cloud[s] - item.cx, cr_cloud[s + 1u] - item.cy, cr_cloud[s + 2u] - item.cz);
+        let d = near - vec3<f32>(item.lx, item.ly, item.lz);
         let r = item.r;
         let v = vec3<f32>(
             r[0] * d.x + r[3] * d.y + r[6] * d.z,

@@ -356,7 +356,7 @@ fn crop_matches_reference() {
     let mut b = ProgramBuilder::new(gpu());
     let (tc, ti) = (
         b.tensor("cloud", cloud.len()),
-        b.tensor("items", items.len() * 16),
+        b.tensor("items", items.len() * CropItem::WORDS),
     );
     let out = crop(&mut b, &s, tc, ti).unwrap();
     for t in [out.pts, out.item, out.counts] {
@@ -421,7 +421,7 @@ fn crop_flags_invalid_items() {
         let mut b = ProgramBuilder::new(gpu());
         let (tc, ti) = (
             b.tensor("cloud", cloud.len()),
-            b.tensor("items", 16 * items.len()),
+            b.tensor("items", CropItem::WORDS * items.len()),
         );
         let out = crop(&mut b, &s, tc, ti).unwrap();
         b.read_back(out.counts);
@@ -623,7 +623,7 @@ fn empty_crop_becomes_the_centre_voxel() {
         range,
     };
     let mut b = ProgramBuilder::new(gpu());
-    let (tc, ti) = (b.tensor("cloud", cloud.len()), b.tensor("items", 32));
+    let (tc, ti) = (b.tensor("cloud", cloud.len()), b.tensor("items", 2 * CropItem::WORDS));
     let cr = crop(&mut b, &s, tc, ti).unwrap();
     let v = voxelize(&mut b, "vox", &vg, grid, 1000, &cr).unwrap();
     for t in [cr.counts, v.set.keys, v.set.count, v.feat] {

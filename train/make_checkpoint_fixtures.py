@@ -3,7 +3,7 @@ writes for a synthetic official checkpoint of each category preset.
 
 For every official preset (`OFFICIAL_PRESETS`), `official_state` and
 `mmengine_checkpoint` build an mmengine-style checkpoint whose `state_dict`
-holds the full official key set (stage1-backbone.md §7, imm-trajformer.md §9): Stage 1, the RLE flow of
+holds the full official key set (docs/stage1.md §8, docs/imm.md §9): Stage 1, the RLE flow of
 the training loss (`head.criterion.*`) and the IMM at the released widths
 (`imm.*`), random values of the right shapes and dtypes, under a `module.`
 prefix. It is saved with `torch.save`, converted with

@@ -29,7 +29,7 @@ pub const MAX_SLOTS: usize = MAX_GROUPS * 64;
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct CropItem {
-    /// Box center c (global), rounded to f32 (the subtraction is f32, docs/stage1.md §2.2).
+    /// Box center c (global) rounded to f32: c_hi (docs/stage1.md §2.2).
     pub center: [f32; 3],
     /// Index of the item's first row in the cloud buffer.
     pub first: u32,
@@ -37,20 +37,28 @@ pub struct CropItem {
     pub rot: [f32; 9],
     /// Rows of the item (≥ 1: the empty-crop point needs a slot).
     pub count: u32,
-    /// Padding to 64 bytes.
-    pub pad: [u32; 2],
+    /// The rest of the center, c_lo = f32(c − c_hi): the crop subtracts
+    /// (p − c_hi) − c_lo, so p − c is rounded once, as in f64.
+    pub center_lo: [f32; 3],
+    /// Padding.
+    pub pad: u32,
 }
 
 impl CropItem {
+    /// 32-bit words of one item in the items buffer.
+    pub const WORDS: usize = std::mem::size_of::<CropItem>() / 4;
+
     /// An item for the box (center, rotation matrix R box→global) over rows
     /// `first..first + count` of the cloud buffer.
     pub fn new(center: [f64; 3], rot: [[f64; 3]; 3], first: u32, count: u32) -> Self {
+        let hi = center.map(|v| v as f32);
         Self {
-            center: center.map(|v| v as f32),
+            center: hi,
             first,
             rot: std::array::from_fn(|i| rot[i / 3][i % 3] as f32),
             count,
-            pad: [0; 2],
+            center_lo: std::array::from_fn(|a| (center[a] - f64::from(hi[a])) as f32),
+            pad: 0,
         }
     }
 }
@@ -103,7 +111,7 @@ pub fn crop(
         });
     }
     check_len(b, cloud, s.cloud_points * 4, "point cloud")?;
-    check_len(b, items, s.batch * 16, "crop items")?;
+    check_len(b, items, s.batch * CropItem::WORDS, "crop items")?;
     let out = Cropped {
         batch: s.batch,
         slots: s.cloud_points,
@@ -142,7 +150,8 @@ pub fn crop(
 
 /// CPU reference of [`crop`]: per item, its kept points in source order
 /// after the empty-crop rule, and the kept count before it. The difference
-/// is f32 and the rotation f64 rounded to f32, as NumPy does (docs/stage1.md §2.2).
+/// is (p − c_hi) − c_lo in f32 and the rotation f64 rounded to f32
+/// (docs/stage1.md §2.2).
 pub fn crop_ref(s: &CropShape, cloud: &[f32], items: &[CropItem]) -> Vec<(Vec<[f32; 4]>, usize)> {
     items
         .iter()
@@ -152,7 +161,7 @@ pub fn crop_ref(s: &CropShape, cloud: &[f32], items: &[CropItem]) -> Vec<(Vec<[f
                 let Some(p) = cloud.get(row * 4..(row + 1) * 4) else {
                     break;
                 };
-                let d = [0, 1, 2].map(|a| (p[a] - it.center[a]) as f64);
+                let d = [0, 1, 2].map(|a| ((p[a] - it.center[a]) - it.center_lo[a]) as f64);
                 let v = [0, 1, 2]
                     .map(|k| (0..3).map(|j| it.rot[j * 3 + k] as f64 * d[j]).sum::<f64>() as f32);
                 if (0..3).all(|a| s.range[a] < v[a] && v[a] < s.range[a + 3]) {

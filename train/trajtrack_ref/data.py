@@ -127,9 +127,13 @@ class CloudStore:
         raw = raw.reshape(-1, columns)
         if not np.all(np.isfinite(raw[:, :4])):
             raise DataError(f"{path}: non-finite point values")
-        xyz = raw[:, :3].astype(np.float64) @ r_cs.T + t_cs
-        xyz = xyz @ r_ego.T + t_ego
-        return np.concatenate([xyz, raw[:, 3:4]], axis=1).astype(np.float32)
+        # As the devkit's LidarPointCloud (and the tracker's reader,
+        # `PointCloud::transform`): each rotation in f64 rounded to f32, each
+        # translation cast to f32 and added in f32.
+        xyz = raw[:, :3].astype(np.float32)
+        for rot, trans in ((r_cs, t_cs), (r_ego, t_ego)):
+            xyz = (xyz.astype(np.float64) @ rot.T).astype(np.float32) + trans.astype(np.float32)
+        return np.concatenate([xyz, raw[:, 3:4].astype(np.float32)], axis=1)
 
 
 def _table(version_dir: Path, name: str) -> list:

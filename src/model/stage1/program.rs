@@ -8,7 +8,7 @@ use super::dense::dense_tail;
 use super::load::Stage1Weights;
 use crate::geometry::{Box3, PointCloud};
 use crate::gpu::{Gpu, GpuError, Profile, Program, ProgramBuilder, TensorId};
-use crate::ops::voxelize::{CropItem, CropShape, crop};
+use crate::ops::voxelize::{CropItem, CropShape, Cropped, NONE, crop};
 use glam::DVec3;
 
 /// Voxels per crop (batch item) that the first stage is sized for unless
@@ -79,8 +79,9 @@ pub struct Stage1Tensors {
     pub wlh: TensorId,
     /// Output: the head's 6 numbers per target, [targets, 6] (read back).
     pub out: TensorId,
-    /// Output: crop counts per item and the invalid-items flag (read back).
-    pub crop_counts: TensorId,
+    /// The crop's tensors; its `counts` (crop counts per item and the
+    /// invalid-items flag) are read back.
+    pub cropped: Cropped,
     /// Output: each sparse stage's counts, whose element 2 is its overflow flag (read back).
     pub stage_counts: Vec<TensorId>,
 }
@@ -99,7 +100,7 @@ pub fn record_stage1(
 ) -> Result<Stage1Tensors, GpuError> {
     let cfg = &w.config;
     let cloud = b.tensor("clouds", points * 4);
-    let items = b.tensor("crop items", 2 * targets * 16);
+    let items = b.tensor("crop items", 2 * targets * CropItem::WORDS);
     let wlh = b.tensor("wlh", targets * 3);
     b.scope(Some("crop"));
     let shape = CropShape {
@@ -128,7 +129,7 @@ pub fn record_stage1(
         items,
         wlh,
         out,
-        crop_counts: cropped.counts,
+        cropped,
         stage_counts,
     })
 }
@@ -269,7 +270,7 @@ impl Stage1Tensors {
             }
         }
         let raw = p.read::<f32>(self.out);
-        let counts = p.read::<u32>(self.crop_counts);
+        let counts = p.read::<u32>(self.cropped.counts);
         if counts[2 * self.targets] != 0 {
             return Err(Stage1Error::BadItems);
         }
@@ -299,7 +300,8 @@ pub struct Stage1Program<'g> {
 impl<'g> Stage1Program<'g> {
     /// Builds the program for `points` rows shared by all targets and
     /// frames and [`VOXELS_PER_ITEM`] voxels per crop: all buffers,
-    /// pipelines and weights are created here.
+    /// pipelines and weights are created here. Unlike the tracker's frame
+    /// program, it also reads the crops back ([`Stage1Program::crops`]).
     pub fn new(
         gpu: &'g Gpu,
         w: &Stage1Weights,
@@ -308,6 +310,8 @@ impl<'g> Stage1Program<'g> {
     ) -> Result<Self, GpuError> {
         let mut b = ProgramBuilder::new(gpu);
         let tensors = record_stage1(&mut b, w, targets, points, VOXELS_PER_ITEM)?;
+        b.read_back(tensors.cropped.pts);
+        b.read_back(tensors.cropped.item);
         Ok(Self {
             program: b.build()?,
             tensors,
@@ -328,6 +332,21 @@ impl<'g> Stage1Program<'g> {
         self.program.run()?;
         self.tensors.read(&self.program, refs)
     }
+    /// The last step's crops as Stage 1 saw them: per target, the kept
+    /// points of the previous and of the current frame in the reference
+    /// box's frame, in row order, after the empty-crop rule.
+    pub fn crops(&self) -> Vec<[Vec<[f32; 4]>; 2]> {
+        let pts = self.program.read::<[f32; 4]>(self.tensors.cropped.pts);
+        let item = self.program.read::<u32>(self.tensors.cropped.item);
+        let mut out = vec![[Vec::new(), Vec::new()]; self.tensors.targets];
+        for (p, &i) in pts.iter().zip(item) {
+            if i != NONE && (i as usize) < 2 * self.tensors.targets {
+                out[i as usize / 2][i as usize % 2].push(*p);
+            }
+        }
+        out
+    }
+
     /// GPU time per pass of the last step (crop, voxelize, sparse stages, conv_out, fuser, head).
     pub fn profile(&self) -> Option<&Profile> {
         self.program.profile()

@@ -1,0 +1,179 @@
+//! Training and inference build the same Stage 1 input for the same pair.
+//!
+//! `train/make_input_fixture.py` ran the trainer's sampler (candidate 0: the
+//! reference box is the previous frame's ground truth, unperturbed; no
+//! flip) on the first pairs (frames 0 → 1) of the car tracklets of a small
+//! simulated nuScenes-preset set, with the crop range of the tiny test
+//! weights. Here the same set is simulated again, opened with the library's
+//! dataset opener, and each pair goes through the tracker's Stage 1 path
+//! (`Stage1Program::run`: the tracker's cut, upload and GPU crop) with the
+//! first box as the reference, as the tracker's first step has it; the
+//! crops are read back from the GPU. Any difference in which frame enters
+//! as "previous", the crop range, the box frame, the yaw sign, the point
+//! features (intensity) or the box size input shows here.
+//!
+//! Tolerances: the same points are kept (equal counts), each pair of
+//! partners agreeing to 1e-5 m on every coordinate and exactly in
+//! intensity; the sizes agree to 1e-6 m. This test found the trainer's
+//! nuScenes reader transforming clouds in f64 while the tracker's reader
+//! (and the devkit) rounds to f32 after each step: 1.1e-4 m apart on most
+//! points at the simulated scenes' 700–1,400 m global coordinates.
+//! (Stage 1's outputs are not compared: with the random test weights they
+//! swing by 1e-3 relative for 5e-7 m of input difference.)
+
+mod cli_common;
+mod common;
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+use common::gpu;
+use safetensors::SafeTensors;
+use trajtrack::data::Category;
+use trajtrack::data::Dataset;
+use trajtrack::model::stage1::load::load_stage1;
+use trajtrack::model::stage1::program::Stage1Program;
+use trajtrack::model::weights::WeightFile;
+
+const FIXTURE: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/tests/fixtures/train/pair_input.safetensors"
+);
+const WEIGHTS: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/tests/fixtures/stage1/tiny_car.safetensors"
+);
+
+/// Tolerance on a kept point's box-frame coordinates, m: the GPU's f32
+/// rotation against the trainer's f64 one (as in `tests/sparse_ops.rs`).
+const POINT_TOL_M: f32 = 1e-5;
+
+/// The fixture's f32 tensors and its metadata.
+struct Fixture {
+    tensors: HashMap<String, Vec<f32>>,
+    meta: HashMap<String, String>,
+}
+
+impl Fixture {
+    fn read() -> Self {
+        let bytes = std::fs::read(FIXTURE).expect("read the pair fixture");
+        let (_, header) = SafeTensors::read_metadata(&bytes).expect("fixture header");
+        let meta = header.metadata().clone().unwrap_or_default();
+        let st = SafeTensors::deserialize(&bytes).expect("fixture tensors");
+        let tensors = st
+            .tensors()
+            .into_iter()
+            .map(|(name, view)| {
+                let values = view
+                    .data()
+                    .chunks_exact(4)
+                    .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+                    .collect();
+                (name, values)
+            })
+            .collect();
+        Self { tensors, meta }
+    }
+
+    fn json<T: serde::de::DeserializeOwned>(&self, key: &str) -> T {
+        serde_json::from_str(&self.meta[key]).unwrap_or_else(|e| panic!("metadata {key}: {e}"))
+    }
+
+    /// A [N, 4] crop's points.
+    fn points(&self, name: &str) -> Vec<[f32; 4]> {
+        self.tensors[name]
+            .chunks_exact(4)
+            .map(|p| [p[0], p[1], p[2], p[3]])
+            .collect()
+    }
+}
+
+/// Asserts that two crops hold the same points (see the tolerances above):
+/// the same number, and a one-to-one matching that pairs each tracker
+/// point with a trainer point within [`POINT_TOL_M`] on every coordinate
+/// and of the same intensity.
+fn assert_same_crop(what: &str, tracker: &[[f32; 4]], trainer: &[[f32; 4]]) {
+    assert_eq!(tracker.len(), trainer.len(), "{what}: kept points");
+    let mut used = vec![false; trainer.len()];
+    let mut worst = 0.0f32;
+    for a in tracker {
+        let distance = |b: &[f32; 4]| (0..3).map(|k| (a[k] - b[k]).abs()).fold(0.0, f32::max);
+        let nearest = trainer
+            .iter()
+            .enumerate()
+            .filter(|(j, b)| !used[*j] && b[3] == a[3])
+            .map(|(j, b)| (j, distance(b)))
+            .min_by(|x, y| x.1.total_cmp(&y.1))
+            .filter(|&(_, d)| d <= POINT_TOL_M);
+        let Some((j, d)) = nearest else {
+            panic!("{what}: tracker point {a:?} has no trainer point within {POINT_TOL_M:.0e} m");
+        };
+        used[j] = true;
+        worst = worst.max(d);
+    }
+    eprintln!(
+        "{what}: {} points, max coordinate difference {worst:.2e} m (tolerance {POINT_TOL_M:.0e} m)",
+        trainer.len()
+    );
+}
+
+/// Simulates the fixture's data set into a scratch folder.
+fn simulate(args: &[String]) -> PathBuf {
+    let dir = cli_common::scratch("train-inference-input");
+    let out = dir.to_str().expect("utf-8 temp dir").to_string();
+    let mut all: Vec<&str> = vec!["simulate", "--quiet"];
+    all.extend(args.iter().map(String::as_str));
+    all.extend(["--out", &out]);
+    cli_common::ok(&cli_common::trajtrack(&all));
+    dir
+}
+
+#[test]
+fn the_tracker_builds_the_trainers_input_for_the_same_pair() {
+    let fixture = Fixture::read();
+    let args: Vec<String> = fixture.json("simulate");
+    let tokens: Vec<String> = fixture.json("tokens");
+    let cloud_points: Vec<[usize; 2]> = fixture.json("cloud_points");
+    let dir = simulate(&args);
+
+    let data = Dataset::open(Path::new(&dir), None, "v1.0-trainval").unwrap();
+    let tracklets = data
+        .tracklets(data.default_split(), &[Category::Car], 0)
+        .unwrap();
+    let weights = load_stage1(&WeightFile::open(WEIGHTS).unwrap()).unwrap();
+    let mut program = Stage1Program::new(gpu(), &weights, 1, 1 << 16).unwrap();
+
+    for (i, token) in tokens.iter().enumerate() {
+        let tracklet = tracklets
+            .iter()
+            .find(|t| &t.id == token)
+            .unwrap_or_else(|| {
+                panic!("tracklet {token} of the fixture is not in the simulated set")
+            });
+        let prev = tracklet.frames[0].cloud().unwrap();
+        let this = tracklet.frames[1].cloud().unwrap();
+        assert_eq!(
+            [prev.len(), this.len()],
+            cloud_points[i],
+            "pair {i}: the raw clouds differ from the fixture's, so the simulator changed; \
+             regenerate the fixture (train/make_input_fixture.py)"
+        );
+        let reference = tracklet.frames[0].gt;
+        let wlh = &fixture.tensors[&format!("wlh.{i}")];
+        let size = [reference.size.x, reference.size.y, reference.size.z];
+        for (a, b) in size.iter().zip(wlh) {
+            assert!(
+                (a - f64::from(*b)).abs() < 1e-6,
+                "pair {i}: box size {size:?} vs the trainer's {wlh:?}"
+            );
+        }
+
+        program.run(prev, this, &[reference]).unwrap();
+        let [tracker_prev, tracker_this] = program.crops().swap_remove(0);
+        for (frame, got) in [("prev", tracker_prev), ("this", tracker_this)] {
+            let what = format!("pair {i} ({token}) {frame}");
+            assert_same_crop(&what, &got, &fixture.points(&format!("{frame}.{i}")));
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
