@@ -124,7 +124,10 @@ fn build<'g>(gpu: &'g Gpu, ch: [usize; 4], cloud: &[f32], items: &[CropItem]) ->
         cloud_points: cloud.len() / 4,
         range: RANGE,
     };
-    let (tc, ti) = (b.tensor("cloud", cloud.len()), b.tensor("items", 2 * CropItem::WORDS));
+    let (tc, ti) = (
+        b.tensor("cloud", cloud.len()),
+        b.tensor("items", 2 * CropItem::WORDS),
+    );
     b.scope(Some("crop+voxelize"));
     let cr = crop(&mut b, &cs, tc, ti).expect("crop");
     let vg = VoxelGrid::from_range(RANGE, VOXEL);

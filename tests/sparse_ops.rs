@@ -623,7 +623,10 @@ fn empty_crop_becomes_the_centre_voxel() {
         range,
     };
     let mut b = ProgramBuilder::new(gpu());
-    let (tc, ti) = (b.tensor("cloud", cloud.len()), b.tensor("items", 2 * CropItem::WORDS));
+    let (tc, ti) = (
+        b.tensor("cloud", cloud.len()),
+        b.tensor("items", 2 * CropItem::WORDS),
+    );
     let cr = crop(&mut b, &s, tc, ti).unwrap();
     let v = voxelize(&mut b, "vox", &vg, grid, 1000, &cr).unwrap();
     for t in [cr.counts, v.set.keys, v.set.count, v.feat] {
