@@ -4,8 +4,8 @@
 // so they may be slices of one fused projection. One invocation per (b, i, h),
 // with an online (streaming) softmax over the keys.
 
+// MAX_HEAD_DIM (the largest DH) comes from the prelude (ops::PRELUDE).
 override DH: u32 = 32u;
-const DH_MAX: u32 = 64u;
 
 struct Params {
     batch: u32,
@@ -21,9 +21,6 @@ struct Params {
     v_off: u32,
     o_off: u32,
     scale: f32,
-    _pad0: u32,
-    _pad1: u32,
-    _pad2: u32,
 }
 
 @group(0) @binding(0) var<storage, read> p: Params;
@@ -42,11 +39,11 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     let i = (t / p.heads) % p.lq;
     let b = t / (p.heads * p.lq);
     let q_base = (b * p.lq + i) * p.q_stride + p.q_off + h * DH;
-    var qv: array<f32, DH_MAX>;
+    var qv: array<f32, MAX_HEAD_DIM>;
     for (var e = 0u; e < DH; e++) {
         qv[e] = q[q_base + e] * p.scale;
     }
-    var acc: array<f32, DH_MAX>;
+    var acc: array<f32, MAX_HEAD_DIM>;
     var m = -3.4028235e38;
     var l = 0.0;
     for (var j = 0u; j < p.lk; j++) {

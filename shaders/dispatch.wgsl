@@ -4,8 +4,6 @@
 struct Params {
     per_group: u32,
     max_groups: u32,
-    _pad0: u32,
-    _pad1: u32,
 }
 
 @group(0) @binding(0) var<storage, read> p: Params;

@@ -113,7 +113,7 @@ fn add_rows(@builtin(global_invocation_id) gid: vec3<u32>) {
 // affine gamma/beta, eps 1e-5 (PyTorch's default): a residual connection
 // and its post-norm in one pass; x_stride/x_offset (in rows) pick e.g. the
 // last position of each sequence. a = rows, b = d, c = x_stride, d = x_offset.
-const LN_EPS: f32 = 1e-5;
+// LN_EPS comes from the prelude (ops::PRELUDE).
 @group(0) @binding(0) var<storage, read> pn: Params;
 @group(0) @binding(1) var<storage, read> ln_x: array<f32>;
 @group(0) @binding(2) var<storage, read> ln_u: array<f32>;

@@ -4,7 +4,6 @@ struct Params {
     rows: u32,
     d: u32,
     eps: f32,
-    _pad: u32,
 }
 
 @group(0) @binding(0) var<storage, read> p: Params;

@@ -3,8 +3,6 @@
 struct Params {
     planes: u32,
     area: u32,
-    _pad0: u32,
-    _pad1: u32,
 }
 
 @group(0) @binding(0) var<storage, read> p: Params;

@@ -3,8 +3,6 @@
 struct Params {
     rows: u32,
     d: u32,
-    _pad0: u32,
-    _pad1: u32,
 }
 
 @group(0) @binding(0) var<storage, read> p: Params;

@@ -22,8 +22,7 @@
 override LANES: u32 = 16u;
 // Two quads (8 channels) per lane, for wide layers that still fill the lanes.
 override WIDE: bool = false;
-const NONE: u32 = 0xffffffffu;
-const TILE: u32 = 8u;
+// NONE and CONV_TILE (sites per tile) come from the prelude (ops::PRELUDE).
 
 struct Params {
     cin: u32,
@@ -188,8 +187,8 @@ fn conv(
     let quads = (p.cout + 3u) / 4u;
     let per = select(1u, 2u, WIDE);
     let units = (quads + per - 1u) / per;
-    for (var o0 = wid.x * TILE; o0 < n; o0 += groups.x * TILE) {
-        let valid = min(n - o0, TILE);
+    for (var o0 = wid.x * CONV_TILE; o0 < n; o0 += groups.x * CONV_TILE) {
+        let valid = min(n - o0, CONV_TILE);
         for (var u0 = 0u; u0 < units; u0 += LANES) {
             let q = (u0 + lid.x) * per;
             let acc = accumulate(o0, min(q, quads - 1u), valid);
@@ -215,8 +214,6 @@ struct Bev {
     h: u32,
     w: u32,
     total: u32,
-    _pad0: u32,
-    _pad1: u32,
 }
 
 @group(0) @binding(0) var<storage, read> bev: Bev;

@@ -12,9 +12,8 @@
 // `count` = (sites kept = min(total, cap), total, overflow flag, 0): the
 // sites past `cap` are never written anywhere, the flag tells the host.
 
-const NONE: u32 = 0xffffffffu;
-// Words per scan chunk (one invocation scans one chunk sequentially).
-const CHUNK: u32 = 64u;
+// From the prelude (ops::PRELUDE): NONE; CHUNK, the words per scan chunk
+// (one invocation scans one chunk sequentially); SITE_GROUP.
 
 struct Grid {
     batch: u32,
@@ -24,7 +23,6 @@ struct Grid {
     words: u32,
     cap: u32,
     chunks: u32,
-    _pad: u32,
 }
 
 @group(0) @binding(0) var<storage, read> g: Grid;
@@ -33,7 +31,7 @@ struct Grid {
 
 @group(0) @binding(1) var<storage, read_write> clear_bits: array<u32>;
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(SITE_GROUP)
 fn clear(@builtin(global_invocation_id) gid: vec3<u32>) {
     let i = gid.x;
     if i < g.words {
@@ -47,7 +45,7 @@ fn clear(@builtin(global_invocation_id) gid: vec3<u32>) {
 @group(0) @binding(2) var<storage, read_write> sc_prefix: array<u32>;
 @group(0) @binding(3) var<storage, read_write> sc_chunks: array<u32>;
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(SITE_GROUP)
 fn scan_chunks(@builtin(global_invocation_id) gid: vec3<u32>) {
     let c = gid.x;
     if c >= g.chunks {
@@ -88,7 +86,7 @@ fn scan_totals() {
 @group(0) @binding(3) var<storage, read> em_chunks: array<u32>;
 @group(0) @binding(4) var<storage, read_write> em_keys: array<u32>;
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(SITE_GROUP)
 fn emit(@builtin(global_invocation_id) gid: vec3<u32>) {
     let w = gid.x;
     if w >= g.words {
@@ -121,9 +119,6 @@ struct Tables {
     out_cap: u32,
     // 1: submanifold (o + k − 1), 2: strided k3 s2 p1 (2o + k − 1).
     stride: u32,
-    _pad0: u32,
-    _pad1: u32,
-    _pad2: u32,
 }
 
 @group(0) @binding(0) var<storage, read> t: Tables;
@@ -145,7 +140,7 @@ fn lookup(key: u32) -> u32 {
 }
 
 // nbr[k·out_cap + o] = input site at offset k of output site o, k = (a·3 + b)·3 + c over (z, y, x).
-@compute @workgroup_size(64)
+@compute @workgroup_size(SITE_GROUP)
 fn table(@builtin(global_invocation_id) gid: vec3<u32>) {
     let o = gid.x;
     if o >= tb_out_count[0] {
@@ -184,7 +179,7 @@ fn outputs(i: u32, n: u32) -> vec2<u32> {
 }
 
 // Every input site marks the (up to 8) output sites whose receptive field holds it.
-@compute @workgroup_size(64)
+@compute @workgroup_size(SITE_GROUP)
 fn propose(@builtin(global_invocation_id) gid: vec3<u32>) {
     let i = gid.x;
     if i >= pr_count[0] {

@@ -8,38 +8,35 @@
 // features (atomics, order-free), so it is bitwise identical from run to
 // run and costs O(1) per point however many points share a voxel.
 
-const NONE: u32 = 0xffffffffu;
+// NONE, SITE_GROUP and ACC_WORDS come from the prelude (ops::PRELUDE).
 
 // ---- crop --------------------------------------------------------------------
 
+// Three scalars (align 4, no padding) as a vector.
+fn vec3_of(a: array<f32, 3>) -> vec3<f32> {
+    return vec3<f32>(a[0], a[1], a[2]);
+}
+
 struct CropItem {
-    // Box center c (global, rounded to f32).
-    cx: f32,
-    cy: f32,
-    cz: f32,
+    // Box center c (global, rounded to f32): c_hi.
+    center: array<f32, 3>,
     // First row of the item in `cloud`.
     first: u32,
     // Box rotation R (box → global), row-major.
-    r: array<f32, 9>,
+    rot: array<f32, 9>,
     // Rows of the item.
     count: u32,
-    // The rest of the center: c − (cx, cy, cz) rounded to f32.
-    lx: f32,
-    ly: f32,
-    lz: f32,
-    _pad0: u32,
+    // The rest of the center: c_lo = c − c_hi rounded to f32.
+    center_lo: array<f32, 3>,
 }
 
 struct Crop {
     batch: u32,
     // Rows in `cloud` (its length / 4), the point slots.
     points: u32,
-    _pad0: u32,
-    _pad1: u32,
-    lo: vec3<f32>,
-    _pad2: u32,
-    hi: vec3<f32>,
-    _pad3: u32,
+    // Crop range in the box frame (strict).
+    lo: array<f32, 3>,
+    hi: array<f32, 3>,
 }
 
 @group(0) @binding(0) var<storage, read> c: Crop;
@@ -51,7 +48,7 @@ struct Crop {
 @group(0) @binding(5) var<storage, read_write> cr_count: array<atomic<u32>>;
 
 // counts[b] = 0 for every item, and the invalid-items flag counts[batch] = 0.
-@compute @workgroup_size(64)
+@compute @workgroup_size(SITE_GROUP)
 fn crop_reset(@builtin(global_invocation_id) gid: vec3<u32>) {
     if gid.x <= c.batch {
         atomicStore(&cr_counts[gid.x], 0u);
@@ -76,7 +73,7 @@ fn item_of(row: u32) -> u32 {
 }
 
 // p′ = Rᵀ·(p − c) with c = c_hi + c_lo; kept iff lo < p′ < hi on x, y, z (strict). Intensity as is.
-@compute @workgroup_size(64)
+@compute @workgroup_size(SITE_GROUP)
 fn crop(@builtin(global_invocation_id) gid: vec3<u32>) {
     let row = gid.x;
     if row >= c.points {
@@ -89,15 +86,15 @@ fn crop(@builtin(global_invocation_id) gid: vec3<u32>) {
         let item = cr_items[b];
         let s = row * 4u;
         // (p − c_hi) − c_lo: exact first difference near the box, one rounding.
-        let near = vec3<f32>(cr_cloud[s] - item.cx, cr_cloud[s + 1u] - item.cy, cr_cloud[s + 2u] - item.cz);
-        let d = near - vec3<f32>(item.lx, item.ly, item.lz);
-        let r = item.r;
+        let near = vec3<f32>(cr_cloud[s], cr_cloud[s + 1u], cr_cloud[s + 2u]) - vec3_of(item.center);
+        let d = near - vec3_of(item.center_lo);
+        let r = item.rot;
         let v = vec3<f32>(
             r[0] * d.x + r[3] * d.y + r[6] * d.z,
             r[1] * d.x + r[4] * d.y + r[7] * d.z,
             r[2] * d.x + r[5] * d.y + r[8] * d.z,
         );
-        kept = all(c.lo < v) && all(v < c.hi);
+        kept = all(vec3_of(c.lo) < v) && all(v < vec3_of(c.hi));
         q = vec4<f32>(v, cr_cloud[s + 3u]);
     }
     cr_pts[row] = select(vec4<f32>(0.0), q, kept);
@@ -115,7 +112,7 @@ fn crop(@builtin(global_invocation_id) gid: vec3<u32>) {
 // Flags an item without rows, outside the buffer or not after the item
 // before it; an item that kept no point gets the single point (0, 0, 0, 0)
 // in its first slot.
-@compute @workgroup_size(64)
+@compute @workgroup_size(SITE_GROUP)
 fn crop_empty(@builtin(global_invocation_id) gid: vec3<u32>) {
     let b = gid.x;
     if b >= c.batch {
@@ -151,14 +148,12 @@ struct Vox {
     nx: u32,
     ny: u32,
     nz: u32,
-    lo: vec3<f32>,
+    lo: array<f32, 3>,
     cap: u32,
-    size: vec3<f32>,
-    _pad: u32,
+    size: array<f32, 3>,
 }
 
-// A voxel's accumulator: [n, max |f| × 4 (f32 bits), (low, high) × 4].
-const ACC: u32 = 13u;
+// A voxel's accumulator (ACC_WORDS): [n, max |f| × 4 (f32 bits), (low, high) × 4].
 
 @group(0) @binding(0) var<storage, read> v: Vox;
 @group(0) @binding(1) var<storage, read> vx_pts: array<vec4<f32>>;
@@ -167,7 +162,7 @@ const ACC: u32 = 13u;
 @group(0) @binding(4) var<storage, read_write> vx_pkey: array<u32>;
 
 // c = ⌊(p − lo)/size⌋ in f32 with true division; outside [0, n) the point is dropped.
-@compute @workgroup_size(64)
+@compute @workgroup_size(SITE_GROUP)
 fn mark(@builtin(global_invocation_id) gid: vec3<u32>) {
     let slot = gid.x;
     if slot >= v.slots {
@@ -177,7 +172,7 @@ fn mark(@builtin(global_invocation_id) gid: vec3<u32>) {
     var key = NONE;
     if b != NONE {
         let q = vx_pts[slot];
-        let f = floor((q.xyz - v.lo) / v.size);
+        let f = floor((q.xyz - vec3_of(v.lo)) / vec3_of(v.size));
         let n = vec3<f32>(f32(v.nx), f32(v.ny), f32(v.nz));
         if all(f >= vec3<f32>(0.0)) && all(f < n) {
             let ci = vec3<u32>(f);
@@ -192,11 +187,11 @@ fn mark(@builtin(global_invocation_id) gid: vec3<u32>) {
 @group(0) @binding(2) var<storage, read_write> rs_acc: array<u32>;
 
 // Empties every voxel's accumulator.
-@compute @workgroup_size(64)
+@compute @workgroup_size(SITE_GROUP)
 fn reset(@builtin(global_invocation_id) gid: vec3<u32>) {
     if gid.x < min(rs_count[0], v.cap) {
-        for (var j = 0u; j < ACC; j++) {
-            rs_acc[gid.x * ACC + j] = 0u;
+        for (var j = 0u; j < ACC_WORDS; j++) {
+            rs_acc[gid.x * ACC_WORDS + j] = 0u;
         }
     }
 }
@@ -217,7 +212,7 @@ fn lookup(key: u32) -> u32 {
 
 // Each voxelized point: its site, and its voxel's count and largest |feature|
 // (non-negative f32 bits order as the values do).
-@compute @workgroup_size(64)
+@compute @workgroup_size(SITE_GROUP)
 fn gather(@builtin(global_invocation_id) gid: vec3<u32>) {
     let slot = gid.x;
     if slot >= v.slots {
@@ -232,10 +227,10 @@ fn gather(@builtin(global_invocation_id) gid: vec3<u32>) {
     if o == NONE {
         return;
     }
-    atomicAdd(&ga_acc[o * ACC], 1u);
+    atomicAdd(&ga_acc[o * ACC_WORDS], 1u);
     let q = abs(ga_pts[slot]);
     for (var j = 0u; j < 4u; j++) {
-        atomicMax(&ga_acc[o * ACC + 1u + j], bitcast<u32>(q[j]));
+        atomicMax(&ga_acc[o * ACC_WORDS + 1u + j], bitcast<u32>(q[j]));
     }
 }
 
@@ -273,7 +268,7 @@ fn add64(at: u32, f: f32, k: i32) {
 }
 
 // Each voxelized point's features into its voxel's 64-bit sums.
-@compute @workgroup_size(64)
+@compute @workgroup_size(SITE_GROUP)
 fn accumulate(@builtin(global_invocation_id) gid: vec3<u32>) {
     let slot = gid.x;
     if slot >= v.slots {
@@ -283,11 +278,11 @@ fn accumulate(@builtin(global_invocation_id) gid: vec3<u32>) {
     if o == NONE {
         return;
     }
-    let n = atomicLoad(&ac_acc[o * ACC]);
+    let n = atomicLoad(&ac_acc[o * ACC_WORDS]);
     let q = ac_pts[slot];
     for (var j = 0u; j < 4u; j++) {
-        let amax = bitcast<f32>(atomicLoad(&ac_acc[o * ACC + 1u + j]));
-        add64(o * ACC + 5u + 2u * j, q[j], scale_exponent(amax, n));
+        let amax = bitcast<f32>(atomicLoad(&ac_acc[o * ACC_WORDS + 1u + j]));
+        add64(o * ACC_WORDS + 5u + 2u * j, q[j], scale_exponent(amax, n));
     }
 }
 
@@ -307,17 +302,17 @@ fn to_f32(lo: u32, hi: u32) -> f32 {
 }
 
 // Mean of each voxel's points: sum · 2^−k / n.
-@compute @workgroup_size(64)
+@compute @workgroup_size(SITE_GROUP)
 fn mean(@builtin(global_invocation_id) gid: vec3<u32>) {
     let o = gid.x;
     if o >= min(mn_count[0], v.cap) {
         return;
     }
-    let n = mn_acc[o * ACC];
+    let n = mn_acc[o * ACC_WORDS];
     var f = vec4<f32>(0.0);
     for (var j = 0u; j < 4u; j++) {
-        let amax = bitcast<f32>(mn_acc[o * ACC + 1u + j]);
-        let s = to_f32(mn_acc[o * ACC + 5u + 2u * j], mn_acc[o * ACC + 6u + 2u * j]);
+        let amax = bitcast<f32>(mn_acc[o * ACC_WORDS + 1u + j]);
+        let s = to_f32(mn_acc[o * ACC_WORDS + 5u + 2u * j], mn_acc[o * ACC_WORDS + 6u + 2u * j]);
         f[j] = ldexp(s, -scale_exponent(amax, n)) / f32(max(n, 1u));
     }
     mn_feat[o] = f;

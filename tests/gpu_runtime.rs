@@ -33,6 +33,7 @@ fn a_broken_shader_names_file_entry_and_error() {
     let bad = Shader {
         file: "broken.wgsl",
         source: "@compute @workgroup_size(1)\nfn main() { let x: u32 = 1.5; }\n",
+        prelude: &[],
     };
     match common::gpu().kernel(&bad, "main", &[]) {
         Err(GpuError::Shader {
@@ -56,6 +57,7 @@ fn a_missing_entry_point_is_a_typed_error() {
     let ok = Shader {
         file: "ok.wgsl",
         source: "@compute @workgroup_size(1)\nfn main() {}\n",
+        prelude: &[],
     };
     assert!(matches!(
         common::gpu().kernel(&ok, "nope", &[]),
@@ -70,6 +72,7 @@ fn a_dispatch_over_the_adapter_limit_is_a_typed_error() {
     let ok = Shader {
         file: "ok.wgsl",
         source: "@compute @workgroup_size(1)\nfn main() {}\n",
+        prelude: &[],
     };
     let limit = gpu.device.limits().max_compute_workgroups_per_dimension;
     let mut b = ProgramBuilder::new(gpu);
@@ -96,6 +99,7 @@ fn an_error_wgpu_reports_is_a_typed_error_not_a_panic() {
         file: "one_buffer.wgsl",
         source: "@group(0) @binding(1) var<storage, read_write> y: array<f32>;\n\
                  @compute @workgroup_size(1)\nfn main() { y[0] = 1.0; }\n",
+        prelude: &[],
     };
     let k = gpu.kernel(&one_buffer, "main", &[]).unwrap();
     let mut b = ProgramBuilder::new(&gpu);

@@ -17,4 +17,4 @@ pub use device::{ADAPTER_ENV, AdapterRequest, Gpu, instance_descriptor};
 pub use error::GpuError;
 pub use profile::{Profile, host_rss_bytes};
 pub use program::{Dispatch, Program, ProgramBuilder, TensorId};
-pub use shader::Shader;
+pub use shader::{Shader, WgslConst};

@@ -9,15 +9,62 @@ pub struct Shader {
     pub file: &'static str,
     /// The WGSL source.
     pub source: &'static str,
+    /// Constants declared before the source (the kernels' shared prelude,
+    /// `ops::PRELUDE`).
+    pub prelude: &'static [WgslConst],
 }
 
-/// Embeds `shaders/<name>` as a [`Shader`].
+/// A module-scope WGSL `const` whose value comes from Rust.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum WgslConst {
+    /// `const NAME: u32 = value;`
+    U32(&'static str, u32),
+    /// `const NAME: f32 = value;` (the shortest decimal that reads back as
+    /// the same f32).
+    F32(&'static str, f32),
+}
+
+impl WgslConst {
+    /// The constant's name.
+    pub fn name(&self) -> &'static str {
+        match *self {
+            Self::U32(name, _) | Self::F32(name, _) => name,
+        }
+    }
+}
+
+impl std::fmt::Display for WgslConst {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match *self {
+            Self::U32(name, v) => write!(f, "const {name}: u32 = {v}u;"),
+            Self::F32(name, v) => write!(f, "const {name}: f32 = {v:?}f;"),
+        }
+    }
+}
+
+impl Shader {
+    /// The WGSL that is compiled: one line per prelude constant, then the file.
+    pub fn wgsl(&self) -> String {
+        let mut s = String::new();
+        for c in self.prelude {
+            s += &format!("{c}\n");
+        }
+        s + self.source
+    }
+}
+
+/// Embeds `shaders/<name>` as a [`Shader`], optionally with a prelude of
+/// [`WgslConst`]s.
 #[macro_export]
 macro_rules! shader {
     ($name:literal) => {
+        $crate::shader!($name, &[])
+    };
+    ($name:literal, $prelude:expr) => {
         $crate::gpu::Shader {
             file: $name,
             source: include_str!(concat!(env!("CARGO_MANIFEST_DIR"), "/shaders/", $name)),
+            prelude: $prelude,
         }
     };
 }
@@ -49,11 +96,12 @@ impl Gpu {
             return Ok(p.clone());
         }
         let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let source = shader.wgsl();
         let module = self
             .device
             .create_shader_module(wgpu::ShaderModuleDescriptor {
                 label: Some(shader.file),
-                source: wgpu::ShaderSource::Wgsl(shader.source.into()),
+                source: wgpu::ShaderSource::Wgsl(source.as_str().into()),
             });
         let pipeline = self
             .device
@@ -72,11 +120,7 @@ impl Gpu {
             return Err(GpuError::Shader {
                 file: shader.file,
                 entry: entry.to_string(),
-                message: format!(
-                    "{err}\n--- {} ---\n{}",
-                    shader.file,
-                    numbered(shader.source)
-                ),
+                message: format!("{err}\n--- {} ---\n{}", shader.file, numbered(&source)),
             });
         }
         cache.insert(key, pipeline.clone());

@@ -1,12 +1,52 @@
 //! Scaled-dot-product multi-head attention (no mask).
 
 use super::softmax::softmax_row_ref;
-use super::{check_len, groups};
+use super::{Kernel, check_len, groups};
 use crate::gpu::{Dispatch, GpuError, ProgramBuilder, TensorId};
 use crate::shader;
 
-/// Largest head width the kernel holds in registers (`DH_MAX` in attention.wgsl).
+/// Largest head width the kernel holds in registers (`MAX_HEAD_DIM` of the WGSL prelude).
 pub const MAX_HEAD_DIM: usize = 64;
+
+wgsl_struct! {
+    /// Parameters of `attention.wgsl`: sizes, then each view's row stride
+    /// and column offset, then the score scale.
+    pub struct AttentionParams as "Params" {
+        /// Independent sequences.
+        pub batch: u32,
+        /// Query length.
+        pub lq: u32,
+        /// Key/value length.
+        pub lk: u32,
+        /// Heads.
+        pub heads: u32,
+        /// Row stride of Q.
+        pub q_stride: u32,
+        /// Row stride of K.
+        pub k_stride: u32,
+        /// Row stride of V.
+        pub v_stride: u32,
+        /// Row stride of the output.
+        pub o_stride: u32,
+        /// Column offset of Q.
+        pub q_off: u32,
+        /// Column offset of K.
+        pub k_off: u32,
+        /// Column offset of V.
+        pub v_off: u32,
+        /// Column offset of the output.
+        pub o_off: u32,
+        /// 1/√(head width).
+        pub scale: f32,
+    }
+}
+
+/// `attention.wgsl`'s entry point.
+pub const ATTENTION: Kernel<AttentionParams, 4> = Kernel::new(
+    shader!("attention.wgsl", super::PRELUDE),
+    "main",
+    ["q", "k", "v", "o"],
+);
 
 /// A row-major matrix view: element (row, col) of batch item b lives at
 /// `(b·len + row)·stride + offset + col`.
@@ -87,40 +127,25 @@ pub fn attention(
     check_len(b, k, s.need(&s.k, s.lk), "attention key")?;
     check_len(b, v, s.need(&s.v, s.lk), "attention value")?;
     check_len(b, o, s.need(&s.o, s.lq), "attention output")?;
-    let kern = b.gpu().kernel(
-        &shader!("attention.wgsl"),
-        "main",
-        &[("DH", s.head_dim as f64)],
-    )?;
-    let scale = 1.0 / (s.head_dim as f32).sqrt();
     let u = |x: usize| x as u32;
-    let words = [
-        u(s.batch),
-        u(s.lq),
-        u(s.lk),
-        u(s.heads),
-        u(s.q.stride),
-        u(s.k.stride),
-        u(s.v.stride),
-        u(s.o.stride),
-        u(s.q.offset),
-        u(s.k.offset),
-        u(s.v.offset),
-        u(s.o.offset),
-        scale.to_bits(),
-        0,
-        0,
-        0,
-    ];
-    let grid = [groups(s.batch * s.lq * s.heads, 64), 1, 1];
-    b.step(
-        "attention",
-        kern,
-        bytemuck::cast_slice(&words),
-        &[q, k, v, o],
-        Dispatch::Direct(grid),
-    );
-    Ok(())
+    let p = AttentionParams {
+        batch: u(s.batch),
+        lq: u(s.lq),
+        lk: u(s.lk),
+        heads: u(s.heads),
+        q_stride: u(s.q.stride),
+        k_stride: u(s.k.stride),
+        v_stride: u(s.v.stride),
+        o_stride: u(s.o.stride),
+        q_off: u(s.q.offset),
+        k_off: u(s.k.offset),
+        v_off: u(s.v.offset),
+        o_off: u(s.o.offset),
+        scale: 1.0 / (s.head_dim as f32).sqrt(),
+    };
+    let grid = Dispatch::Direct([groups(s.batch * s.lq * s.heads, 64), 1, 1]);
+    let constants = [("DH", s.head_dim as f64)];
+    ATTENTION.step(b, "attention", &constants, &p, [q, k, v, o], grid)
 }
 
 /// CPU reference of [`attention`], in f64. Writes only the O view's elements

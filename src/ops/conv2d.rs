@@ -1,7 +1,7 @@
 //! Dense 2D convolution (NCHW): 3×3 with stride 1 or 2 and zero padding 1,
 //! or 1×1; batch-norm folded into the weights and bias; optional ReLU.
 
-use super::{check_len, groups, params};
+use super::{Kernel, check_len, groups};
 use crate::gpu::{Dispatch, GpuError, ProgramBuilder, TensorId};
 use crate::shader;
 
@@ -9,6 +9,42 @@ use crate::shader;
 const TILE_X: usize = 8;
 /// Most lanes per workgroup; each lane owns 4 output channels.
 const MAX_LANES: usize = 64;
+
+wgsl_struct! {
+    /// Parameters of `conv2d.wgsl`.
+    pub struct Conv2dParams as "Params" {
+        /// Batch size.
+        pub batch: u32,
+        /// Input channels.
+        pub cin: u32,
+        /// Input height.
+        pub h: u32,
+        /// Input width.
+        pub w: u32,
+        /// Output channels.
+        pub cout: u32,
+        /// Output height.
+        pub ho: u32,
+        /// Output width.
+        pub wo: u32,
+        /// 1: ReLU after the bias.
+        pub relu: u32,
+    }
+}
+
+/// `conv2d.wgsl`'s 3×3 entry (override `STRIDE`, `LANES`).
+pub const CONV3X3: Kernel<Conv2dParams, 4> = Kernel::new(
+    shader!("conv2d.wgsl", super::PRELUDE),
+    "conv3x3",
+    ["x", "wt", "bias", "y"],
+);
+
+/// `conv2d.wgsl`'s 1×1 entry (override `LANES`).
+pub const CONV1X1: Kernel<Conv2dParams, 4> = Kernel::new(
+    shader!("conv2d.wgsl", super::PRELUDE),
+    "conv1x1",
+    ["x", "wt", "bias", "y"],
+);
 
 /// Shape of a convolution over a batch of NCHW images.
 #[derive(Clone, Copy, Debug)]
@@ -94,31 +130,36 @@ pub fn conv2d(
     check_len(b, bias, s.cout, "conv bias")?;
     check_len(b, y, s.batch * s.cout * ho * wo, "conv output")?;
     let lanes = (cout4(s) / 4).next_power_of_two().clamp(8, MAX_LANES);
-    let (entry, constants) = match s.ksize {
+    let (kernel, constants) = match s.ksize {
         3 => (
-            "conv3x3",
+            &CONV3X3,
             vec![("STRIDE", s.stride as f64), ("LANES", lanes as f64)],
         ),
-        _ => ("conv1x1", vec![("LANES", lanes as f64)]),
+        _ => (&CONV1X1, vec![("LANES", lanes as f64)]),
     };
-    let k = b.gpu().kernel(&shader!("conv2d.wgsl"), entry, &constants)?;
-    let p = params(&[
-        s.batch as u32,
-        s.cin as u32,
-        s.h as u32,
-        s.w as u32,
-        s.cout as u32,
-        ho as u32,
-        wo as u32,
-        s.relu as u32,
-    ]);
+    let p = Conv2dParams {
+        batch: s.batch as u32,
+        cin: s.cin as u32,
+        h: s.h as u32,
+        w: s.w as u32,
+        cout: s.cout as u32,
+        ho: ho as u32,
+        wo: wo as u32,
+        relu: s.relu as u32,
+    };
     let grid = [
         groups(s.cout, 4 * lanes),
         (ho * wo.div_ceil(TILE_X)) as u32,
         s.batch as u32,
     ];
-    b.step("conv2d", k, &p, &[x, w, bias, y], Dispatch::Direct(grid));
-    Ok(())
+    kernel.step(
+        b,
+        "conv2d",
+        &constants,
+        &p,
+        [x, w, bias, y],
+        Dispatch::Direct(grid),
+    )
 }
 
 /// CPU reference of [`conv2d`], in f64, with `w` in PyTorch layout [cout, cin, k, k].

@@ -1,8 +1,25 @@
 //! Elementwise add, optionally fused with ReLU (residual connections).
 
-use super::{check_len, groups, params};
+use super::{Kernel, check_len, groups};
 use crate::gpu::{Dispatch, GpuError, ProgramBuilder, TensorId};
 use crate::shader;
+
+wgsl_struct! {
+    /// Parameters of `elementwise.wgsl`.
+    pub struct AddParams as "Params" {
+        /// Elements.
+        pub n: u32,
+        /// 1: ReLU after the add.
+        pub relu: u32,
+    }
+}
+
+/// `elementwise.wgsl`'s `add`.
+pub const ADD: Kernel<AddParams, 3> = Kernel::new(
+    shader!("elementwise.wgsl", super::PRELUDE),
+    "add",
+    ["a", "b", "y"],
+);
 
 /// Elements per workgroup of the elementwise kernels.
 pub const PER_GROUP: usize = 64;
@@ -41,10 +58,11 @@ pub fn add_dispatched(
     for (t, role) in [(a, "add input a"), (bt, "add input b"), (y, "add output")] {
         check_len(b, t, n, role)?;
     }
-    let k = b.gpu().kernel(&shader!("elementwise.wgsl"), "add", &[])?;
-    let p = params(&[n as u32, relu as u32, 0, 0]);
-    b.step("add", k, &p, &[a, bt, y], dispatch);
-    Ok(())
+    let p = AddParams {
+        n: n as u32,
+        relu: relu as u32,
+    };
+    ADD.step(b, "add", &[], &p, [a, bt, y], dispatch)
 }
 
 /// CPU reference of [`add`].

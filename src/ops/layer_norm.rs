@@ -1,8 +1,27 @@
 //! Layer-norm over the last dimension (PyTorch semantics, biased variance).
 
-use super::{check_len, groups};
+use super::{Kernel, check_len, groups};
 use crate::gpu::{Dispatch, GpuError, ProgramBuilder, TensorId};
 use crate::shader;
+
+wgsl_struct! {
+    /// Parameters of `layer_norm.wgsl`.
+    pub struct LayerNormParams as "Params" {
+        /// Rows.
+        pub rows: u32,
+        /// Row width.
+        pub d: u32,
+        /// Added to the variance.
+        pub eps: f32,
+    }
+}
+
+/// `layer_norm.wgsl`'s entry point.
+pub const LAYER_NORM: Kernel<LayerNormParams, 4> = Kernel::new(
+    shader!("layer_norm.wgsl", super::PRELUDE),
+    "layer_norm",
+    ["x", "gamma", "beta", "y"],
+);
 
 /// Appends `y = (x − mean)/sqrt(var + eps)·gamma + beta` for each of `rows` rows of width `d`.
 #[allow(clippy::too_many_arguments)]
@@ -20,18 +39,13 @@ pub fn layer_norm(
     check_len(b, gamma, d, "layer-norm weight")?;
     check_len(b, beta, d, "layer-norm bias")?;
     check_len(b, y, rows * d, "layer-norm output")?;
-    let k = b
-        .gpu()
-        .kernel(&shader!("layer_norm.wgsl"), "layer_norm", &[])?;
-    let p = bytemuck::cast_slice(&[rows as u32, d as u32, eps.to_bits(), 0]).to_vec();
-    b.step(
-        "layer_norm",
-        k,
-        &p,
-        &[x, gamma, beta, y],
-        Dispatch::Direct([groups(rows, 64), 1, 1]),
-    );
-    Ok(())
+    let p = LayerNormParams {
+        rows: rows as u32,
+        d: d as u32,
+        eps,
+    };
+    let grid = Dispatch::Direct([groups(rows, 64), 1, 1]);
+    LAYER_NORM.step(b, "layer_norm", &[], &p, [x, gamma, beta, y], grid)
 }
 
 /// CPU reference of [`layer_norm`], in f64.

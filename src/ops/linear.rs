@@ -1,8 +1,29 @@
 //! Linear layer: y = x·Wᵀ + b with W in PyTorch layout [out, in], optional ReLU.
 
-use super::{check_len, groups, params};
+use super::{Kernel, check_len, groups};
 use crate::gpu::{Dispatch, GpuError, ProgramBuilder, TensorId};
 use crate::shader;
+
+wgsl_struct! {
+    /// Parameters of `linear.wgsl`.
+    pub struct LinearParams as "Params" {
+        /// Rows.
+        pub rows: u32,
+        /// Input features.
+        pub inp: u32,
+        /// Output features.
+        pub outp: u32,
+        /// 1: ReLU after the bias.
+        pub relu: u32,
+    }
+}
+
+/// `linear.wgsl`'s entry point.
+pub const LINEAR: Kernel<LinearParams, 4> = Kernel::new(
+    shader!("linear.wgsl", super::PRELUDE),
+    "main",
+    ["x", "w", "bias", "y"],
+);
 
 /// Shape of a linear layer applied to `rows` independent rows.
 #[derive(Clone, Copy, Debug)]
@@ -37,12 +58,22 @@ pub fn linear(
     check_len(b, w, s.out * s.inp, "linear weight")?;
     check_len(b, bias, s.out, "linear bias")?;
     check_len(b, y, s.rows * s.out, "linear output")?;
-    let k = b.gpu().kernel(&shader!("linear.wgsl"), "main", &[])?;
-    let p = params(&[s.rows as u32, s.inp as u32, s.out as u32, s.relu as u32]);
+    let p = LinearParams {
+        rows: s.rows as u32,
+        inp: s.inp as u32,
+        outp: s.out as u32,
+        relu: s.relu as u32,
+    };
     // 64 output lanes × 8 rows per workgroup (see linear.wgsl).
     let grid = [groups(s.out, 64), groups(s.rows, 8), 1];
-    b.step("linear", k, &p, &[x, w, bias, y], Dispatch::Direct(grid));
-    Ok(())
+    LINEAR.step(
+        b,
+        "linear",
+        &[],
+        &p,
+        [x, w, bias, y],
+        Dispatch::Direct(grid),
+    )
 }
 
 /// CPU reference of [`linear`], in f64.

@@ -1,8 +1,22 @@
 //! Softmax over the last dimension.
 
-use super::{check_len, groups, params};
+use super::{Kernel, check_len, groups};
 use crate::gpu::{Dispatch, GpuError, ProgramBuilder, TensorId};
 use crate::shader;
+
+wgsl_struct! {
+    /// Parameters of `softmax.wgsl`.
+    pub struct SoftmaxParams as "Params" {
+        /// Rows.
+        pub rows: u32,
+        /// Row width.
+        pub d: u32,
+    }
+}
+
+/// `softmax.wgsl`'s entry point.
+pub const SOFTMAX: Kernel<SoftmaxParams, 2> =
+    Kernel::new(shader!("softmax.wgsl", super::PRELUDE), "main", ["x", "y"]);
 
 /// Appends a row-wise softmax of x[rows, d] into y.
 pub fn softmax(
@@ -14,16 +28,12 @@ pub fn softmax(
 ) -> Result<(), GpuError> {
     check_len(b, x, rows * d, "softmax input")?;
     check_len(b, y, rows * d, "softmax output")?;
-    let k = b.gpu().kernel(&shader!("softmax.wgsl"), "main", &[])?;
-    let p = params(&[rows as u32, d as u32, 0, 0]);
-    b.step(
-        "softmax",
-        k,
-        &p,
-        &[x, y],
-        Dispatch::Direct([groups(rows, 64), 1, 1]),
-    );
-    Ok(())
+    let p = SoftmaxParams {
+        rows: rows as u32,
+        d: d as u32,
+    };
+    let grid = Dispatch::Direct([groups(rows, 64), 1, 1]);
+    SOFTMAX.step(b, "softmax", &[], &p, [x, y], grid)
 }
 
 /// Softmax of one row in f64, stable against large inputs.

@@ -8,14 +8,69 @@
 //! [`strided_set`](super::sparse::strided_set) for the strided ones. The conv
 //! is dispatched indirectly from the output set's GPU-side count.
 
-use super::sparse::{ActiveSet, CONV_TILE, MAX_GROUPS, SparseGrid, SparseRef, TAPS};
-use super::{check_len, groups, params};
+use super::sparse::{ActiveSet, MAX_GROUPS, SparseGrid, SparseRef, TAPS};
+use super::{Kernel, check_len, groups};
 use crate::gpu::{Dispatch, GpuError, ProgramBuilder, TensorId};
 use crate::shader;
 use std::collections::HashMap;
 
 /// Most lanes (quads of output channels) of one conv workgroup.
 const MAX_LANES: usize = 64;
+
+wgsl_struct! {
+    /// Parameters of `sparse_conv.wgsl`'s `conv`.
+    pub struct SparseConvParams as "Params" {
+        /// Input channels.
+        pub cin: u32,
+        /// Output channels.
+        pub cout: u32,
+        /// Output set's capacity.
+        pub out_cap: u32,
+        /// 1: ReLU last.
+        pub relu: u32,
+        /// 1: add the residual `res`; 0: `res` is never read.
+        pub residual: u32,
+    }
+}
+
+/// `sparse_conv.wgsl`'s conv (override `LANES`, `WIDE`).
+pub const SPARSE_CONV: Kernel<SparseConvParams, 7> = Kernel::new(
+    shader!("sparse_conv.wgsl", super::PRELUDE),
+    "conv",
+    ["x", "wt", "bias", "nbr", "count", "y", "res"],
+);
+
+wgsl_struct! {
+    /// Parameters of the dense BEV scatter (`sparse_conv.wgsl`).
+    pub struct BevParams as "Bev" {
+        /// Batch items.
+        pub batch: u32,
+        /// Feature channels.
+        pub c: u32,
+        /// Depth D.
+        pub d: u32,
+        /// Height H.
+        pub h: u32,
+        /// Width W.
+        pub w: u32,
+        /// Elements of the dense BEV.
+        pub total: u32,
+    }
+}
+
+/// Zeroes the dense BEV.
+pub const BEV_ZERO: Kernel<BevParams, 1> = Kernel::new(
+    shader!("sparse_conv.wgsl", super::PRELUDE),
+    "bev_zero",
+    ["bev_out"],
+);
+
+/// Scatters the sites' features into the dense BEV.
+pub const BEV_SCATTER: Kernel<BevParams, 4> = Kernel::new(
+    shader!("sparse_conv.wgsl", super::PRELUDE),
+    "bev_scatter",
+    ["bev_feat", "bev_keys", "bev_count", "bev_dense"],
+);
 
 /// Channels and epilogue of one sparse convolution.
 #[derive(Clone, Copy, Debug)]
@@ -95,23 +150,19 @@ pub fn sparse_conv(
     let wide = quads >= 16;
     let lanes = quads.div_ceil(if wide { 2 } else { 1 }).min(MAX_LANES);
     let constants = [("LANES", lanes as f64), ("WIDE", f64::from(u8::from(wide)))];
-    let sh = shader!("sparse_conv.wgsl");
     if let Some(r) = residual {
         check_len(b, r, out.cap * s.cout, "sparse conv residual")?;
     }
-    let p = params(&[
-        s.cin as u32,
-        s.cout as u32,
-        out.cap as u32,
-        s.relu as u32,
-        residual.is_some() as u32,
-    ]);
+    let p = SparseConvParams {
+        cin: s.cin as u32,
+        cout: s.cout as u32,
+        out_cap: out.cap as u32,
+        relu: s.relu as u32,
+        residual: residual.is_some() as u32,
+    };
     // Without a residual the bias fills its binding (read-only, never read).
     let bind = [x, w, bias, nbr, out.count, y, residual.unwrap_or(bias)];
-    let k = b.gpu().kernel(&sh, "conv", &constants)?;
-    b.step("sparse_conv", k, &p, &bind, out.per_tile());
-    debug_assert_eq!(CONV_TILE, 8, "TILE in sparse_conv.wgsl");
-    Ok(())
+    SPARSE_CONV.step(b, "sparse_conv", &constants, &p, bind, out.per_tile())
 }
 
 /// How the output sites of a reference conv relate to its input sites.
@@ -208,25 +259,19 @@ pub fn to_dense_bev(
             message: format!("{total} BEV elements do not fit a u32 index"),
         });
     }
-    let sh = shader!("sparse_conv.wgsl");
-    let p = params(&[
-        g.batch as u32,
-        channels as u32,
-        g.d as u32,
-        g.h as u32,
-        g.w as u32,
-        total as u32,
-        0,
-        0,
-    ]);
-    let k = b.gpu().kernel(&sh, "bev_zero", &[])?;
+    let p = BevParams {
+        batch: g.batch as u32,
+        c: channels as u32,
+        d: g.d as u32,
+        h: g.h as u32,
+        w: g.w as u32,
+        total: total as u32,
+    };
     // At most one dispatch of workgroups; `bev_zero` strides over the rest.
     let grid = Dispatch::Direct([groups(total, 64).min(MAX_GROUPS as u32), 1, 1]);
-    b.step("to_bev", k, &p, &[dense], grid);
-    let k = b.gpu().kernel(&sh, "bev_scatter", &[])?;
+    BEV_ZERO.step(b, "to_bev", &[], &p, [dense], grid)?;
     let bind = [feat, set.keys, set.count, dense];
-    b.step("to_bev", k, &p, &bind, set.per_site());
-    Ok(())
+    BEV_SCATTER.step(b, "to_bev", &[], &p, bind, set.per_site())
 }
 
 /// CPU reference of [`to_dense_bev`]: (batch, C·D, H, W) with zeros off the sites.

@@ -12,37 +12,68 @@
 //! of a voxel.
 
 use super::sparse::{ActiveSet, MAX_GROUPS, SITE_GROUP, SparseGrid, SparseRef};
-use super::{check_len, groups, params};
+use super::{Kernel, check_len, groups};
 use crate::gpu::{Dispatch, GpuError, ProgramBuilder, TensorId};
 use crate::shader;
-use bytemuck::{Pod, Zeroable};
 use std::collections::BTreeMap;
 
-/// u32 marker of "no item" / "no voxel" in the per-slot tensors.
-pub const NONE: u32 = u32::MAX;
+pub use super::sparse::NONE;
 
 /// Most point slots one crop or voxelization holds: one invocation per slot
-/// in a single dispatch of at most 65,535 workgroups of 64.
-pub const MAX_SLOTS: usize = MAX_GROUPS * 64;
+/// in a single dispatch of at most 65,535 workgroups of [`SITE_GROUP`].
+pub const MAX_SLOTS: usize = MAX_GROUPS * SITE_GROUP;
 
-/// One batch item of the crop: its reference box and its cloud's rows.
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
-pub struct CropItem {
-    /// Box center c (global) rounded to f32: c_hi (docs/stage1.md §2.2).
-    pub center: [f32; 3],
-    /// Index of the item's first row in the cloud buffer.
-    pub first: u32,
-    /// Box rotation R (box → global), row-major.
-    pub rot: [f32; 9],
-    /// Rows of the item (≥ 1: the empty-crop point needs a slot).
-    pub count: u32,
-    /// The rest of the center, c_lo = f32(c − c_hi): the crop subtracts
-    /// (p − c_hi) − c_lo, so p − c is rounded once, as in f64.
-    pub center_lo: [f32; 3],
-    /// Padding.
-    pub pad: u32,
+wgsl_struct! {
+    /// One batch item of the crop: its reference box and its cloud's rows.
+    pub struct CropItem as "CropItem" {
+        /// Box center c (global) rounded to f32: c_hi (docs/stage1.md §2.2).
+        pub center: [f32; 3],
+        /// Index of the item's first row in the cloud buffer.
+        pub first: u32,
+        /// Box rotation R (box → global), row-major.
+        pub rot: [f32; 9],
+        /// Rows of the item (≥ 1: the empty-crop point needs a slot).
+        pub count: u32,
+        /// The rest of the center, c_lo = f32(c − c_hi): the crop subtracts
+        /// (p − c_hi) − c_lo, so p − c is rounded once, as in f64.
+        pub center_lo: [f32; 3],
+    }
 }
+
+wgsl_struct! {
+    /// Parameters of the crop kernels of `voxelize.wgsl`.
+    pub struct CropParams as "Crop" {
+        /// Batch items.
+        pub batch: u32,
+        /// Rows of the cloud buffer, the point slots.
+        pub points: u32,
+        /// Crop range minimum in the box frame (strict).
+        pub lo: [f32; 3],
+        /// Crop range maximum in the box frame (strict).
+        pub hi: [f32; 3],
+    }
+}
+
+/// Zeroes the per-item counts and the invalid-items flag.
+pub const CROP_RESET: Kernel<CropParams, 1> = Kernel::new(
+    shader!("voxelize.wgsl", super::PRELUDE),
+    "crop_reset",
+    ["cr_counts"],
+);
+
+/// Crops every row into its item's box frame.
+pub const CROP: Kernel<CropParams, 5> = Kernel::new(
+    shader!("voxelize.wgsl", super::PRELUDE),
+    "crop",
+    ["cr_cloud", "cr_items", "cr_pts", "cr_item", "cr_count"],
+);
+
+/// Flags invalid items and gives empty crops their single point.
+pub const CROP_EMPTY: Kernel<CropParams, 4> = Kernel::new(
+    shader!("voxelize.wgsl", super::PRELUDE),
+    "crop_empty",
+    ["ce_items", "ce_count", "ce_pts", "ce_item"],
+);
 
 impl CropItem {
     /// 32-bit words of one item in the items buffer.
@@ -58,7 +89,6 @@ impl CropItem {
             rot: std::array::from_fn(|i| rot[i / 3][i % 3] as f32),
             count,
             center_lo: std::array::from_fn(|a| (center[a] - f64::from(hi[a])) as f32),
-            pad: 0,
         }
     }
 }
@@ -119,32 +149,20 @@ pub fn crop(
         item: b.tensor("crop.item", s.cloud_points),
         counts: b.tensor("crop.counts", s.batch + 1),
     };
-    let r = s.range.map(f32::to_bits);
-    let p = params(&[
-        s.batch as u32,
-        s.cloud_points as u32,
-        0,
-        0,
-        r[0],
-        r[1],
-        r[2],
-        0,
-        r[3],
-        r[4],
-        r[5],
-        0,
-    ]);
-    let sh = shader!("voxelize.wgsl");
-    let k = b.gpu().kernel(&sh, "crop_reset", &[])?;
-    let items_grid = Dispatch::Direct([groups(s.batch + 1, 64), 1, 1]);
-    b.step("crop", k, &p, &[out.counts], items_grid);
-    let k = b.gpu().kernel(&sh, "crop", &[])?;
+    let r = s.range;
+    let p = CropParams {
+        batch: s.batch as u32,
+        points: s.cloud_points as u32,
+        lo: [r[0], r[1], r[2]],
+        hi: [r[3], r[4], r[5]],
+    };
+    let items_grid = Dispatch::Direct([groups(s.batch + 1, SITE_GROUP), 1, 1]);
+    CROP_RESET.step(b, "crop", &[], &p, [out.counts], items_grid)?;
     let bind = [cloud, items, out.pts, out.item, out.counts];
-    let slots_grid = Dispatch::Direct([groups(s.cloud_points, 64), 1, 1]);
-    b.step("crop", k, &p, &bind, slots_grid);
-    let k = b.gpu().kernel(&sh, "crop_empty", &[])?;
+    let slots_grid = Dispatch::Direct([groups(s.cloud_points, SITE_GROUP), 1, 1]);
+    CROP.step(b, "crop", &[], &p, bind, slots_grid)?;
     let bind = [items, out.counts, out.pts, out.item];
-    b.step("crop", k, &p, &bind, items_grid);
+    CROP_EMPTY.step(b, "crop", &[], &p, bind, items_grid)?;
     Ok(out)
 }
 
@@ -213,10 +231,80 @@ impl VoxelGrid {
     }
 }
 
-/// u32 words of a voxel's accumulator: its point count, the largest |value|
+/// u32 words of a voxel's accumulator (`ACC_WORDS` of the WGSL prelude): its point count, the largest |value|
 /// of each of the 4 features (f32 bits), then each feature's 64-bit sum
 /// (low word, high word).
 pub const ACC_WORDS: usize = 13;
+
+wgsl_struct! {
+    /// Parameters of the voxelization kernels of `voxelize.wgsl`.
+    pub struct VoxParams as "Vox" {
+        /// Batch items.
+        pub batch: u32,
+        /// Point slots.
+        pub slots: u32,
+        /// Key depth D.
+        pub d: u32,
+        /// Key height H.
+        pub h: u32,
+        /// Key width W.
+        pub w: u32,
+        /// Voxelizer cells along x.
+        pub nx: u32,
+        /// Voxelizer cells along y.
+        pub ny: u32,
+        /// Voxelizer cells along z.
+        pub nz: u32,
+        /// Grid origin (x, y, z).
+        pub lo: [f32; 3],
+        /// Voxel capacity.
+        pub cap: u32,
+        /// Voxel size (x, y, z).
+        pub size: [f32; 3],
+    }
+}
+
+/// Marks every kept point's voxel in the set's bitmap.
+pub const MARK: Kernel<VoxParams, 4> = Kernel::new(
+    shader!("voxelize.wgsl", super::PRELUDE),
+    "mark",
+    ["vx_pts", "vx_item", "vx_bits", "vx_pkey"],
+);
+
+/// Zeroes the accumulators of the active voxels.
+pub const RESET: Kernel<VoxParams, 2> = Kernel::new(
+    shader!("voxelize.wgsl", super::PRELUDE),
+    "reset",
+    ["rs_count", "rs_acc"],
+);
+
+/// Each point's site, its count and the largest |feature| per voxel.
+pub const GATHER: Kernel<VoxParams, 6> = Kernel::new(
+    shader!("voxelize.wgsl", super::PRELUDE),
+    "gather",
+    [
+        "ga_pts",
+        "ga_pkey",
+        "ga_bits",
+        "ga_prefix",
+        "ga_acc",
+        "ga_psite",
+    ],
+);
+
+/// The scaled 64-bit integer feature sums.
+pub const ACCUMULATE: Kernel<VoxParams, 3> = Kernel::new(
+    shader!("voxelize.wgsl", super::PRELUDE),
+    "accumulate",
+    ["ac_pts", "ac_psite", "ac_acc"],
+);
+
+/// The mean features of every active voxel.
+pub const MEAN: Kernel<VoxParams, 3> = Kernel::new(
+    shader!("voxelize.wgsl", super::PRELUDE),
+    "mean",
+    ["mn_count", "mn_acc", "mn_feat"],
+);
 
 /// GPU tensors of the voxelization.
 #[derive(Clone, Copy, Debug)]
@@ -277,35 +365,25 @@ pub fn voxelize(
         point_sites: b.tensor(format!("{name}.point_sites"), crop.slots),
         acc: b.tensor(format!("{name}.acc"), cap * ACC_WORDS),
     };
-    let (lo, size) = (vg.lo.map(f32::to_bits), vg.size.map(f32::to_bits));
-    let p = params(&[
-        crop.batch as u32,
-        crop.slots as u32,
-        grid.d as u32,
-        grid.h as u32,
-        grid.w as u32,
-        nx as u32,
-        ny as u32,
-        nz as u32,
-        lo[0],
-        lo[1],
-        lo[2],
-        cap as u32,
-        size[0],
-        size[1],
-        size[2],
-        0,
-    ]);
-    let sh = shader!("voxelize.wgsl");
-    let slots_grid = Dispatch::Direct([groups(crop.slots, 64), 1, 1]);
+    let p = VoxParams {
+        batch: crop.batch as u32,
+        slots: crop.slots as u32,
+        d: grid.d as u32,
+        h: grid.h as u32,
+        w: grid.w as u32,
+        nx: nx as u32,
+        ny: ny as u32,
+        nz: nz as u32,
+        lo: vg.lo,
+        cap: cap as u32,
+        size: vg.size,
+    };
+    let slots_grid = Dispatch::Direct([groups(crop.slots, SITE_GROUP), 1, 1]);
     set.clear(b)?;
-    let k = b.gpu().kernel(&sh, "mark", &[])?;
     let bind = [crop.pts, crop.item, set.bits, v.point_keys];
-    b.step("voxelize", k, &p, &bind, slots_grid);
+    MARK.step(b, "voxelize", &[], &p, bind, slots_grid)?;
     set.finish(b)?;
-    let k = b.gpu().kernel(&sh, "reset", &[])?;
-    b.step("voxelize", k, &p, &[set.count, v.acc], set.per_site());
-    let k = b.gpu().kernel(&sh, "gather", &[])?;
+    RESET.step(b, "voxelize", &[], &p, [set.count, v.acc], set.per_site())?;
     let bind = [
         crop.pts,
         v.point_keys,
@@ -314,14 +392,11 @@ pub fn voxelize(
         v.acc,
         v.point_sites,
     ];
-    b.step("voxelize", k, &p, &bind, slots_grid);
-    let k = b.gpu().kernel(&sh, "accumulate", &[])?;
+    GATHER.step(b, "voxelize", &[], &p, bind, slots_grid)?;
     let bind = [crop.pts, v.point_sites, v.acc];
-    b.step("voxelize", k, &p, &bind, slots_grid);
-    let k = b.gpu().kernel(&sh, "mean", &[])?;
+    ACCUMULATE.step(b, "voxelize", &[], &p, bind, slots_grid)?;
     let bind = [set.count, v.acc, v.feat];
-    b.step("voxelize", k, &p, &bind, set.per_site());
-    debug_assert_eq!(SITE_GROUP, 64, "workgroup size of voxelize.wgsl");
+    MEAN.step(b, "voxelize", &[], &p, bind, set.per_site())?;
     Ok(v)
 }
 

@@ -23,9 +23,9 @@ use super::reference::{
 };
 use crate::gpu::{Dispatch, Gpu, GpuError, Profile, Program, ProgramBuilder, TensorId};
 use crate::ops::attention::{AttentionShape, View, attention};
+use crate::ops::glue::{ADD_LAYER_NORM, ADD_ROWS, APPEND_TOKEN, GlueParams, LATENT, MEAN_ROWS};
 use crate::ops::linear::{LinearShape, linear};
-use crate::ops::{groups, params};
-use crate::shader;
+use crate::ops::{Kernel, groups};
 
 /// The host-written inputs and the output of one IMM call on the GPU.
 #[derive(Debug, Clone, Copy)]
@@ -287,17 +287,16 @@ impl Recorder<'_, '_> {
         Ok(y)
     }
 
-    fn glue(
+    fn glue<const N: usize>(
         &mut self,
-        entry: &str,
-        words: [u32; 4],
-        bindings: &[TensorId],
+        kernel: &Kernel<GlueParams, N>,
+        [a, b, c, d]: [u32; 4],
+        bindings: [TensorId; N],
         n: usize,
     ) -> Result<(), GpuError> {
-        let k = self.b.gpu().kernel(&shader!("imm.wgsl"), entry, &[])?;
         let grid = Dispatch::Direct([groups(n, 64), 1, 1]);
-        self.b.step("imm_glue", k, &params(&words), bindings, grid);
-        Ok(())
+        let p = GlueParams { a, b, c, d };
+        kernel.step(self.b, "imm_glue", &[], &p, bindings, grid)
     }
 
     /// y[row] = x[row] + t[(row / group) % period].
@@ -313,9 +312,9 @@ impl Recorder<'_, '_> {
         let y = self.scratch(role, width);
         let u = |v: usize| v as u32;
         self.glue(
-            "add_rows",
+            &ADD_ROWS,
             [u(rows), u(width), u(group), u(period)],
-            &[x, t, y],
+            [x, t, y],
             rows * width,
         )?;
         Ok(y)
@@ -335,7 +334,7 @@ impl Recorder<'_, '_> {
         let y = self.scratch(role, d);
         let u32s = |v: usize| v as u32;
         let words = [u32s(rows), u32s(d), u32s(stride), u32s(offset)];
-        self.glue("add_layer_norm", words, &[x, u, n.w, n.b, y], rows)?;
+        self.glue(&ADD_LAYER_NORM, words, [x, u, n.w, n.b, y], rows)?;
         Ok(y)
     }
 
@@ -450,9 +449,9 @@ pub fn record_imm(
     }
     let context_mean = r.b.tensor("imm.context_mean", rows * d);
     r.glue(
-        "mean_rows",
+        &MEAN_ROWS,
         [rows as u32, h as u32, d as u32, 0],
-        &[x, context_mean],
+        [x, context_mean],
         rows * d,
     )?;
     // Cross-attention K/V of the context, once per call.
@@ -504,9 +503,9 @@ pub fn record_imm(
     linear(r.b, &shape, context_mean, p_z_net.w, p_z_net.b, prior)?;
     let zh = r.b.tensor("imm.zh", rows * (nz + 2));
     r.glue(
-        "latent",
+        &LATENT,
         [rows as u32, nz as u32, 0, 0],
-        &[prior, eps, heading, zh],
+        [prior, eps, heading, zh],
         rows * (nz + 2),
     )?;
 
@@ -526,7 +525,7 @@ pub fn record_imm(
         let (prev, tok) = (tokens[(pass + 1) % 2], tokens[pass % 2]);
         let (prev, y_prev) = if pass == 0 { (zh, zh) } else { (prev, output) };
         let words = [rows as u32, len as u32, width as u32, y_len as u32];
-        r.glue("append_token", words, &[prev, y_prev, zh, tok], n * width)?;
+        r.glue(&APPEND_TOKEN, words, [prev, y_prev, zh, tok], n * width)?;
         let p = r.linear(&dec_embed.fc, tok, n, false, "pos")?;
         let x = r.add_rows(p, dec_embed.table, n, d, (1, len), "x")?;
         // Before the last pass only the newest position is fed back, so the

@@ -19,22 +19,120 @@ pub use reference::{
     SparseRef, active_set_ref, strided_set_ref, strided_table_ref, subm_table_ref,
 };
 
-use super::{check_len, groups, indirect::dispatch_args, params};
+use super::{Kernel, check_len, groups, indirect::dispatch_args};
 use crate::gpu::{Dispatch, GpuError, ProgramBuilder, TensorId};
 use crate::shader;
 
-/// Marker of "no site" in neighbour tables and key lists.
+/// Marker of "no site" in neighbour tables and key lists, and of "no item"
+/// / "no voxel" in the crop's and voxelizer's per-slot tensors (`NONE` of
+/// the WGSL prelude).
 pub const NONE: u32 = u32::MAX;
 /// Number of kernel offsets of a 3×3×3 convolution.
 pub const TAPS: usize = 27;
-/// Output sites per workgroup of the sparse convolution (see `sparse_conv.wgsl`).
+/// Output sites per workgroup of the sparse convolution (`CONV_TILE` of the
+/// WGSL prelude).
 pub const CONV_TILE: usize = 8;
-/// Invocations per workgroup of the per-site kernels.
+/// Invocations per workgroup of the per-site kernels (`SITE_GROUP` of the
+/// WGSL prelude).
 pub const SITE_GROUP: usize = 64;
-/// Bitmap words scanned by one invocation (CHUNK in `sparse_set.wgsl`).
-const CHUNK: usize = 64;
+/// Bitmap words scanned by one invocation (`CHUNK` of the WGSL prelude).
+pub(crate) const CHUNK: usize = 64;
 /// Largest workgroup count of one dispatch dimension (WebGPU's default limit).
 pub const MAX_GROUPS: usize = 65_535;
+
+wgsl_struct! {
+    /// Parameters of the set kernels of `sparse_set.wgsl`: the key space and
+    /// the set's capacity.
+    pub struct GridParams as "Grid" {
+        /// Batch items.
+        pub batch: u32,
+        /// Depth D.
+        pub d: u32,
+        /// Height H.
+        pub h: u32,
+        /// Width W.
+        pub w: u32,
+        /// Bitmap words.
+        pub words: u32,
+        /// Capacity.
+        pub cap: u32,
+        /// Scan chunks of the bitmap.
+        pub chunks: u32,
+    }
+}
+
+wgsl_struct! {
+    /// Parameters of the table and proposal kernels of `sparse_set.wgsl`:
+    /// input grid, output grid, stride.
+    pub struct TablesParams as "Tables" {
+        /// Input depth.
+        pub in_d: u32,
+        /// Input height.
+        pub in_h: u32,
+        /// Input width.
+        pub in_w: u32,
+        /// Input capacity.
+        pub in_cap: u32,
+        /// Output depth.
+        pub out_d: u32,
+        /// Output height.
+        pub out_h: u32,
+        /// Output width.
+        pub out_w: u32,
+        /// Output capacity.
+        pub out_cap: u32,
+        /// 1: submanifold, 2: strided k3 s2 p1.
+        pub stride: u32,
+    }
+}
+
+/// Empties a set's bitmap.
+pub const CLEAR: Kernel<GridParams, 1> = Kernel::new(
+    shader!("sparse_set.wgsl", super::PRELUDE),
+    "clear",
+    ["clear_bits"],
+);
+
+/// Per-chunk prefix counts of the bitmap.
+pub const SCAN_CHUNKS: Kernel<GridParams, 3> = Kernel::new(
+    shader!("sparse_set.wgsl", super::PRELUDE),
+    "scan_chunks",
+    ["sc_bits", "sc_prefix", "sc_chunks"],
+);
+
+/// Exclusive scan of the chunk totals, the count and the overflow flag.
+pub const SCAN_TOTALS: Kernel<GridParams, 2> = Kernel::new(
+    shader!("sparse_set.wgsl", super::PRELUDE),
+    "scan_totals",
+    ["st_chunks", "st_count"],
+);
+
+/// The sorted key list.
+pub const EMIT: Kernel<GridParams, 4> = Kernel::new(
+    shader!("sparse_set.wgsl", super::PRELUDE),
+    "emit",
+    ["em_bits", "em_prefix", "em_chunks", "em_keys"],
+);
+
+/// A neighbour table.
+pub const TABLE: Kernel<TablesParams, 5> = Kernel::new(
+    shader!("sparse_set.wgsl", super::PRELUDE),
+    "table",
+    [
+        "tb_bits",
+        "tb_prefix",
+        "tb_out_keys",
+        "tb_out_count",
+        "tb_nbr",
+    ],
+);
+
+/// The output sites a strided conv's inputs propose.
+pub const PROPOSE: Kernel<TablesParams, 3> = Kernel::new(
+    shader!("sparse_set.wgsl", super::PRELUDE),
+    "propose",
+    ["pr_keys", "pr_count", "pr_bits"],
+);
 
 /// Spatial shape [D, H, W] = [z, y, x] of one stage, for `batch` items.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -167,58 +265,41 @@ impl ActiveSet {
         }
     }
 
-    fn grid_params(&self) -> Vec<u8> {
+    fn grid_params(&self) -> GridParams {
         let g = &self.grid;
         let words = g.words();
-        params(&[
-            g.batch as u32,
-            g.d as u32,
-            g.h as u32,
-            g.w as u32,
-            words as u32,
-            self.cap as u32,
-            words.div_ceil(CHUNK) as u32,
-            0,
-        ])
+        GridParams {
+            batch: g.batch as u32,
+            d: g.d as u32,
+            h: g.h as u32,
+            w: g.w as u32,
+            words: words as u32,
+            cap: self.cap as u32,
+            chunks: words.div_ceil(CHUNK) as u32,
+        }
     }
 
     /// Appends the step that empties the set (run before marking sites).
     pub fn clear(&self, b: &mut ProgramBuilder) -> Result<(), GpuError> {
-        let k = b.gpu().kernel(&shader!("sparse_set.wgsl"), "clear", &[])?;
-        let grid = [groups(self.grid.words(), SITE_GROUP), 1, 1];
-        b.step(
-            "set_clear",
-            k,
-            &self.grid_params(),
-            &[self.bits],
-            Dispatch::Direct(grid),
-        );
-        Ok(())
+        let grid = Dispatch::Direct([groups(self.grid.words(), SITE_GROUP), 1, 1]);
+        let p = self.grid_params();
+        CLEAR.step(b, "set_clear", &[], &p, [self.bits], grid)
     }
 
     /// Appends the steps that turn the marked bitmap into the sorted site
     /// list, the count, the overflow flag and the indirect arguments.
     pub fn finish(&self, b: &mut ProgramBuilder) -> Result<(), GpuError> {
-        let sh = shader!("sparse_set.wgsl");
         let u = self.grid_params();
         let words = self.grid.words();
-        let k = b.gpu().kernel(&sh, "scan_chunks", &[])?;
         let chunks = words.div_ceil(CHUNK);
-        let grid = [groups(chunks, SITE_GROUP), 1, 1];
+        let grid = Dispatch::Direct([groups(chunks, SITE_GROUP), 1, 1]);
         let scan = [self.bits, self.prefix, self.chunks];
-        b.step("set_scan", k, &u, &scan, Dispatch::Direct(grid));
-        let k = b.gpu().kernel(&sh, "scan_totals", &[])?;
-        b.step(
-            "set_scan",
-            k,
-            &u,
-            &[self.chunks, self.count],
-            Dispatch::Direct([1, 1, 1]),
-        );
-        let k = b.gpu().kernel(&sh, "emit", &[])?;
-        let grid = [groups(words, SITE_GROUP), 1, 1];
+        SCAN_CHUNKS.step(b, "set_scan", &[], &u, scan, grid)?;
+        let one = Dispatch::Direct([1, 1, 1]);
+        SCAN_TOTALS.step(b, "set_scan", &[], &u, [self.chunks, self.count], one)?;
+        let grid = Dispatch::Direct([groups(words, SITE_GROUP), 1, 1]);
         let emit = [self.bits, self.prefix, self.chunks, self.keys];
-        b.step("set_emit", k, &u, &emit, Dispatch::Direct(grid));
+        EMIT.step(b, "set_emit", &[], &u, emit, grid)?;
         // Per-tile kernels take their tiles in strides past one dispatch's
         // workgroups (`sparse_conv.wgsl`); per-site ones fit by `declare`.
         let cap_groups = |per: usize| self.cap.div_ceil(per).min(MAX_GROUPS);
@@ -241,22 +322,19 @@ impl ActiveSet {
 }
 
 /// Parameters of the table and proposal kernels: input grid, output grid, stride.
-fn tables_params(input: &ActiveSet, output: &ActiveSet, stride: u32) -> Vec<u8> {
+fn tables_params(input: &ActiveSet, output: &ActiveSet, stride: u32) -> TablesParams {
     let (i, o) = (&input.grid, &output.grid);
-    params(&[
-        i.d as u32,
-        i.h as u32,
-        i.w as u32,
-        input.cap as u32,
-        o.d as u32,
-        o.h as u32,
-        o.w as u32,
-        output.cap as u32,
+    TablesParams {
+        in_d: i.d as u32,
+        in_h: i.h as u32,
+        in_w: i.w as u32,
+        in_cap: input.cap as u32,
+        out_d: o.d as u32,
+        out_h: o.h as u32,
+        out_w: o.w as u32,
+        out_cap: output.cap as u32,
         stride,
-        0,
-        0,
-        0,
-    ])
+    }
 }
 
 /// Appends the build of a neighbour table `nbr [27, out.cap]` (u32):
@@ -272,11 +350,9 @@ fn neighbour_table(
     nbr: TensorId,
 ) -> Result<(), GpuError> {
     check_len(b, nbr, TAPS * output.cap, "neighbour table")?;
-    let k = b.gpu().kernel(&shader!("sparse_set.wgsl"), "table", &[])?;
     let u = tables_params(input, output, stride);
     let bind = [input.bits, input.prefix, output.keys, output.count, nbr];
-    b.step("rulebook", k, &u, &bind, output.per_site());
-    Ok(())
+    TABLE.step(b, "rulebook", &[], &u, bind, output.per_site())
 }
 
 /// Declares and builds the submanifold neighbour table of `set` (output set
@@ -305,12 +381,9 @@ pub fn strided_set(
 ) -> Result<(ActiveSet, TensorId), GpuError> {
     let out = ActiveSet::declare(b, name, input.grid.strided(), cap)?;
     out.clear(b)?;
-    let k = b
-        .gpu()
-        .kernel(&shader!("sparse_set.wgsl"), "propose", &[])?;
     let u = tables_params(input, &out, 2);
     let bind = [input.keys, input.count, out.bits];
-    b.step("set_propose", k, &u, &bind, input.per_site());
+    PROPOSE.step(b, "set_propose", &[], &u, bind, input.per_site())?;
     out.finish(b)?;
     let nbr = b.tensor(format!("{name}.nbr"), TAPS * cap);
     neighbour_table(b, input, &out, 2, nbr)?;
