@@ -173,7 +173,7 @@ fn conv2d_wgsl() {
 }
 
 #[test]
-fn dispatch_wgsl() {
+fn indirect_wgsl() {
     check_shader(&[indirect::DISPATCH_ARGS.contract()]);
 }
 
@@ -183,7 +183,7 @@ fn elementwise_wgsl() {
 }
 
 #[test]
-fn imm_wgsl() {
+fn glue_wgsl() {
     check_shader(&[
         glue::MEAN_ROWS.contract(),
         glue::LATENT.contract(),

@@ -5,7 +5,7 @@ use crate::gpu::{Dispatch, GpuError, ProgramBuilder, TensorId};
 use crate::shader;
 
 wgsl_struct! {
-    /// Parameters of `dispatch.wgsl`.
+    /// Parameters of `indirect.wgsl`.
     pub struct DispatchParams as "Params" {
         /// Items per workgroup (≥ 1).
         pub per_group: u32,
@@ -14,9 +14,9 @@ wgsl_struct! {
     }
 }
 
-/// `dispatch.wgsl`'s entry point.
+/// `indirect.wgsl`'s entry point.
 pub const DISPATCH_ARGS: Kernel<DispatchParams, 2> = Kernel::new(
-    shader!("dispatch.wgsl", super::PRELUDE),
+    shader!("indirect.wgsl", super::PRELUDE),
     "main",
     ["count", "args"],
 );

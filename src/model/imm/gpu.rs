@@ -12,7 +12,7 @@
 //!   newest position only (its self-attention still sees every position);
 //! - `input_fc` and `pos_encoder.fc` are one affine map composed on the host
 //!   in f64, the positional half fc[:, d:]·pe[t] a per-position table;
-//! - residual add and post-norm are one kernel (`shaders/imm.wgsl`).
+//! - residual add and post-norm are one kernel (`shaders/glue.wgsl`).
 
 use super::config::ImmConfig;
 use super::latent::Latent;
