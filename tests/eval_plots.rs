@@ -6,13 +6,11 @@ use tiny_skia::Pixmap;
 use trajtrack::eval::SuccessPrecision;
 use trajtrack::eval::ope::{FrameRecord, TrackletRecord};
 use trajtrack::eval::plots::{
-    GT_COLOUR, PRED_COLOUR, SAMPLE_COLOUR, VIEW_PIXELS, render_tracklet, tracked_mean_iou,
-    tracklet_bev, tracklet_view, worst_tracklets, write_eval_plots,
+    GT_COLOUR, PRED_COLOUR, SAMPLE_COLOUR, VIEW_PIXELS, curve_series, render_tracklet,
+    tracked_mean_iou, tracklet_bev, tracklet_view, worst_tracklets, write_eval_plots,
 };
 use trajtrack::geometry::PointCloud;
-use trajtrack::render::curves::{
-    curve_points, curves_png, curves_size, render_curves, series_colour,
-};
+use trajtrack::render::curves::{curves_png, curves_size, render_curves, series_colour};
 use trajtrack::render::font::{draw_text, text_width};
 use trajtrack::render::render_bev;
 use trajtrack::tracker::Chosen;
@@ -118,7 +116,7 @@ fn accumulator(pairs: &[(f64, f64)]) -> SuccessPrecision {
 #[test]
 fn curve_points_are_thresholds_and_percentages() {
     let acc = accumulator(&[(0.5, 0.3), (0.9, 1.5)]);
-    let (success, precision) = curve_points(&acc);
+    let (success, precision) = acc.curve_points();
     let at = |c: &[[f64; 2]], x: f64| {
         c.iter()
             .find(|p| (p[0] - x).abs() < 1e-6)
@@ -143,7 +141,11 @@ fn curves_png_is_decodable_sized_and_shows_curves_and_legend() {
     let perfect = accumulator(&[(1.0, 0.0); 4]);
     let mixed = accumulator(&[(0.7, 0.2), (0.3, 1.2), (0.0, 3.0)]);
     let path = dir.join("curves.png");
-    curves_png(&[("perfect", &perfect), ("mixed", &mixed)], &path).unwrap();
+    let series = [
+        curve_series("perfect", &perfect),
+        curve_series("mixed", &mixed),
+    ];
+    curves_png(&series, &path).unwrap();
     let p = load(&path);
     assert_eq!((p.width(), p.height()), curves_size(2));
     assert!(non_background(&p) > 1000, "curves image is blank");
@@ -180,7 +182,7 @@ fn curves_without_series_draw_only_axes() {
 fn curves_png_into_a_missing_folder_is_an_error() {
     let path = temp_dir("missing").join("no").join("curves.png");
     let acc = accumulator(&[(0.5, 0.5)]);
-    let err = curves_png(&[("a", &acc)], &path).unwrap_err();
+    let err = curves_png(&[curve_series("a", &acc)], &path).unwrap_err();
     assert!(err.to_string().contains("curves.png"), "{err}");
 }
 

@@ -184,3 +184,27 @@ fn config_round_trips_through_json() {
     let typo = json.replace("\"seed\"", "\"sead\"");
     assert!(serde_json::from_str::<ImmConfig>(&typo).is_err());
 }
+
+#[test]
+fn macs_match_the_spec_for_the_released_config() {
+    // docs/imm.md §11: about 741 M MACs for K = 5, of which
+    // the past encoder is 4.74 M and p_z_net on 5 copies 0.08 M.
+    let c = ImmConfig::released();
+    let total = c.macs(5).unwrap();
+    assert!((total / 741e6 - 1.0).abs() < 0.005, "{total}");
+    let decoder = c.macs(1).unwrap() - c.macs(0).unwrap();
+    assert!((decoder * 5.0 / 736.2e6 - 1.0).abs() < 0.005, "{decoder}");
+    let encoder = c.macs(0).unwrap();
+    assert!((encoder / 4.74e6 - 1.0).abs() < 0.005, "{encoder}");
+    assert!(ImmConfig::lite().macs(5).unwrap() < total / 10.0);
+    let mlp = ImmConfig {
+        variant: ImmVariant::Mlp,
+        ..ImmConfig::released()
+    };
+    assert_eq!(mlp.macs(5), None);
+}
+
+#[test]
+fn lite_config_is_valid() {
+    ImmConfig::lite().validate().unwrap();
+}

@@ -1,7 +1,73 @@
 //! The BEV renderer draws a generated frame into a PNG of the requested size.
 
-use trajtrack::render::{BevView, render_bev, save_png};
-use trajtrack::sim::{Difficulty, SensorPreset, SimConfig, frame_bev, generate_scene};
+use glam::DVec2;
+use std::collections::BTreeMap;
+use trajtrack::render::{
+    BevBox, BevContent, BevTrack, BevView, category_colour, render_bev, save_png,
+};
+use trajtrack::sim::{AgentKind, Difficulty, SensorPreset, SimConfig, SimScene, generate_scene};
+
+/// Display name of a kind, used to pick its colour.
+fn kind_name(kind: AgentKind) -> &'static str {
+    match kind {
+        AgentKind::Car => "car",
+        AgentKind::Truck => "truck",
+        AgentKind::Bus => "bus",
+        AgentKind::Trailer => "trailer",
+        AgentKind::Pedestrian => "pedestrian",
+        AgentKind::Cyclist => "bicycle",
+    }
+}
+
+/// Frame `f` of `scene` in the global frame: its points, its boxes, and the trajectories of
+/// its objects over frames `0..=f`.
+fn frame_bev(scene: &SimScene, f: usize) -> BevContent {
+    let to_global = scene.sensor_to_global(f);
+    let frame = &scene.frames[f];
+    let points = (0..frame.points.len())
+        .map(|i| to_global.apply(frame.points.xyz(i)))
+        .collect();
+    let boxes = frame
+        .objects
+        .iter()
+        .map(|o| BevBox {
+            bbox: o.global_box,
+            rgb: category_colour(kind_name(o.kind)),
+            highlight: false,
+        })
+        .collect();
+    let mut paths: BTreeMap<u32, (AgentKind, Vec<DVec2>)> = BTreeMap::new();
+    for fr in &scene.frames[..=f] {
+        for o in &fr.objects {
+            paths
+                .entry(o.instance)
+                .or_insert((o.kind, Vec::new()))
+                .1
+                .push(o.global_box.center.truncate());
+        }
+    }
+    let mut tracks: Vec<BevTrack> = paths
+        .into_values()
+        .filter(|(_, c)| c.len() > 1)
+        .map(|(kind, centers)| BevTrack {
+            centers,
+            rgb: category_colour(kind_name(kind)),
+        })
+        .collect();
+    let ego: Vec<DVec2> = scene.frames[..=f]
+        .iter()
+        .map(|fr| fr.ego_pose.translation.truncate())
+        .collect();
+    tracks.push(BevTrack {
+        centers: ego,
+        rgb: [90, 200, 255],
+    });
+    BevContent {
+        points,
+        boxes,
+        tracks,
+    }
+}
 
 #[test]
 fn renders_a_generated_frame_to_png() {

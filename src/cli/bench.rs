@@ -17,21 +17,18 @@
 //! GFLOP/s counts model work: Stage 1 from
 //! [`Stage1Config::macs_reference_scene`] (the reference car scene of docs/stage1.md §9,
 //! not the measured active sets), plus the IMM's literal schedule of
-//! docs/imm.md §11 scaled to the config ([`imm_macs`]); the GPU runs
+//! docs/imm.md §11 scaled to the config ([`ImmConfig::macs`]); the GPU runs
 //! exact shortcuts that skip part of that IMM work.
 
 use super::CliResult;
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::time::Instant;
 use trajtrack::geometry::{Box3, PointCloud};
 use trajtrack::gpu::{Gpu, host_rss_bytes};
-use trajtrack::model::imm::{ImmConfig, ImmReference, ImmVariant};
+use trajtrack::model::imm::ImmConfig;
 use trajtrack::model::stage1::Stage1Config;
-use trajtrack::model::stage1::load::Stage1Weights;
 use trajtrack::sim::{self, AgentKind, Difficulty, SensorPreset, SimConfig};
 use trajtrack::tracker::refine::decide;
 use trajtrack::tracker::trajtrack::{TrajTrackBatch, TrajTrackConfig, TrajTrackModel};
@@ -111,75 +108,6 @@ impl Plan {
 
 /// Key frames in the simulated scene (5 s at 2 Hz).
 const SCENE_FRAMES: usize = 10;
-
-/// The lite configuration's IMM: the released layout at a quarter width.
-pub fn lite_imm() -> ImmConfig {
-    ImmConfig {
-        model_dim: 64,
-        ff_dim: 128,
-        num_heads: 4,
-        out_mlp_dims: vec![128, 64],
-        ..ImmConfig::released()
-    }
-}
-
-/// A [`TrajTrackModel`] with random weights: Stage 1 of `stage1_preset`
-/// (see [`Stage1Weights::random`]) and an IMM of `imm` (see
-/// [`ImmReference::random`]), both from `seed`.
-pub fn random_model(
-    stage1_preset: &str,
-    imm: ImmConfig,
-    seed: u64,
-) -> Result<TrajTrackModel, Box<dyn std::error::Error>> {
-    let cfg = Stage1Config::preset(stage1_preset)
-        .ok_or_else(|| format!("unknown Stage 1 preset `{stage1_preset}`"))?;
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    Ok(TrajTrackModel {
-        stage1: Stage1Weights::random(&cfg, &mut rng),
-        imm: ImmReference::random(imm, &mut rng)?,
-        weights_hash: format!("random:{stage1_preset}:seed{seed}"),
-    })
-}
-
-/// Multiply-accumulates of one IMM call for one target with `samples`
-/// trajectory samples, on the literal schedule of docs/imm.md §11
-/// (past encoder once, p_z_net per sample, 12 full decoder passes with
-/// the cross-attention K/V re-projected each pass); `None` for the MLP
-/// variant, which docs/imm.md §11 does not cover.
-pub fn imm_macs(c: &ImmConfig, samples: usize) -> Option<f64> {
-    if c.variant != ImmVariant::Trajformer {
-        return None;
-    }
-    let (d, ff, tp, tf) = (
-        c.model_dim as f64,
-        c.ff_dim as f64,
-        c.history_len as f64,
-        c.horizon as f64,
-    );
-    let (le, ld, k) = (
-        c.encoder_layers as f64,
-        c.decoder_layers as f64,
-        samples as f64,
-    );
-    let encoder = tp * 6.0 * d
-        + tp * 2.0 * d * d
-        + le * (tp * (4.0 * d * d + 2.0 * d * ff) + 2.0 * tp * tp * d);
-    let prior = k * d * 2.0 * c.nz as f64;
-    let mut head = 0.0;
-    let mut width = d;
-    for &m in &c.out_mlp_dims {
-        head += width * m as f64;
-        width = m as f64;
-    }
-    head += width * 2.0;
-    let per_token =
-        c.decoder_input_dim() as f64 * d + 2.0 * d * d + ld * (6.0 * d * d + 2.0 * d * ff) + head;
-    let sum_l = tf * (tf + 1.0) / 2.0;
-    let sum_l2 = tf * (tf + 1.0) * (2.0 * tf + 1.0) / 6.0;
-    let cross_kv = tf * ld * 2.0 * tp * d * d;
-    let attention = ld * (2.0 * d * sum_l2 + 2.0 * tp * d * sum_l);
-    Some(encoder + prior + k * (sum_l * per_token + cross_kv + attention))
-}
 
 /// The frames and tracked cars every configuration runs on.
 struct Inputs {
@@ -379,6 +307,17 @@ impl<'g, 'i> Run<'g, 'i> {
     }
 }
 
+/// Random weights of the Stage 1 preset `stage1` and the IMM `imm`.
+fn random_model(
+    stage1: &str,
+    imm: ImmConfig,
+    seed: u64,
+) -> Result<TrajTrackModel, Box<dyn std::error::Error>> {
+    let cfg =
+        Stage1Config::preset(stage1).ok_or_else(|| format!("unknown Stage 1 preset `{stage1}`"))?;
+    Ok(TrajTrackModel::random(&cfg, imm, seed)?)
+}
+
 fn lite_setup(args: &Args) -> Result<Setup, Box<dyn std::error::Error>> {
     // A weights file names the configuration after itself, so no report
     // passes its numbers off as the lite preset's.
@@ -390,7 +329,7 @@ fn lite_setup(args: &Args) -> Result<Setup, Box<dyn std::error::Error>> {
         ),
         None => (
             "lite".into(),
-            random_model("lite-car", lite_imm(), args.seed)?,
+            random_model("lite-car", ImmConfig::lite(), args.seed)?,
         ),
     };
     Ok(Setup { name, model })
@@ -447,8 +386,8 @@ fn measure(
         .global_rule
         .latent()
         .sample_count(imm_config);
-    let per_target = setup.model.stage1.config.macs_reference_scene()
-        + imm_macs(imm_config, samples).unwrap_or(0.0);
+    let per_target =
+        setup.model.stage1.config.macs_reference_scene() + imm_config.macs(samples).unwrap_or(0.0);
     let gflop_per_frame = 2.0 * per_target * targets as f64 / 1e9;
     let fps = 1e3 * frames as f64 / total_ms;
     Ok(ConfigReport {
@@ -694,17 +633,11 @@ mod tests {
     use super::*;
 
     #[test]
-    fn imm_macs_match_the_spec_for_the_released_config() {
-        // docs/imm.md §11: about 741 M MACs for K = 5, of which
-        // the past encoder is 4.74 M and p_z_net on 5 copies 0.08 M.
-        let c = ImmConfig::released();
-        let total = imm_macs(&c, 5).unwrap();
-        assert!((total / 741e6 - 1.0).abs() < 0.005, "{total}");
-        let decoder = imm_macs(&c, 1).unwrap() - imm_macs(&c, 0).unwrap();
-        assert!((decoder * 5.0 / 736.2e6 - 1.0).abs() < 0.005, "{decoder}");
-        let encoder = imm_macs(&c, 0).unwrap();
-        assert!((encoder / 4.74e6 - 1.0).abs() < 0.005, "{encoder}");
-        assert!(imm_macs(&lite_imm(), 5).unwrap() < total / 10.0);
+    fn random_models_build() {
+        let m = random_model("lite-car", ImmConfig::lite(), 1).unwrap();
+        assert_eq!(m.stage1.config.name, "lite-car");
+        assert_eq!(m.weights_hash, "random:lite-car:seed1");
+        assert!(random_model("no-such-preset", ImmConfig::lite(), 1).is_err());
     }
 
     #[test]
@@ -748,13 +681,5 @@ mod tests {
         assert_eq!(pass_group("conv_out"), "to_bev+conv_out");
         assert_eq!(pass_group("imm.decoder"), "imm");
         assert_eq!(pass_group("fuser"), "fuser");
-    }
-
-    #[test]
-    fn lite_imm_is_valid_and_random_models_build() {
-        lite_imm().validate().unwrap();
-        let m = random_model("lite-car", lite_imm(), 1).unwrap();
-        assert_eq!(m.stage1.config.name, "lite-car");
-        assert!(random_model("no-such-preset", lite_imm(), 1).is_err());
     }
 }

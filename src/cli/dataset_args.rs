@@ -1,26 +1,34 @@
 //! The dataset options `eval` and `render` share, and the opening of the
 //! dataset they name ([`trajtrack::data::Dataset`]).
 
+use clap::builder::{PossibleValuesParser, TypedValueParser};
 use std::path::Path;
 use trajtrack::data::{DataError, Dataset, DatasetFormat};
+use trajtrack::options::OptionValue;
 
-/// Dataset layout on the command line.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum FormatArg {
-    /// Detect from the folder.
-    Auto,
-    /// KITTI tracking (`training/` or the folder holding it).
-    Kitti,
-    /// nuScenes v1.0 dataroot (`<version>/*.json`, `samples/LIDAR_TOP/`).
-    Nuscenes,
+/// `--format`: `auto` (detect from the folder, `None`) or a
+/// [`DatasetFormat`] by name.
+fn format_parser() -> impl TypedValueParser<Value = Option<DatasetFormat>> {
+    PossibleValuesParser::new(
+        std::iter::once(AUTO).chain(DatasetFormat::VALUES.iter().map(|f| f.value_name())),
+    )
+    .try_map(|s| match s.as_str() {
+        AUTO => Ok(None),
+        name => DatasetFormat::from_name(name).map(Some),
+    })
 }
+
+/// The `--format` value that detects the layout.
+const AUTO: &str = "auto";
 
 /// Layout, version and split of the dataset a command reads.
 #[derive(clap::Args)]
 pub struct DatasetArgs {
-    /// Dataset layout.
-    #[arg(long, value_enum, default_value_t = FormatArg::Auto)]
-    format: FormatArg,
+    /// Dataset layout (`auto`: detected from the folder).
+    // Spelled out so that clap takes the parser's `Option` as the value,
+    // not as an optional argument.
+    #[arg(long, value_parser = format_parser(), default_value = AUTO)]
+    format: ::std::option::Option<DatasetFormat>,
     /// nuScenes version folder.
     #[arg(long, default_value = "v1.0-trainval")]
     version: String,
@@ -35,12 +43,7 @@ impl DatasetArgs {
     /// Opens the dataset at `path` (either KITTI folder level); returns it
     /// with the split to read.
     pub fn open(&self, path: &Path) -> Result<(Dataset, String), DataError> {
-        let format = match self.format {
-            FormatArg::Auto => None,
-            FormatArg::Kitti => Some(DatasetFormat::Kitti),
-            FormatArg::Nuscenes => Some(DatasetFormat::Nuscenes),
-        };
-        let dataset = Dataset::open(path, format, &self.version)?;
+        let dataset = Dataset::open(path, self.format, &self.version)?;
         let split = self
             .split
             .clone()

@@ -14,8 +14,9 @@ use trajtrack::data::{Category, DatasetFormat, Tracklet, total_frames};
 use trajtrack::eval::SuccessPrecision;
 use trajtrack::eval::estimates::write_moving_tracklets;
 use trajtrack::eval::ope::summarize;
+use trajtrack::eval::plots::curve_series;
 use trajtrack::gpu::Gpu;
-use trajtrack::render::curves::curves_png;
+use trajtrack::render::curves::{CurveSeries, curves_png};
 use trajtrack::sim::{Difficulty, SensorPreset, SimConfig, generate_scene, scene_tracklets};
 use trajtrack::tracker::refine::{BlendSettings, GlobalRule};
 
@@ -131,8 +132,7 @@ pub fn run(args: Args) -> CliResult {
         println!("{r}");
     }
     let curves = args.out.join("curves.png");
-    let series: Vec<(&str, &SuccessPrecision)> =
-        pooled.iter().map(|(l, a)| (l.as_str(), a)).collect();
+    let series: Vec<CurveSeries> = pooled.iter().map(|(l, a)| curve_series(l, a)).collect();
     curves_png(&series, &curves)?;
     for path in std::iter::once(&curves).chain(&views) {
         println!("wrote {}", path.display());

@@ -6,10 +6,10 @@
 //! (`oracle`, labelled "oracle (uses ground truth)" everywhere), and the
 //! baselines `kalman` (classical filter) and `zero` (the first box held).
 
-use super::CliResult;
 use super::dataset_args::DatasetArgs;
 use super::progress;
 use super::runner::{Method, RunSettings, run_tracker, weights_for};
+use super::{CliResult, option_parser};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -52,11 +52,11 @@ pub struct Args {
     #[arg(long, default_value_t = 0.5)]
     lambda: f64,
     /// How b_global is formed from the IMM's samples.
-    #[arg(long, value_enum, default_value_t = GlobalRule::PriorMean)]
+    #[arg(long, value_parser = option_parser::<GlobalRule>(), default_value = "prior-mean")]
     global_rule: GlobalRule,
     /// `--refine blend` settings: σ scale, points at which b_local's variance
     /// doubles, b_global's floor (m), spread scale (default: the shipped tuning).
-    #[arg(long, value_parser = parse_blend)]
+    #[arg(long)]
     blend: Option<BlendSettings>,
     /// Writes success/precision curves and bird's-eye views of the worst tracklets here.
     #[arg(long)]
@@ -188,30 +188,6 @@ pub fn print_table(runs: &[(&str, &[SummaryRow])]) {
             .map(|r| cell(format!("{:.1} / {:.1}", r.success, r.precision)))
             .collect();
         println!("{tracker:<42}{scores}");
-    }
-}
-
-/// `a,b,c,d` → the blend's four settings, in [`BlendSettings`] field order.
-fn parse_blend(s: &str) -> Result<BlendSettings, String> {
-    let v: Vec<f64> = s
-        .split(',')
-        .map(|x| x.trim().parse::<f64>())
-        .collect::<Result<_, _>>()
-        .map_err(|e| format!("--blend `{s}`: {e}"))?;
-    match v[..] {
-        [local_scale, points_half, global_floor, spread_scale]
-            if v.iter().all(|x| x.is_finite() && *x >= 0.0) =>
-        {
-            Ok(BlendSettings {
-                local_scale,
-                points_half,
-                global_floor,
-                spread_scale,
-            })
-        }
-        _ => Err(format!(
-            "--blend `{s}`: expected four non-negative numbers: sigma scale, points, floor (m), spread scale"
-        )),
     }
 }
 

@@ -9,8 +9,10 @@ mod render;
 mod runner;
 mod simulate;
 
+use clap::builder::{PossibleValuesParser, TypedValueParser};
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
+use trajtrack::options::OptionValue;
 
 /// Result type of every subcommand.
 pub type CliResult = Result<(), Box<dyn std::error::Error>>;
@@ -38,6 +40,13 @@ enum Command {
     Simulate(simulate::Args),
     /// Renders a bird's-eye-view PNG of a dataset frame or tracklet.
     Render(render::Args),
+}
+
+/// The parser of an option type of the library: its value names are the
+/// possible values, parsed with [`OptionValue::from_name`].
+pub fn option_parser<T: OptionValue + Send + Sync>() -> impl TypedValueParser<Value = T> {
+    PossibleValuesParser::new(T::VALUES.iter().map(|v| v.value_name()))
+        .try_map(|s| T::from_name(&s))
 }
 
 /// Points `XDG_RUNTIME_DIR` at a private directory when it is unset or not a

@@ -8,52 +8,23 @@
 //! A `trajtrack-sim.json` manifest records the settings, which scene went where and which
 //! reader split finds them.
 
-use super::CliResult;
 use super::progress;
+use super::{CliResult, option_parser};
 use std::path::{Path, PathBuf};
 use trajtrack::data::{Category, kitti, nuscenes};
 use trajtrack::eval::ope::box_record;
 use trajtrack::geometry::count_points_in_box;
 use trajtrack::sim::{self, Difficulty, OutputFormat, SensorPreset, SimConfig};
 
-/// Sensor preset on the command line.
-#[derive(Clone, Copy, Debug, clap::ValueEnum)]
-pub enum PresetArg {
-    /// 32-beam HDL-32E, 2 Hz key frames.
-    Nuscenes,
-    /// 64-beam HDL-64E, 10 Hz.
-    Kitti,
-}
-
-/// Output format on the command line.
-#[derive(Clone, Copy, Debug, clap::ValueEnum)]
-pub enum FormatArg {
-    /// nuScenes v1.0 (`v1.0-trainval/` tables, `samples/LIDAR_TOP/`).
-    Nuscenes,
-    /// KITTI tracking (`training/velodyne`, `label_02`, `calib`).
-    Kitti,
-}
-
-/// Difficulty on the command line.
-#[derive(Clone, Copy, Debug, clap::ValueEnum)]
-pub enum DifficultyArg {
-    /// Light traffic, close annotations, few lost returns.
-    Easy,
-    /// nuScenes-like sparsity.
-    Standard,
-    /// Dense traffic, far annotations, many lost returns.
-    Hard,
-}
-
 /// Arguments of `trajtrack simulate`.
 #[derive(clap::Args)]
 pub struct Args {
     /// Sensor preset.
-    #[arg(long, value_enum, default_value = "nuscenes")]
-    preset: PresetArg,
+    #[arg(long, value_parser = option_parser::<SensorPreset>(), default_value = "nuscenes")]
+    preset: SensorPreset,
     /// Output format (defaults to the preset's own).
-    #[arg(long, value_enum)]
-    format: Option<FormatArg>,
+    #[arg(long, value_parser = option_parser::<OutputFormat>())]
+    format: Option<OutputFormat>,
     /// Number of scenes in all (training + validation).
     #[arg(long, default_value_t = 10)]
     scenes: usize,
@@ -67,8 +38,8 @@ pub struct Args {
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Difficulty preset.
-    #[arg(long, value_enum, default_value = "standard")]
-    difficulty: DifficultyArg,
+    #[arg(long, value_parser = option_parser::<Difficulty>(), default_value = "standard")]
+    difficulty: Difficulty,
     /// Keep only points within this many metres of an annotated box (default: keep all).
     #[arg(long)]
     crop: Option<f64>,
@@ -101,25 +72,13 @@ pub fn run(args: Args) -> CliResult {
         .unwrap_or((args.scenes / 5).max(1))
         .min(args.scenes);
     let n_train = args.scenes - n_val;
-    let preset = match args.preset {
-        PresetArg::Nuscenes => SensorPreset::Nuscenes,
-        PresetArg::Kitti => SensorPreset::Kitti,
-    };
-    let format = match args.format.unwrap_or(match args.preset {
-        PresetArg::Nuscenes => FormatArg::Nuscenes,
-        PresetArg::Kitti => FormatArg::Kitti,
-    }) {
-        FormatArg::Nuscenes => OutputFormat::Nuscenes,
-        FormatArg::Kitti => OutputFormat::Kitti,
-    };
-    let difficulty = match args.difficulty {
-        DifficultyArg::Easy => Difficulty::Easy,
-        DifficultyArg::Standard => Difficulty::Standard,
-        DifficultyArg::Hard => Difficulty::Hard,
-    };
+    let format = args.format.unwrap_or(match args.preset {
+        SensorPreset::Nuscenes => OutputFormat::Nuscenes,
+        SensorPreset::Kitti => OutputFormat::Kitti,
+    });
     let config = SimConfig {
-        preset,
-        difficulty,
+        preset: args.preset,
+        difficulty: args.difficulty,
         frames: args.frames,
         seed: args.seed,
     };

@@ -13,6 +13,7 @@ use serde::Deserialize;
 use crate::data::kitti::{self, KittiTracking, split_sequences};
 use crate::data::nuscenes::{self, NuScenes, split_scenes};
 use crate::data::{Category, DataError, Tracklet};
+use crate::options::option_values;
 
 /// The manifest `trajtrack simulate` writes at the top of its output.
 pub const SIM_MANIFEST: &str = "trajtrack-sim.json";
@@ -25,6 +26,11 @@ pub enum DatasetFormat {
     /// nuScenes v1.0 (`<version>/*.json`, `samples/LIDAR_TOP/`).
     Nuscenes,
 }
+
+option_values!(DatasetFormat, "dataset format", {
+    Kitti => "kitti",
+    Nuscenes => "nuscenes",
+});
 
 impl DatasetFormat {
     /// "KITTI" or "nuScenes".

@@ -7,9 +7,11 @@
 //! scores, [`travel::static_share`] says how many of a table's tracklets
 //! hardly move.
 
+#[cfg(feature = "render")]
 pub mod estimates;
 pub mod ope;
 pub mod oracle;
+#[cfg(feature = "render")]
 pub mod plots;
 mod success;
 mod thresholds;

@@ -5,12 +5,25 @@
 use super::SuccessPrecision;
 use super::ope::{FrameRecord, TrackletRecord, summarize};
 use crate::geometry::{Box3, PointCloud};
-use crate::render::curves::curves_png;
+use crate::render::curves::{CurveSeries, curves_png};
 use crate::render::font::draw_text;
 use crate::render::{BevBox, BevContent, BevTrack, BevView, RenderError, render_bev, save_png};
 use glam::{DVec2, DVec3};
 use std::path::{Path, PathBuf};
 use tiny_skia::Pixmap;
+
+/// The curves-plot series of one accumulator.
+pub fn curve_series(name: &str, acc: &SuccessPrecision) -> CurveSeries {
+    let (success, precision) = acc.curve_points();
+    CurveSeries {
+        name: name.to_string(),
+        success: success.to_vec(),
+        precision: precision.to_vec(),
+        success_score: acc.success(),
+        precision_score: acc.precision(),
+        frames: acc.frames(),
+    }
+}
 
 /// Colour of the ground-truth boxes and track (white, off the points' height ramp of
 /// blue, green, yellow and red).
@@ -270,9 +283,13 @@ pub fn write_eval_plots(
         pooled.merge(acc);
     }
     let label = if label.is_empty() { "all" } else { label };
-    let mut series = vec![(label, &pooled)];
+    let mut series = vec![curve_series(label, &pooled)];
     if by_category.len() > 1 {
-        series.extend(by_category.iter().map(|(name, acc)| (name.as_str(), acc)));
+        series.extend(
+            by_category
+                .iter()
+                .map(|(name, acc)| curve_series(name, acc)),
+        );
     }
     let curves = dir.join("curves.png");
     curves_png(&series, &curves)?;

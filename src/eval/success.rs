@@ -70,6 +70,18 @@ impl SuccessPrecision {
         self.fractions(&self.distance_passes)
     }
 
+    /// The (threshold, percent) points of the success curve (τ in 0..1) and
+    /// of the precision curve (δ in 0..2 m), for plots.
+    pub fn curve_points(&self) -> ([[f64; 2]; NUM_THRESHOLDS], [[f64; 2]; NUM_THRESHOLDS]) {
+        let points = |curve: [f64; NUM_THRESHOLDS], x: [f32; NUM_THRESHOLDS]| {
+            std::array::from_fn(|i| [f64::from(x[i]), 100.0 * curve[i]])
+        };
+        (
+            points(self.success_curve(), success_thresholds()),
+            points(self.precision_curve(), precision_thresholds()),
+        )
+    }
+
     /// Success in percent: 100·trapz(s, τ)/1.
     pub fn success(&self) -> f64 {
         100.0 * trapz(&self.success_curve(), &success_thresholds()) / 1.0

@@ -4,7 +4,6 @@
 
 use super::font::{GLYPH_HEIGHT, draw_text, text_width};
 use super::{RenderError, paint, save_png};
-use crate::eval::{NUM_THRESHOLDS, SuccessPrecision, precision_thresholds, success_thresholds};
 use std::path::Path;
 use tiny_skia::{Color, PathBuilder, Pixmap, Rect, Stroke, Transform};
 
@@ -53,18 +52,21 @@ pub fn curves_size(series: usize) -> (u32, u32) {
     (2 * PANEL_WIDTH, PANEL_HEIGHT + legend)
 }
 
-/// The (threshold, percent) points of the success curve (τ in 0..1) and of the precision
-/// curve (δ in 0..2 m) of `acc`.
-pub fn curve_points(
-    acc: &SuccessPrecision,
-) -> ([[f64; 2]; NUM_THRESHOLDS], [[f64; 2]; NUM_THRESHOLDS]) {
-    let points = |curve: [f64; NUM_THRESHOLDS], x: [f32; NUM_THRESHOLDS]| {
-        std::array::from_fn(|i| [f64::from(x[i]), 100.0 * curve[i]])
-    };
-    (
-        points(acc.success_curve(), success_thresholds()),
-        points(acc.precision_curve(), precision_thresholds()),
-    )
+/// One series of a curves plot, in plain numbers.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CurveSeries {
+    /// Its name in the legend.
+    pub name: String,
+    /// (overlap threshold in 0..1, percent) points of the success curve.
+    pub success: Vec<[f64; 2]>,
+    /// (distance threshold in 0..2 m, percent) points of the precision curve.
+    pub precision: Vec<[f64; 2]>,
+    /// The success score the legend prints.
+    pub success_score: f64,
+    /// The precision score the legend prints.
+    pub precision_score: f64,
+    /// The frame count the legend prints.
+    pub frames: u64,
 }
 
 /// One panel: its place in the image and its x axis.
@@ -203,7 +205,7 @@ fn draw_curve(pixmap: &mut Pixmap, panel: &Panel, points: &[[f64; 2]], rgb: [u8;
 }
 
 /// Legend row `k`: a swatch in the series colour, its name, success, precision, frames.
-fn draw_legend_row(pixmap: &mut Pixmap, k: usize, name: &str, acc: &SuccessPrecision) {
+fn draw_legend_row(pixmap: &mut Pixmap, k: usize, series: &CurveSeries) {
     let rgb = series_colour(k);
     let top = (PANEL_HEIGHT + LEGEND_PAD + LEGEND_ROW * k as u32) as f32;
     let glyph_h = (GLYPH_HEIGHT * TEXT_SCALE) as f32;
@@ -213,25 +215,28 @@ fn draw_legend_row(pixmap: &mut Pixmap, k: usize, name: &str, acc: &SuccessPreci
         swatch.anti_alias = false;
         pixmap.fill_rect(rect, &swatch, Transform::identity(), None);
     }
-    let name: String = name.chars().take(NAME_CHARS).collect();
+    let name: String = series.name.chars().take(NAME_CHARS).collect();
     let columns = [
         (MARGIN[0] + 40.0, name),
-        (MARGIN[0] + 360.0, format!("SUCCESS {:.2}", acc.success())),
+        (
+            MARGIN[0] + 360.0,
+            format!("SUCCESS {:.2}", series.success_score),
+        ),
         (
             MARGIN[0] + 560.0,
-            format!("PRECISION {:.2}", acc.precision()),
+            format!("PRECISION {:.2}", series.precision_score),
         ),
-        (MARGIN[0] + 790.0, format!("FRAMES {}", acc.frames())),
+        (MARGIN[0] + 790.0, format!("FRAMES {}", series.frames)),
     ];
     for (x, text) in columns {
         draw_text(pixmap, x as i64, y as i64, &text, TEXT, TEXT_SCALE);
     }
 }
 
-/// Renders the success and precision curves of `series` (name, accumulator) in one image
-/// of [`curves_size`]; series `k` is drawn in [`series_colour`]`(k)`. With no series only
-/// the axes are drawn.
-pub fn render_curves(series: &[(&str, &SuccessPrecision)]) -> Result<Pixmap, RenderError> {
+/// Renders the success and precision curves of `series` in one image of
+/// [`curves_size`]; series `k` is drawn in [`series_colour`]`(k)`. With no
+/// series only the axes are drawn.
+pub fn render_curves(series: &[CurveSeries]) -> Result<Pixmap, RenderError> {
     let (w, h) = curves_size(series.len());
     if h > 8192 {
         return Err(RenderError::Size(h));
@@ -242,16 +247,20 @@ pub fn render_curves(series: &[(&str, &SuccessPrecision)]) -> Result<Pixmap, Ren
     for panel in [&SUCCESS_PANEL, &PRECISION_PANEL] {
         draw_axes(&mut pixmap, panel);
     }
-    for (k, (name, acc)) in series.iter().enumerate() {
-        let (success, precision) = curve_points(acc);
-        draw_curve(&mut pixmap, &SUCCESS_PANEL, &success, series_colour(k));
-        draw_curve(&mut pixmap, &PRECISION_PANEL, &precision, series_colour(k));
-        draw_legend_row(&mut pixmap, k, name, acc);
+    for (k, s) in series.iter().enumerate() {
+        draw_curve(&mut pixmap, &SUCCESS_PANEL, &s.success, series_colour(k));
+        draw_curve(
+            &mut pixmap,
+            &PRECISION_PANEL,
+            &s.precision,
+            series_colour(k),
+        );
+        draw_legend_row(&mut pixmap, k, s);
     }
     Ok(pixmap)
 }
 
 /// Writes [`render_curves`]`(series)` as a PNG at `path`.
-pub fn curves_png(series: &[(&str, &SuccessPrecision)], path: &Path) -> Result<(), RenderError> {
+pub fn curves_png(series: &[CurveSeries], path: &Path) -> Result<(), RenderError> {
     save_png(&render_curves(series)?, path)
 }

@@ -1,5 +1,7 @@
 //! Difficulty presets: traffic and clutter density (occlusion), annotation distance and sparsity.
 
+use crate::options::option_values;
+
 /// How hard the generated tracking data is.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Difficulty {
@@ -10,6 +12,12 @@ pub enum Difficulty {
     /// Dense traffic and clutter, far annotations, many lost returns.
     Hard,
 }
+
+option_values!(Difficulty, "difficulty", {
+    Easy => "easy",
+    Standard => "standard",
+    Hard => "hard",
+});
 
 /// The knobs a difficulty sets.
 #[derive(Clone, Copy, Debug, PartialEq)]

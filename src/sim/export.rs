@@ -9,6 +9,7 @@ use super::agents::AgentKind;
 use super::scene::SimScene;
 use crate::data::{AnnotatedBox, Category, FrameInput, SceneInput};
 use crate::geometry::{Box3, PointCloud};
+use crate::options::option_values;
 use glam::DVec3;
 
 /// The on-disk format to write.
@@ -19,6 +20,11 @@ pub enum OutputFormat {
     /// KITTI tracking `velodyne/`, `label_02/`, `calib/`.
     Kitti,
 }
+
+option_values!(OutputFormat, "output format", {
+    Nuscenes => "nuscenes",
+    Kitti => "kitti",
+});
 
 /// The dataset category of an agent kind in `format`, or `None` if the format has no such
 /// class (KITTI tracking labels only Car, Van, Pedestrian and Cyclist: trucks, buses and

@@ -32,7 +32,6 @@
 //! [`SimScene::sensor_to_global`] maps them to the global frame.
 
 mod agents;
-mod bev;
 mod difficulty;
 mod export;
 mod ground;
@@ -50,7 +49,6 @@ mod traffic;
 mod trajectories;
 
 pub use agents::AgentKind;
-pub use bev::frame_bev;
 pub use difficulty::{Difficulty, DifficultyParams};
 pub use export::{OutputFormat, category, scene_input};
 pub use ground::Ground;

@@ -1,5 +1,6 @@
 //! Spinning multi-beam LiDAR presets (nuScenes HDL-32E, KITTI HDL-64E).
 
+use crate::options::option_values;
 use glam::DVec3;
 
 /// Which real sensor set-up a simulated scene imitates.
@@ -10,6 +11,11 @@ pub enum SensorPreset {
     /// KITTI: a 64-beam HDL-64E at 10 Hz.
     Kitti,
 }
+
+option_values!(SensorPreset, "sensor preset", {
+    Nuscenes => "nuscenes",
+    Kitti => "kitti",
+});
 
 /// The geometry and error model of a spinning LiDAR.
 #[derive(Clone, Debug, PartialEq)]

@@ -5,6 +5,8 @@
 use super::Chosen;
 use crate::geometry::{Box3, IouMode, iou_3d};
 use crate::model::imm::Latent;
+use crate::options::{ParseOptionError, option_values};
+use std::str::FromStr;
 
 /// How b_local and b_global become the output box.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -57,6 +59,40 @@ impl Default for BlendSettings {
             points_half: 20.0,
             global_floor: 10.0,
             spread_scale: 1.0,
+        }
+    }
+}
+
+impl FromStr for BlendSettings {
+    type Err = ParseOptionError;
+
+    /// `a,b,c,d`: the four settings in field order, each a finite
+    /// non-negative number.
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        let invalid = || ParseOptionError {
+            option: "blend setting",
+            value: s.to_string(),
+            expected: vec![
+                "four non-negative numbers: sigma scale, points, floor (m), spread scale",
+            ],
+        };
+        let v: Vec<f64> = s
+            .split(',')
+            .map(|x| x.trim().parse::<f64>())
+            .collect::<Result<_, _>>()
+            .map_err(|_| invalid())?;
+        match v[..] {
+            [local_scale, points_half, global_floor, spread_scale]
+                if v.iter().all(|x| x.is_finite() && *x >= 0.0) =>
+            {
+                Ok(Self {
+                    local_scale,
+                    points_half,
+                    global_floor,
+                    spread_scale,
+                })
+            }
+            _ => Err(invalid()),
         }
     }
 }
@@ -120,17 +156,7 @@ impl Default for Refinement {
 }
 
 /// How one b_global is formed from the IMM's samples for the current frame.
-#[derive(
-    Clone,
-    Copy,
-    Debug,
-    Default,
-    PartialEq,
-    Eq,
-    serde::Serialize,
-    serde::Deserialize,
-    clap::ValueEnum,
-)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum GlobalRule {
     /// The mean of the K sampled positions.
@@ -142,28 +168,18 @@ pub enum GlobalRule {
     PriorMean,
 }
 
-impl GlobalRule {
-    /// Every rule, for measurements.
-    pub const ALL: [GlobalRule; 3] = [
-        GlobalRule::Mean,
-        GlobalRule::NearestLocal,
-        GlobalRule::PriorMean,
-    ];
+option_values!(GlobalRule, "global rule", {
+    Mean => "mean",
+    NearestLocal => "nearest-local",
+    PriorMean => "prior-mean",
+});
 
+impl GlobalRule {
     /// The latent the IMM must be run with for this rule.
     pub fn latent(&self) -> Latent<'static> {
         match self {
             GlobalRule::PriorMean => Latent::PriorMean,
             GlobalRule::Mean | GlobalRule::NearestLocal => Latent::Sampled,
-        }
-    }
-
-    /// The rule's name on the command line.
-    pub fn name(&self) -> &'static str {
-        match self {
-            GlobalRule::Mean => "mean",
-            GlobalRule::NearestLocal => "nearest-local",
-            GlobalRule::PriorMean => "prior-mean",
         }
     }
 

@@ -14,6 +14,7 @@ use crate::gpu::{Gpu, GpuError, Program, ProgramBuilder};
 use crate::model::imm::{
     ImmConfig, ImmError, ImmGpuTensors, ImmReference, ImmTarget, Latent, record_imm,
 };
+use crate::model::stage1::Stage1Config;
 use crate::model::stage1::backbone::capacities;
 use crate::model::stage1::load::{Stage1Weights, load_stage1};
 use crate::model::stage1::program::{
@@ -21,6 +22,9 @@ use crate::model::stage1::program::{
 };
 use crate::model::weights::{WeightFile, WeightsError};
 use crate::ops::voxelize::MAX_SLOTS;
+use crate::options::OptionValue;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
 
 /// Largest cloud a frame may hold; larger ones are an error.
 pub const MAX_CLOUD_POINTS: usize = 1 << 24;
@@ -108,6 +112,18 @@ impl TrajTrackModel {
             stage1: load_stage1(&file)?,
             imm: ImmReference::from_weights(&file)?,
             weights_hash: format!("fnv1a64:{:016x}", fnv1a64(&bytes)),
+        })
+    }
+
+    /// Random weights, for timing: Stage 1 of `stage1` (see
+    /// [`Stage1Weights::random`]) and an IMM of `imm` (see
+    /// [`ImmReference::random`]), both from `seed`.
+    pub fn random(stage1: &Stage1Config, imm: ImmConfig, seed: u64) -> Result<Self, TrackerError> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        Ok(Self {
+            stage1: Stage1Weights::random(stage1, &mut rng),
+            imm: ImmReference::random(imm, &mut rng)?,
+            weights_hash: format!("random:{}:seed{seed}", stage1.name),
         })
     }
 }
@@ -651,7 +667,7 @@ impl BatchTracker for TrajTrackBatch<'_> {
             Refinement::Paper { lambda } => {
                 format!(
                     "trajtrack paper (lambda {lambda}, {})",
-                    self.config.global_rule.name()
+                    self.config.global_rule.value_name()
                 )
             }
             Refinement::None => "trajtrack none (Stage 1 only)".to_string(),
@@ -661,7 +677,7 @@ impl BatchTracker for TrajTrackBatch<'_> {
                 b.points_half,
                 b.global_floor,
                 b.spread_scale,
-                self.config.global_rule.name()
+                self.config.global_rule.value_name()
             ),
         }
     }

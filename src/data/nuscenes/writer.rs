@@ -10,6 +10,15 @@ use crate::data::bin::{NUSCENES_VALUES_PER_POINT, encode_point_bin, write_file};
 use crate::data::scene::validate_scenes;
 use crate::data::{DataError, SceneInput};
 
+/// The map mask the devkit needs: a 1 × 1 transparent RGBA PNG.
+const MAP_MASK_PNG: [u8; 73] = [
+    0x89, 0x50, 0x4e, 0x47, 0x0d, 0x0a, 0x1a, 0x0a, 0x00, 0x00, 0x00, 0x0d, 0x49, 0x48, 0x44, 0x52,
+    0x00, 0x00, 0x00, 0x01, 0x00, 0x00, 0x00, 0x01, 0x08, 0x06, 0x00, 0x00, 0x00, 0x1f, 0x15, 0xc4,
+    0x89, 0x00, 0x00, 0x00, 0x10, 0x49, 0x44, 0x41, 0x54, 0x78, 0x01, 0x01, 0x05, 0x00, 0xfa, 0xff,
+    0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x05, 0x00, 0x01, 0x64, 0x78, 0x95, 0x38, 0x00, 0x00, 0x00,
+    0x00, 0x49, 0x45, 0x4e, 0x44, 0xae, 0x42, 0x60, 0x82,
+];
+
 /// The 13 tables of a devkit dataset, all written by [`write_dataset`].
 pub const DEVKIT_TABLES: [&str; 13] = [
     "attribute",
@@ -236,10 +245,7 @@ pub fn write_dataset(root: &Path, version: &str, scenes: &[SceneInput]) -> Resul
     );
     // The devkit checks at load time that each map's mask image exists.
     let map_file = "maps/trajtrack.png";
-    let mask = tiny_skia::Pixmap::new(1, 1)
-        .and_then(|p| p.encode_png().ok())
-        .ok_or_else(|| DataError::InvalidInput("cannot encode the map mask".to_string()))?;
-    write_file(&root.join(map_file), &mask)?;
+    write_file(&root.join(map_file), &MAP_MASK_PNG)?;
     t.insert(
         "map",
         vec![json!({"token": token(Kind::Map, 0), "log_tokens": log_tokens, "category": "semantic_prior", "filename": map_file})],
@@ -251,4 +257,15 @@ pub fn write_dataset(root: &Path, version: &str, scenes: &[SceneInput]) -> Resul
         write_file(&root.join(version).join(format!("{name}.json")), &bytes)?;
     }
     Ok(())
+}
+
+#[cfg(all(test, feature = "render"))]
+mod tests {
+    use super::MAP_MASK_PNG;
+
+    #[test]
+    fn map_mask_is_the_encoding_of_one_transparent_pixel() {
+        let pixel = tiny_skia::Pixmap::new(1, 1).expect("1 x 1 pixmap");
+        assert_eq!(pixel.encode_png().expect("encodes"), MAP_MASK_PNG);
+    }
 }

@@ -187,6 +187,61 @@ impl ImmConfig {
         Ok(())
     }
 
+    /// The lite widths of the shipped files (d 64, ff 128, 4 heads, head
+    /// MLP 128-64; docs/imm.md §1) with the released alignment: the IMM of
+    /// `trajtrack bench`'s lite configuration.
+    pub fn lite() -> Self {
+        Self {
+            model_dim: 64,
+            ff_dim: 128,
+            num_heads: 4,
+            out_mlp_dims: vec![128, 64],
+            ..Self::released()
+        }
+    }
+
+    /// Multiply-accumulates of one IMM call for one target with `samples`
+    /// trajectory samples, on the literal schedule of docs/imm.md §11
+    /// (past encoder once, p_z_net per sample, 12 full decoder passes with
+    /// the cross-attention K/V re-projected each pass); `None` for the MLP
+    /// variant, which docs/imm.md §11 does not cover.
+    pub fn macs(&self, samples: usize) -> Option<f64> {
+        if self.variant != ImmVariant::Trajformer {
+            return None;
+        }
+        let (d, ff, tp, tf) = (
+            self.model_dim as f64,
+            self.ff_dim as f64,
+            self.history_len as f64,
+            self.horizon as f64,
+        );
+        let (le, ld, k) = (
+            self.encoder_layers as f64,
+            self.decoder_layers as f64,
+            samples as f64,
+        );
+        let encoder = tp * 6.0 * d
+            + tp * 2.0 * d * d
+            + le * (tp * (4.0 * d * d + 2.0 * d * ff) + 2.0 * tp * tp * d);
+        let prior = k * d * 2.0 * self.nz as f64;
+        let mut head = 0.0;
+        let mut width = d;
+        for &m in &self.out_mlp_dims {
+            head += width * m as f64;
+            width = m as f64;
+        }
+        head += width * 2.0;
+        let per_token = self.decoder_input_dim() as f64 * d
+            + 2.0 * d * d
+            + ld * (6.0 * d * d + 2.0 * d * ff)
+            + head;
+        let sum_l = tf * (tf + 1.0) / 2.0;
+        let sum_l2 = tf * (tf + 1.0) * (2.0 * tf + 1.0) / 6.0;
+        let cross_kv = tf * ld * 2.0 * tp * d * d;
+        let attention = ld * (2.0 * d * sum_l2 + 2.0 * tp * d * sum_l);
+        Some(encoder + prior + k * (sum_l * per_token + cross_kv + attention))
+    }
+
     /// Width of one decoder input token: position (2), z (nz), heading (2).
     pub fn decoder_input_dim(&self) -> usize {
         2 + self.nz + 2
