@@ -10,14 +10,14 @@ mod tracker_common;
 use common::gpu;
 use glam::DVec3;
 use tracker_common::{car, frame, joined_weights};
-use trajtrack::eval::oracle::OracleTracker;
+use trajtrack::eval::oracle::{OracleError, OracleTracker};
 use trajtrack::geometry::{Box3, PointCloud};
 use trajtrack::model::stage1::program::near_box;
 use trajtrack::tracker::refine::{BlendSettings, GlobalRule, Refinement};
 use trajtrack::tracker::trajtrack::{
     TrackerError, TrajTrackBatch, TrajTrackConfig, TrajTrackModel, fit_rows,
 };
-use trajtrack::tracker::{BatchTracker, Chosen, TargetOutput, Tracker};
+use trajtrack::tracker::{Chosen, TargetOutput, Tracker};
 
 fn model() -> TrajTrackModel {
     let dir = std::env::temp_dir().join(format!("trajtrack-tracker-{}", std::process::id()));
@@ -279,19 +279,22 @@ fn bad_input_is_reported_and_never_mixes_targets() {
 
 #[test]
 fn the_oracle_refuses_to_run_without_ground_truth() {
+    use trajtrack::eval::ope::EvalTracker;
     let model = model();
     let (a0, _) = boxes(0);
     let mut oracle = OracleTracker::new(gpu(), &model, config(1)).unwrap();
     assert!(oracle.label().contains("oracle (uses ground truth)"));
-    assert!(oracle.uses_ground_truth());
     oracle.start(0, 1, &a0, &frame(&[a0])).unwrap();
     let (a1, _) = boxes(1);
     let cloud = frame(&[a1]);
     assert!(matches!(
-        oracle.step(&[(0, &cloud)]),
-        Err(TrackerError::NeedsGroundTruth(_))
+        oracle.step(&[(0, &cloud)], &[]),
+        Err(OracleError::TruthCount {
+            inputs: 1,
+            truth: 0
+        })
     ));
-    let out = oracle.step_with_truth(&[(0, &cloud)], &[a1]).unwrap();
+    let out = oracle.step(&[(0, &cloud)], &[a1]).unwrap();
     assert_eq!(out[0].samples.len(), model.imm.config().num_samples);
 }
 

@@ -6,10 +6,9 @@ use indicatif::ProgressBar;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use trajtrack::data::{DatasetFormat, Tracklet};
-use trajtrack::eval::ope::{TrackletRecord, run_ope};
+use trajtrack::eval::ope::{EvalTracker, TrackletRecord, run_ope};
 use trajtrack::eval::oracle::OracleTracker;
 use trajtrack::gpu::Gpu;
-use trajtrack::tracker::BatchTracker;
 use trajtrack::tracker::kalman::{KalmanConfig, KalmanTracker};
 use trajtrack::tracker::refine::{BlendSettings, GlobalRule, Refinement};
 use trajtrack::tracker::trajtrack::{TrajTrackBatch, TrajTrackConfig, TrajTrackModel};
@@ -140,7 +139,7 @@ fn shipped_weights(category: &str, format: DatasetFormat) -> Option<PathBuf> {
 /// Runs `tracker` over `tracklets`, appending their records and advancing
 /// the bar, which shows the message while they run; returns the tracker's
 /// label.
-fn drive<T: BatchTracker>(
+fn drive<T: EvalTracker>(
     tracker: &mut T,
     tracklets: &mut [Tracklet],
     batch: usize,

@@ -4,7 +4,7 @@
 
 use super::SuccessPrecision;
 use crate::data::{DataError, Tracklet};
-use crate::geometry::{Box3, IouMode, center_distance, iou_3d};
+use crate::geometry::{Box3, IouMode, PointCloud, center_distance, iou_3d};
 use crate::tracker::trajtrack::fnv1a64;
 use crate::tracker::{BatchTracker, Chosen, StepOutput};
 use serde::{Deserialize, Serialize};
@@ -52,6 +52,62 @@ pub struct TrackletRecord {
     pub frames: Vec<FrameRecord>,
 }
 
+/// What the evaluation drives: every [`BatchTracker`], which never sees
+/// the ground truth after frame 0, and the `oracle` mode
+/// ([`super::oracle::OracleTracker`]), the one tracker that reads it.
+pub trait EvalTracker {
+    /// The tracker's error type.
+    type Error: std::error::Error + Send + Sync + 'static;
+
+    /// A name for reports.
+    fn label(&self) -> String;
+
+    /// (Re)starts `slot` from a first-frame box and cloud (see
+    /// [`BatchTracker::start`]).
+    fn start(
+        &mut self,
+        slot: usize,
+        key: u64,
+        first: &Box3,
+        cloud: &PointCloud,
+    ) -> Result<(), Self::Error>;
+
+    /// Advances each listed slot by one frame; `truth[i]` is input i's
+    /// current ground-truth box. One output per input, in order.
+    fn step(
+        &mut self,
+        inputs: &[(usize, &PointCloud)],
+        truth: &[Box3],
+    ) -> Result<Vec<StepOutput>, Self::Error>;
+}
+
+impl<T: BatchTracker> EvalTracker for T {
+    type Error = T::Error;
+
+    fn label(&self) -> String {
+        BatchTracker::label(self)
+    }
+
+    fn start(
+        &mut self,
+        slot: usize,
+        key: u64,
+        first: &Box3,
+        cloud: &PointCloud,
+    ) -> Result<(), Self::Error> {
+        BatchTracker::start(self, slot, key, first, cloud)
+    }
+
+    /// [`BatchTracker::step`]: the ground truth is not passed on.
+    fn step(
+        &mut self,
+        inputs: &[(usize, &PointCloud)],
+        _truth: &[Box3],
+    ) -> Result<Vec<StepOutput>, Self::Error> {
+        BatchTracker::step(self, inputs)
+    }
+}
+
 /// Failure of an evaluation run.
 #[derive(Debug, thiserror::Error)]
 pub enum OpeError<E: std::error::Error + 'static> {
@@ -88,7 +144,7 @@ struct Active {
 /// `done` with each finished tracklet's record (in completion order) and
 /// `progress` with the number of frames evaluated so far. Clouds are
 /// released as soon as they are used, so memory stays bounded.
-pub fn run_ope<T: BatchTracker>(
+pub fn run_ope<T: EvalTracker>(
     tracker: &mut T,
     tracklets: &mut [Tracklet],
     batch: usize,
@@ -151,16 +207,11 @@ pub fn run_ope<T: BatchTracker>(
             for &(slot, t, f) in &work {
                 inputs.push((slot, tracklets[t].frames[f].cloud()?));
             }
-            if tracker.uses_ground_truth() {
-                let truth: Vec<Box3> = work
-                    .iter()
-                    .map(|&(_, t, f)| tracklets[t].frames[f].gt)
-                    .collect();
-                tracker.step_with_truth(&inputs, &truth)
-            } else {
-                tracker.step(&inputs)
-            }
-            .map_err(OpeError::Tracker)?
+            let truth: Vec<Box3> = work
+                .iter()
+                .map(|&(_, t, f)| tracklets[t].frames[f].gt)
+                .collect();
+            tracker.step(&inputs, &truth).map_err(OpeError::Tracker)?
         };
         for (&(slot, t, f), out) in work.iter().zip(&outputs) {
             let frame = &mut tracklets[t].frames[f];

@@ -2,19 +2,40 @@
 //! picks among b_local and the IMM's samples with the current frame's
 //! ground truth (docs/deviations.md §1). It exists only to compare with
 //! the published numbers; every report of it says "oracle (uses ground
-//! truth)". The library's [`crate::tracker::Tracker`] cannot run it.
+//! truth)". It is no [`crate::tracker::BatchTracker`]: only the
+//! evaluation ([`EvalTracker`]) gives the ground truth, through the
+//! engine's [`TrajTrackBatch::step_with`] seam.
 
+use super::ope::EvalTracker;
 use crate::geometry::{Box3, IouMode, PointCloud, iou_3d};
 use crate::gpu::Gpu;
-use crate::tracker::refine::{GlobalRule, global_box};
-use crate::tracker::trajtrack::{TrackerError, TrajTrackBatch, TrajTrackConfig, TrajTrackModel};
-use crate::tracker::{BatchTracker, Chosen, StepOutput};
+use crate::tracker::refine::{Decision, GlobalRule, global_box};
+use crate::tracker::trajtrack::{
+    TrackerError, TrajTrackBatch, TrajTrackConfig, TrajTrackModel, step_output,
+};
+use crate::tracker::{Chosen, StepOutput};
 
 /// The label of every oracle output and report.
 pub const ORACLE_LABEL: &str = "oracle (uses ground truth)";
 
 /// The released trigger: refine when IoU(GT, b_local) ≤ this.
 const TRIGGER: f64 = 0.5;
+
+/// Failure of the oracle.
+#[derive(Debug, thiserror::Error)]
+pub enum OracleError {
+    /// The engine failed.
+    #[error(transparent)]
+    Tracker(#[from] TrackerError),
+    /// Not one ground-truth box per input.
+    #[error("{inputs} inputs but {truth} ground-truth boxes")]
+    TruthCount {
+        /// Inputs of the step.
+        inputs: usize,
+        /// Ground-truth boxes given.
+        truth: usize,
+    },
+}
 
 /// TrajTrack with the released code's ground-truth selection.
 pub struct OracleTracker<'g> {
@@ -62,8 +83,8 @@ pub fn oracle_choice(
     (best.0, best.1)
 }
 
-impl BatchTracker for OracleTracker<'_> {
-    type Error = TrackerError;
+impl EvalTracker for OracleTracker<'_> {
+    type Error = OracleError;
 
     fn label(&self) -> String {
         ORACLE_LABEL.to_string()
@@ -75,41 +96,32 @@ impl BatchTracker for OracleTracker<'_> {
         key: u64,
         first: &Box3,
         cloud: &PointCloud,
-    ) -> Result<(), TrackerError> {
-        self.engine.start_slot(slot, key, first, cloud)
+    ) -> Result<(), OracleError> {
+        Ok(self.engine.start_slot(slot, key, first, cloud)?)
     }
 
-    fn step(&mut self, _inputs: &[(usize, &PointCloud)]) -> Result<Vec<StepOutput>, TrackerError> {
-        Err(TrackerError::NeedsGroundTruth(ORACLE_LABEL.to_string()))
-    }
-
-    fn uses_ground_truth(&self) -> bool {
-        true
-    }
-
-    fn step_with_truth(
+    fn step(
         &mut self,
         inputs: &[(usize, &PointCloud)],
         truth: &[Box3],
-    ) -> Result<Vec<StepOutput>, TrackerError> {
+    ) -> Result<Vec<StepOutput>, OracleError> {
         if truth.len() != inputs.len() {
-            return Err(TrackerError::NeedsGroundTruth(ORACLE_LABEL.to_string()));
-        }
-        let proposals = self.engine.propose(inputs)?;
-        let mut out = Vec::with_capacity(inputs.len());
-        for ((p, &(slot, cloud)), gt) in proposals.into_iter().zip(inputs).zip(truth) {
-            // b_global carries the previous output's z, size and yaw.
-            let (pred, chosen) = oracle_choice(gt, &p.local, &p.global, &p.samples);
-            self.engine.commit(slot, pred, cloud, p.crop_points[1])?;
-            out.push(StepOutput {
-                pred,
-                local: Some(p.local),
-                global: Some(p.global),
-                chosen,
-                samples: p.samples,
+            return Err(OracleError::TruthCount {
+                inputs: inputs.len(),
+                truth: truth.len(),
             });
         }
-        Ok(out)
+        let steps = self.engine.step_with(inputs, |i, p| {
+            // b_global carries the previous output's z, size and yaw.
+            let (pred, chosen) = oracle_choice(&truth[i], &p.local, &p.global, &p.samples);
+            Decision {
+                pred,
+                chosen,
+                iou_local_global: iou_3d(&p.local, &p.global, IouMode::Exact),
+                local_weight: if chosen == Chosen::Local { 1.0 } else { 0.0 },
+            }
+        })?;
+        Ok(steps.iter().map(|(p, d)| step_output(p, d)).collect())
     }
 }
 

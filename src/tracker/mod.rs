@@ -67,23 +67,6 @@ pub trait BatchTracker {
     /// Advances each listed slot by one frame with its current cloud;
     /// returns one output per input, in order.
     fn step(&mut self, inputs: &[(usize, &PointCloud)]) -> Result<Vec<StepOutput>, Self::Error>;
-
-    /// Whether the evaluation must call [`BatchTracker::step_with_truth`]:
-    /// only the `oracle` mode, which reproduces the released code's
-    /// ground-truth selection, says yes.
-    fn uses_ground_truth(&self) -> bool {
-        false
-    }
-
-    /// [`BatchTracker::step`] with each input's current ground-truth box;
-    /// trackers that do not use it ignore it.
-    fn step_with_truth(
-        &mut self,
-        inputs: &[(usize, &PointCloud)],
-        _truth: &[Box3],
-    ) -> Result<Vec<StepOutput>, Self::Error> {
-        self.step(inputs)
-    }
 }
 
 /// A slot was stepped before it was started.

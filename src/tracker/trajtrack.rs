@@ -75,9 +75,6 @@ pub enum TrackerError {
         /// The limit.
         limit: usize,
     },
-    /// The mode needs the ground truth, which only the evaluation gives.
-    #[error("`{0}` needs the ground truth of every frame (evaluation only)")]
-    NeedsGroundTruth(String),
 }
 
 /// The weights of both stages.
@@ -619,17 +616,30 @@ impl<'g> TrajTrackBatch<'g> {
         Ok(())
     }
 
-    /// [`propose`](Self::propose), the configured refinement and
-    /// [`commit`](Self::commit) for each input.
+    /// [`step_with`](Self::step_with) the configured refinement.
     pub fn step_refined(
         &mut self,
         inputs: &[(usize, &PointCloud)],
     ) -> Result<Vec<(Proposal, Decision)>, TrackerError> {
+        let refinement = self.config.refinement;
+        self.step_with(inputs, |_, p| {
+            decide(refinement, &p.local, &p.global, &p.evidence())
+        })
+    }
+
+    /// One frame: [`propose`](Self::propose), then for each input `decide`
+    /// (given the input's index and its proposal) picks the output, which
+    /// is [`commit`](Self::commit)ted.
+    pub fn step_with(
+        &mut self,
+        inputs: &[(usize, &PointCloud)],
+        mut decide: impl FnMut(usize, &Proposal) -> Decision,
+    ) -> Result<Vec<(Proposal, Decision)>, TrackerError> {
         let proposals = self.propose(inputs)?;
         let t = Instant::now();
         let mut out = Vec::with_capacity(inputs.len());
-        for (p, &(slot, cloud)) in proposals.into_iter().zip(inputs) {
-            let d = decide(self.config.refinement, &p.local, &p.global, &p.evidence());
+        for (i, (p, &(slot, cloud))) in proposals.into_iter().zip(inputs).enumerate() {
+            let d = decide(i, &p);
             self.commit(slot, d.pred, cloud, p.crop_points[1])?;
             out.push((p, d));
         }
