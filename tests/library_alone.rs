@@ -58,7 +58,7 @@ fn dependency_tree_holds_no_tool_crate() {
 fn library_compiles_alone() {
     // Its own target folder: cargo holds the lock on the one running this
     // test. It persists, so only a fresh checkout checks every dependency
-    // (about 2 minutes on 2 cores).
+    // (166 s cold on a busy 2-core machine, about a second warm).
     let target = Path::new(env!("CARGO_TARGET_TMPDIR")).join("library-alone");
     let target = target.to_str().expect("UTF-8 target path");
     let out = cargo(&[
