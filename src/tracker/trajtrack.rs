@@ -14,6 +14,7 @@ use crate::gpu::{Gpu, GpuError, Program, ProgramBuilder};
 use crate::model::imm::{
     ImmConfig, ImmError, ImmGpuTensors, ImmReference, ImmTarget, Latent, record_imm,
 };
+use crate::model::stage1::Stage1Config;
 use crate::model::stage1::backbone::capacities;
 use crate::model::stage1::load::{Stage1Weights, load_stage1};
 use crate::model::stage1::program::{
@@ -21,6 +22,9 @@ use crate::model::stage1::program::{
 };
 use crate::model::weights::{WeightFile, WeightsError};
 use crate::ops::voxelize::MAX_SLOTS;
+use crate::options::OptionValue;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
 
 /// Largest cloud a frame may hold; larger ones are an error.
 pub const MAX_CLOUD_POINTS: usize = 1 << 24;
@@ -71,9 +75,6 @@ pub enum TrackerError {
         /// The limit.
         limit: usize,
     },
-    /// The mode needs the ground truth, which only the evaluation gives.
-    #[error("`{0}` needs the ground truth of every frame (evaluation only)")]
-    NeedsGroundTruth(String),
 }
 
 /// The weights of both stages.
@@ -108,6 +109,18 @@ impl TrajTrackModel {
             stage1: load_stage1(&file)?,
             imm: ImmReference::from_weights(&file)?,
             weights_hash: format!("fnv1a64:{:016x}", fnv1a64(&bytes)),
+        })
+    }
+
+    /// Random weights, for timing: Stage 1 of `stage1` (see
+    /// [`Stage1Weights::random`]) and an IMM of `imm` (see
+    /// [`ImmReference::random`]), both from `seed`.
+    pub fn random(stage1: &Stage1Config, imm: ImmConfig, seed: u64) -> Result<Self, TrackerError> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        Ok(Self {
+            stage1: Stage1Weights::random(stage1, &mut rng),
+            imm: ImmReference::random(imm, &mut rng)?,
+            weights_hash: format!("random:{}:seed{seed}", stage1.name),
         })
     }
 }
@@ -603,17 +616,30 @@ impl<'g> TrajTrackBatch<'g> {
         Ok(())
     }
 
-    /// [`propose`](Self::propose), the configured refinement and
-    /// [`commit`](Self::commit) for each input.
+    /// [`step_with`](Self::step_with) the configured refinement.
     pub fn step_refined(
         &mut self,
         inputs: &[(usize, &PointCloud)],
     ) -> Result<Vec<(Proposal, Decision)>, TrackerError> {
+        let refinement = self.config.refinement;
+        self.step_with(inputs, |_, p| {
+            decide(refinement, &p.local, &p.global, &p.evidence())
+        })
+    }
+
+    /// One frame: [`propose`](Self::propose), then for each input `decide`
+    /// (given the input's index and its proposal) picks the output, which
+    /// is [`commit`](Self::commit)ted.
+    pub fn step_with(
+        &mut self,
+        inputs: &[(usize, &PointCloud)],
+        mut decide: impl FnMut(usize, &Proposal) -> Decision,
+    ) -> Result<Vec<(Proposal, Decision)>, TrackerError> {
         let proposals = self.propose(inputs)?;
         let t = Instant::now();
         let mut out = Vec::with_capacity(inputs.len());
-        for (p, &(slot, cloud)) in proposals.into_iter().zip(inputs) {
-            let d = decide(self.config.refinement, &p.local, &p.global, &p.evidence());
+        for (i, (p, &(slot, cloud))) in proposals.into_iter().zip(inputs).enumerate() {
+            let d = decide(i, &p);
             self.commit(slot, d.pred, cloud, p.crop_points[1])?;
             out.push((p, d));
         }
@@ -651,7 +677,7 @@ impl BatchTracker for TrajTrackBatch<'_> {
             Refinement::Paper { lambda } => {
                 format!(
                     "trajtrack paper (lambda {lambda}, {})",
-                    self.config.global_rule.name()
+                    self.config.global_rule.value_name()
                 )
             }
             Refinement::None => "trajtrack none (Stage 1 only)".to_string(),
@@ -661,7 +687,7 @@ impl BatchTracker for TrajTrackBatch<'_> {
                 b.points_half,
                 b.global_floor,
                 b.spread_scale,
-                self.config.global_rule.name()
+                self.config.global_rule.value_name()
             ),
         }
     }
