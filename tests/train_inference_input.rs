@@ -23,12 +23,12 @@
 
 mod cli_common;
 mod common;
+mod stage1_common;
 
-use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
 use common::gpu;
-use safetensors::SafeTensors;
+use stage1_common::io_tensor;
 use trajtrack::data::Category;
 use trajtrack::data::Dataset;
 use trajtrack::model::stage1::load::load_stage1;
@@ -48,44 +48,29 @@ const WEIGHTS: &str = concat!(
 /// rotation against the trainer's f64 one (as in `tests/sparse_ops.rs`).
 const POINT_TOL_M: f32 = 1e-5;
 
-/// The fixture's f32 tensors and its metadata.
-struct Fixture {
-    tensors: HashMap<String, Vec<f32>>,
-    meta: HashMap<String, String>,
+/// The fixture's `pairs` metadata (see train/make_input_fixture.py).
+#[derive(serde::Deserialize)]
+struct Pairs {
+    simulate: Vec<String>,
+    tokens: Vec<String>,
+    cloud_points: Vec<[usize; 2]>,
 }
 
-impl Fixture {
-    fn read() -> Self {
-        let bytes = std::fs::read(FIXTURE).expect("read the pair fixture");
-        let (_, header) = SafeTensors::read_metadata(&bytes).expect("fixture header");
-        let meta = header.metadata().clone().unwrap_or_default();
-        let st = SafeTensors::deserialize(&bytes).expect("fixture tensors");
-        let tensors = st
-            .tensors()
-            .into_iter()
-            .map(|(name, view)| {
-                let values = view
-                    .data()
-                    .chunks_exact(4)
-                    .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-                    .collect();
-                (name, values)
-            })
-            .collect();
-        Self { tensors, meta }
-    }
+/// The fixture's tensor `name`, as f32, in the shape the file gives it.
+fn tensor(fixture: &WeightFile, name: &str) -> Vec<f32> {
+    let shape = fixture
+        .shape(name)
+        .unwrap_or_else(|| panic!("no tensor {name}"))
+        .to_vec();
+    io_tensor(fixture, name, &shape)
+}
 
-    fn json<T: serde::de::DeserializeOwned>(&self, key: &str) -> T {
-        serde_json::from_str(&self.meta[key]).unwrap_or_else(|e| panic!("metadata {key}: {e}"))
-    }
-
-    /// A [N, 4] crop's points.
-    fn points(&self, name: &str) -> Vec<[f32; 4]> {
-        self.tensors[name]
-            .chunks_exact(4)
-            .map(|p| [p[0], p[1], p[2], p[3]])
-            .collect()
-    }
+/// A [N, 4] crop of the fixture, as points.
+fn points(fixture: &WeightFile, name: &str) -> Vec<[f32; 4]> {
+    tensor(fixture, name)
+        .chunks_exact(4)
+        .map(|p| [p[0], p[1], p[2], p[3]])
+        .collect()
 }
 
 /// Asserts that two crops hold the same points (see the tolerances above):
@@ -130,11 +115,9 @@ fn simulate(args: &[String]) -> PathBuf {
 
 #[test]
 fn the_tracker_builds_the_trainers_input_for_the_same_pair() {
-    let fixture = Fixture::read();
-    let args: Vec<String> = fixture.json("simulate");
-    let tokens: Vec<String> = fixture.json("tokens");
-    let cloud_points: Vec<[usize; 2]> = fixture.json("cloud_points");
-    let dir = simulate(&args);
+    let fixture = WeightFile::open(FIXTURE).unwrap();
+    let pairs: Pairs = fixture.config_section("pairs").unwrap();
+    let dir = simulate(&pairs.simulate);
 
     let data = Dataset::open(Path::new(&dir), None, "v1.0-trainval").unwrap();
     let tracklets = data
@@ -143,7 +126,7 @@ fn the_tracker_builds_the_trainers_input_for_the_same_pair() {
     let weights = load_stage1(&WeightFile::open(WEIGHTS).unwrap()).unwrap();
     let mut program = Stage1Program::new(gpu(), &weights, 1, 1 << 16).unwrap();
 
-    for (i, token) in tokens.iter().enumerate() {
+    for (i, token) in pairs.tokens.iter().enumerate() {
         let tracklet = tracklets
             .iter()
             .find(|t| &t.id == token)
@@ -154,14 +137,14 @@ fn the_tracker_builds_the_trainers_input_for_the_same_pair() {
         let this = tracklet.frames[1].cloud().unwrap();
         assert_eq!(
             [prev.len(), this.len()],
-            cloud_points[i],
+            pairs.cloud_points[i],
             "pair {i}: the raw clouds differ from the fixture's, so the simulator changed; \
              regenerate the fixture (train/make_input_fixture.py)"
         );
         let reference = tracklet.frames[0].gt;
-        let wlh = &fixture.tensors[&format!("wlh.{i}")];
+        let wlh = tensor(&fixture, &format!("wlh.{i}"));
         let size = [reference.size.x, reference.size.y, reference.size.z];
-        for (a, b) in size.iter().zip(wlh) {
+        for (a, b) in size.iter().zip(&wlh) {
             assert!(
                 (a - f64::from(*b)).abs() < 1e-6,
                 "pair {i}: box size {size:?} vs the trainer's {wlh:?}"
@@ -172,7 +155,7 @@ fn the_tracker_builds_the_trainers_input_for_the_same_pair() {
         let [tracker_prev, tracker_this] = program.crops().swap_remove(0);
         for (frame, got) in [("prev", tracker_prev), ("this", tracker_this)] {
             let what = format!("pair {i} ({token}) {frame}");
-            assert_same_crop(&what, &got, &fixture.points(&format!("{frame}.{i}")));
+            assert_same_crop(&what, &got, &points(&fixture, &format!("{frame}.{i}")));
         }
     }
     let _ = std::fs::remove_dir_all(&dir);

@@ -15,10 +15,10 @@ which is that same ground truth, so both sides must give the same points.
 Tensors, per kept tracklet i (in the reader's order):
 - `prev.<i>`, `this.<i>`: [N, 4] float32 (x, y, z, intensity), box frame;
 - `wlh.<i>`: [3] float32.
-Metadata: `simulate` (the command's arguments, JSON list),
-`tokens` (JSON list of the tracklets' instance tokens, index i), and
-`cloud_points` (JSON list of the raw point count of each tracklet's frames 0
-and 1), which tells a changed simulator from a changed crop.
+Metadata `config` (JSON, as the weight files), member `pairs`: `simulate`
+(the command's arguments), `tokens` (the tracklets' instance tokens, index
+i) and `cloud_points` (the raw point counts of each tracklet's frames 0 and
+1, which tell a changed simulator from a changed crop).
 
 Run (numpy and safetensors):
   cargo run --release -- simulate <SIMULATE args below> --out /tmp/pairs
@@ -66,9 +66,8 @@ def main(root: Path, out: Path) -> None:
         counts.append([len(store.get(tr.clouds[0])), len(store.get(tr.clouds[1]))])
     if not tokens:
         raise SystemExit(f"{root}: no car pair with enough points")
-    meta = {"simulate": json.dumps(SIMULATE),
-            "tokens": json.dumps(tokens), "cloud_points": json.dumps(counts)}
-    save_file(tensors, str(out), metadata=meta)
+    pairs = {"simulate": SIMULATE, "tokens": tokens, "cloud_points": counts}
+    save_file(tensors, str(out), metadata={"config": json.dumps({"pairs": pairs})})
     print(f"{out}: {len(tokens)} pairs, {sum(len(v) for k, v in tensors.items() if k.startswith('this'))} "
           f"current-frame points")
 
