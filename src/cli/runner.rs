@@ -23,7 +23,7 @@ pub enum Method {
     None,
     /// The released code's selection with the current ground truth: "oracle (uses ground truth)".
     Oracle,
-    /// Constant-velocity Kalman filter on the frame-to-frame shift of the centroid of the points in the box.
+    /// Constant-velocity Kalman filter on the ICP shift of the points in the box, with a still/moving switch.
     Kalman,
     /// TrajTrack with the inverse-variance blend of b_local and b_global (no ground truth).
     Blend,
