@@ -1,5 +1,6 @@
-//! `trajtrack bench` end to end at CI size: the JSON schema and that every
-//! number is finite and positive (no timing assertions).
+//! `trajtrack bench` end to end at CI size: the JSON schema, that every
+//! number is finite and positive, and that timestamps are opt-in (no timing
+//! assertions).
 
 use std::process::Command;
 
@@ -11,12 +12,15 @@ fn positive(v: &serde_json::Value, what: &str) -> f64 {
     x
 }
 
-#[test]
-fn bench_lite_batch_1_prints_the_json_schema() {
+/// `trajtrack bench --config lite --batch 1 --frames 2 --warmup 1 --json`
+/// plus `extra`; the report.
+fn bench_lite(extra: &[&str]) -> serde_json::Value {
     let out = Command::new(env!("CARGO_BIN_EXE_trajtrack"))
         .args([
             "bench", "--config", "lite", "--batch", "1", "--frames", "2", "--warmup", "1", "--json",
         ])
+        .args(extra)
+        .env_remove("TRAJTRACK_PROFILE")
         .output()
         .expect("run trajtrack");
     assert!(
@@ -24,8 +28,29 @@ fn bench_lite_batch_1_prints_the_json_schema() {
         "failed: {}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let report: serde_json::Value =
-        serde_json::from_slice(&out.stdout).expect("stdout is one JSON document");
+    serde_json::from_slice(&out.stdout).expect("stdout is one JSON document")
+}
+
+/// The per-frame counts: dispatches, the indirect ones and wgpu's
+/// validation dispatch before each where the device validates them.
+fn check_dispatches(report: &serde_json::Value) -> &serde_json::Value {
+    let d = &report["configs"][0]["dispatches"];
+    let per_frame = positive(&d["per_frame"], "dispatches per frame");
+    let indirect = positive(&d["indirect"], "indirect dispatches");
+    assert!(indirect < per_frame);
+    positive(&d["pipelines"], "pipelines");
+    let validation = if report["indirect_validation"] == true {
+        indirect
+    } else {
+        0.0
+    };
+    assert_eq!(d["wgpu_validation"].as_f64(), Some(validation), "{d}");
+    d
+}
+
+#[test]
+fn bench_lite_batch_1_prints_the_json_schema() {
+    let report = bench_lite(&[]);
     assert!(!report["adapter"].as_str().unwrap().is_empty());
     let configs = report["configs"].as_array().unwrap();
     assert_eq!(configs.len(), 1);
@@ -50,8 +75,32 @@ fn bench_lite_batch_1_prints_the_json_schema() {
     assert_eq!(c["fps"], c["target_fps"], "one target");
     // Crops cut around ground-truth cars of a simulated sweep hold points.
     positive(&c["mean_crop_points"], "mean_crop_points");
+    let record = positive(&c["host_ms"]["record"], "record ms");
+    let submit = positive(&c["host_ms"]["submit"], "submit ms");
+    let mean = positive(&c["latency_ms"]["mean"], "mean");
+    assert!(
+        record + submit <= mean,
+        "host record + submit are part of a frame"
+    );
+    // Timestamps are opt-in (--profile).
+    assert_eq!(report["profile"], false);
+    assert_eq!(report["timestamps"], false);
+    assert_eq!(check_dispatches(&report)["timestamp_writes"], 0);
+    assert!(c["gpu_ms"].is_null());
+    assert!(c["passes_ms"].as_object().unwrap().is_empty());
+}
+
+#[test]
+fn bench_profile_reports_gpu_time_per_pass_group() {
+    let report = bench_lite(&["--profile"]);
+    assert_eq!(report["profile"], true);
+    let c = &report["configs"][0];
     let passes = c["passes_ms"].as_object().unwrap();
+    let d = check_dispatches(&report);
     if report["timestamps"] == true {
+        let per_frame = d["per_frame"].as_u64().unwrap();
+        assert_eq!(d["timestamp_writes"].as_u64(), Some(per_frame + 1));
+        let mut sum = 0.0;
         for group in [
             "voxelize",
             "sparse",
@@ -60,10 +109,17 @@ fn bench_lite_batch_1_prints_the_json_schema() {
             "head",
             "imm",
         ] {
-            positive(&passes[group], group);
+            sum += positive(&passes[group], group);
         }
+        let total = positive(&c["gpu_ms"], "gpu_ms");
+        assert!(
+            total >= sum * (1.0 - 1e-9),
+            "GPU total {total} < groups {sum}"
+        );
     } else {
-        assert!(passes.is_empty());
+        // The adapter has no timestamps inside passes.
+        assert_eq!(d["timestamp_writes"], 0);
+        assert!(c["gpu_ms"].is_null() && passes.is_empty());
     }
 }
 

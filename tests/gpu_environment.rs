@@ -5,7 +5,7 @@
 mod common;
 
 use std::process::Command;
-use wgpu::InstanceFlags;
+use wgpu::{Backends, InstanceFlags};
 
 /// Variable read by the child runs.
 const INDIRECT: &str = "WGPU_VALIDATION_INDIRECT_CALL";
@@ -15,8 +15,7 @@ const CHILD: &str = "the_device_runs_under_the_environments_instance_flags";
 #[test]
 fn the_device_runs_under_the_environments_instance_flags() {
     let gpu = common::gpu();
-    // Unset: wgpu's default, which validates indirect dispatches in every build.
-    let wanted = std::env::var(INDIRECT).map_or(true, |v| v != "0");
+    let wanted = std::env::var(INDIRECT).map_or_else(|_| dx12_usable(), |v| v != "0");
     let has = gpu
         .instance_flags
         .contains(InstanceFlags::VALIDATION_INDIRECT_CALL);
@@ -24,22 +23,33 @@ fn the_device_runs_under_the_environments_instance_flags() {
     println!("instance flags: {:?}", gpu.instance_flags);
 }
 
+/// Unset, trajtrack skips wgpu's indirect validation unless DX12 may be
+/// chosen (`instance_descriptor`: there wgpu's check also fills
+/// `num_workgroups`).
+fn dx12_usable() -> bool {
+    let backends = Backends::from_env().unwrap_or(Backends::PRIMARY);
+    (backends & wgpu::Instance::enabled_backend_features()).contains(Backends::DX12)
+}
+
 #[test]
 fn wgpu_validation_settings_are_taken_from_the_environment() {
-    for value in ["0", "1"] {
-        let out = Command::new(std::env::current_exe().unwrap())
-            .args(["--exact", CHILD, "--nocapture", "--test-threads", "1"])
-            .env(INDIRECT, value)
-            .output()
-            .unwrap();
+    for value in [None, Some("0"), Some("1")] {
+        let mut child = Command::new(std::env::current_exe().unwrap());
+        child.args(["--exact", CHILD, "--nocapture", "--test-threads", "1"]);
+        match value {
+            Some(v) => child.env(INDIRECT, v),
+            None => child.env_remove(INDIRECT),
+        };
+        let out = child.output().unwrap();
         let stdout = String::from_utf8_lossy(&out.stdout);
         assert!(
             out.status.success() && stdout.contains("1 passed"),
-            "{INDIRECT}={value}:\n{stdout}\n{}",
+            "{INDIRECT}={value:?}:\n{stdout}\n{}",
             String::from_utf8_lossy(&out.stderr)
         );
         let listed = stdout.contains("VALIDATION_INDIRECT_CALL");
-        assert_eq!(listed, value == "1", "{INDIRECT}={value}:\n{stdout}");
+        let wanted = value.map_or_else(dx12_usable, |v| v == "1");
+        assert_eq!(listed, wanted, "{INDIRECT}={value:?}:\n{stdout}");
     }
 }
 
@@ -48,4 +58,8 @@ fn the_descriptor_keeps_the_requested_backends() {
     let d = trajtrack::gpu::instance_descriptor(wgpu::Backends::VULKAN);
     assert_eq!(d.backends, wgpu::Backends::VULKAN);
     assert!(d.display.is_none());
+    // Vulkan alone: every indirect argument is clamped, wgpu's check is skipped.
+    if std::env::var_os(INDIRECT).is_none() {
+        assert!(!d.flags.contains(InstanceFlags::VALIDATION_INDIRECT_CALL));
+    }
 }

@@ -8,7 +8,7 @@ use trajtrack::gpu::{AdapterRequest, Dispatch, Gpu, GpuError, ProgramBuilder, Sh
 fn a_filter_matching_nothing_is_a_typed_error() {
     let request = AdapterRequest {
         name_contains: Some("no-such-adapter-xyz".into()),
-        backends: None,
+        ..AdapterRequest::default()
     };
     match Gpu::new(&request) {
         Err(GpuError::NoAdapter { tried }) => {

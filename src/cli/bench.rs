@@ -14,6 +14,12 @@
 //! refinement, commit), but the box committed as the next reference is the
 //! ground truth: the crops stay as full as a working tracker's.
 //!
+//! Per configuration it also counts what one frame records (dispatches, the
+//! indirect ones and wgpu's validation dispatch before each where the device
+//! validates them, distinct pipelines, timestamp writes) and times the
+//! host's recording and submit. GPU timestamps are off unless `--profile`
+//! (or `TRAJTRACK_PROFILE=1`) asks for them: they add a write per dispatch.
+//!
 //! GFLOP/s counts model work: Stage 1 from
 //! [`Stage1Config::macs_reference_scene`] (the reference car scene of docs/stage1.md §9,
 //! not the measured active sets), plus the IMM's literal schedule of
@@ -26,7 +32,7 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::time::Instant;
 use trajtrack::geometry::{Box3, PointCloud};
-use trajtrack::gpu::{Gpu, host_rss_bytes};
+use trajtrack::gpu::{AdapterRequest, DispatchCounts, Gpu, host_rss_bytes};
 use trajtrack::model::imm::ImmConfig;
 use trajtrack::model::stage1::Stage1Config;
 use trajtrack::sim::{self, AgentKind, Difficulty, SensorPreset, SimConfig};
@@ -65,6 +71,11 @@ pub struct Args {
     /// Print one JSON document instead of the table.
     #[arg(long)]
     json: bool,
+    /// Write GPU timestamps around every dispatch and report GPU time per
+    /// pass group (off by default: the writes cost time themselves; also
+    /// on with TRAJTRACK_PROFILE=1).
+    #[arg(long)]
+    profile: bool,
     /// A weights file (Stage 1 + IMM) that replaces the lite
     /// configuration's random weights; reports name it after the file.
     #[arg(long)]
@@ -202,6 +213,12 @@ struct ConfigReport {
     latency_ms: Latency,
     fps: f64,
     target_fps: f64,
+    /// What one frame records.
+    dispatches: Dispatches,
+    /// Mean host time per frame to record the frame's pass and to submit it.
+    host_ms: HostTimes,
+    /// Mean GPU time per frame (all timestamped steps); null without timestamps.
+    gpu_ms: Option<f64>,
     /// Mean GPU time per frame and pass group; empty without timestamps.
     passes_ms: BTreeMap<String, f64>,
     gflop_per_frame: f64,
@@ -209,6 +226,40 @@ struct ConfigReport {
     gpu_bytes: u64,
     rss_bytes: u64,
     mean_crop_points: f64,
+}
+
+/// [`DispatchCounts`] of the frame program, as reported.
+#[derive(Serialize)]
+struct Dispatches {
+    /// trajtrack's dispatches per frame.
+    per_frame: usize,
+    /// Of them, indirect ones.
+    indirect: usize,
+    /// wgpu's validation dispatches per frame (one per indirect dispatch
+    /// where the device validates them, else 0).
+    wgpu_validation: usize,
+    /// Distinct compute pipelines.
+    pipelines: usize,
+    /// Timestamp writes per frame (0 without `--profile`).
+    timestamp_writes: usize,
+}
+
+impl From<DispatchCounts> for Dispatches {
+    fn from(c: DispatchCounts) -> Self {
+        Self {
+            per_frame: c.dispatches,
+            indirect: c.indirect,
+            wgpu_validation: c.wgpu_validation,
+            pipelines: c.pipelines,
+            timestamp_writes: c.timestamp_writes,
+        }
+    }
+}
+
+#[derive(Serialize)]
+struct HostTimes {
+    record: f64,
+    submit: f64,
 }
 
 #[derive(Serialize)]
@@ -221,7 +272,12 @@ struct Latency {
 #[derive(Serialize)]
 struct Report {
     adapter: String,
+    /// Whether timestamps were asked for (`--profile`).
+    profile: bool,
+    /// Whether the device writes timestamps (asked for and supported).
     timestamps: bool,
+    /// Whether wgpu validates indirect dispatches on this device.
+    indirect_validation: bool,
     scene: String,
     configs: Vec<ConfigReport>,
 }
@@ -372,12 +428,20 @@ fn measure(
     run.crop_points = 0;
     let mut latencies = Vec::with_capacity(frames);
     let mut passes: BTreeMap<String, f64> = BTreeMap::new();
+    let mut host = HostTimes {
+        record: 0.0,
+        submit: 0.0,
+    };
     for _ in 0..frames {
         latencies.push(run.frame()?);
-        for (name, us) in &run.batch.timings().passes {
+        let t = run.batch.timings();
+        host.record += t.record_ms / frames as f64;
+        host.submit += t.submit_ms / frames as f64;
+        for (name, us) in &t.passes {
             *passes.entry(pass_group(name).to_string()).or_default() += us / 1e3 / frames as f64;
         }
     }
+    let gpu_ms = (!passes.is_empty()).then(|| passes.values().sum());
     let total_ms: f64 = latencies.iter().sum();
     let mean = total_ms / frames as f64;
     latencies.sort_by(f64::total_cmp);
@@ -406,6 +470,9 @@ fn measure(
         },
         fps,
         target_fps: fps * targets as f64,
+        dispatches: run.batch.dispatch_counts().into(),
+        host_ms: host,
+        gpu_ms,
         passes_ms: passes,
         gflop_per_frame,
         gflops: gflop_per_frame * fps,
@@ -449,6 +516,25 @@ fn print_table(report: &Report) {
             c.rss_bytes as f64 / 1e6
         );
     }
+    println!(
+        "per frame (wgpu validates indirect dispatches: {}):",
+        report.indirect_validation
+    );
+    for c in &report.configs {
+        let d = &c.dispatches;
+        println!(
+            "  {} batch {}: {} dispatches ({} indirect) + {} wgpu validation, {} pipelines, {} timestamp writes; host record {:.2} ms, submit {:.2} ms",
+            c.name,
+            c.batch,
+            d.per_frame,
+            d.indirect,
+            d.wgpu_validation,
+            d.pipelines,
+            d.timestamp_writes,
+            c.host_ms.record,
+            c.host_ms.submit
+        );
+    }
     println!("GPU time per frame (timestamps), ms:");
     for c in &report.configs {
         let parts: Vec<String> = c
@@ -456,10 +542,10 @@ fn print_table(report: &Report) {
             .iter()
             .map(|(k, v)| format!("{k} {v:.2}"))
             .collect();
-        let parts = if parts.is_empty() {
-            "no timestamps on this adapter".to_string()
-        } else {
-            parts.join(", ")
+        let parts = match c.gpu_ms {
+            Some(total) => format!("{total:.2} ({})", parts.join(", ")),
+            None if report.profile => "no timestamps on this adapter".to_string(),
+            None => "off (--profile turns timestamps on)".to_string(),
         };
         println!("  {} batch {}: {parts}", c.name, c.batch);
     }
@@ -582,7 +668,9 @@ pub fn run(args: Args) -> CliResult {
     if args.frames == Some(0) || args.soak == Some(0) {
         return Err("--frames and --soak must be at least 1".into());
     }
-    let gpu = Gpu::from_env()?;
+    let request = AdapterRequest::from_env();
+    let profile = args.profile || request.profile;
+    let gpu = Gpu::new(&request.with_profile(profile))?;
     let inputs = Inputs::simulate(args.seed)?;
     if let Some(frames) = args.soak {
         return soak(&args, &gpu, &inputs, frames);
@@ -610,7 +698,9 @@ pub fn run(args: Args) -> CliResult {
     }
     let report = Report {
         adapter: gpu.describe(),
+        profile,
         timestamps: gpu.timestamps,
+        indirect_validation: gpu.validates_indirect(),
         scene: format!(
             "simulated nuScenes-preset scene (standard, seed {}), {} key frames played back and forth, {} cars seen in every frame, {} points per sweep; all targets share each sweep",
             args.seed,

@@ -12,38 +12,89 @@ use std::sync::{Arc, Mutex};
 /// settings reach the instance too (see [`instance_descriptor`]).
 pub const ADAPTER_ENV: &str = "TRAJTRACK_ADAPTER";
 
-/// The instance settings for `backends`: wgpu's defaults for this build
-/// with its environment variables applied, i.e. the instance flags
-/// (`WGPU_VALIDATION`, `WGPU_DEBUG`, `WGPU_GPU_BASED_VALIDATION`,
-/// `WGPU_VALIDATION_INDIRECT_CALL`, `WGPU_DISCARD_HAL_LABELS`,
-/// `WGPU_ALLOW_UNDERLYING_NONCOMPLIANT_ADAPTER`,
+/// Environment variable that turns GPU timestamps on
+/// ([`AdapterRequest::profile`]): any value but "0" or empty.
+pub const PROFILE_ENV: &str = "TRAJTRACK_PROFILE";
+
+/// The instance settings for `backends`: wgpu's defaults for this build,
+/// less wgpu's indirect-dispatch validation where it is safe to skip (see
+/// below), with wgpu's environment variables applied last, so they win: the
+/// instance flags (`WGPU_VALIDATION`, `WGPU_DEBUG`,
+/// `WGPU_GPU_BASED_VALIDATION`, `WGPU_VALIDATION_INDIRECT_CALL`,
+/// `WGPU_DISCARD_HAL_LABELS`, `WGPU_ALLOW_UNDERLYING_NONCOMPLIANT_ADAPTER`,
 /// `WGPU_STRICT_WEBGPU_COMPLIANCE`: "0" clears a flag, any other value sets
 /// it) and the backend options (e.g. `WGPU_DX12_COMPILER`,
-/// `WGPU_GL_FENCE_BEHAVIOR`). `WGPU_VALIDATION_INDIRECT_CALL=0`, for
-/// example, turns off the check wgpu runs before every indirect dispatch.
+/// `WGPU_GL_FENCE_BEHAVIOR`).
+///
+/// # Indirect-dispatch validation
+///
+/// Under `InstanceFlags::VALIDATION_INDIRECT_CALL` (on in every wgpu
+/// build) wgpu runs one compute dispatch of its own before every indirect
+/// dispatch: it copies the three workgroup counts and turns the dispatch
+/// into a no-op when one exceeds `max_compute_workgroups_per_dimension`
+/// (exceeding it is undefined behaviour without the check). A tracker frame
+/// holds 33 indirect dispatches among its 439 (`Program::counts`), so the
+/// check adds 33 dispatches and as many pipeline switches.
+///
+/// It is skipped (the flag cleared) unless `backends` includes DX12 and this
+/// build has the DX12 backend (Windows), because
+/// every indirect argument trajtrack dispatches from is written by
+/// `ops::indirect::dispatch_args` (`shaders/indirect.wgsl`), whose x count
+/// is `min(⌈count / per_group⌉, max_groups)` for any u32 count (no
+/// overflow) and y = z = 1, with `max_groups` checked on the host against
+/// the device's limit when the step is recorded; nothing else writes those
+/// buffers. The check could not fire.
+///
+/// On DX12 it stays: there wgpu's check is also what fills
+/// `@builtin(num_workgroups)` for an indirect dispatch (0 without it), and
+/// the sparse conv's tile loop strides by it. Whichever way the flag ends
+/// up, `WGPU_VALIDATION_INDIRECT_CALL` decides last, and
+/// [`Gpu::instance_flags`] says what the device runs under.
+///
+/// Without the check wgpu also no longer caps the adapter's buffer and
+/// binding sizes at 4 GiB; trajtrack's tensors stay far below that.
 pub fn instance_descriptor(backends: wgpu::Backends) -> wgpu::InstanceDescriptor {
+    let mut descriptor = wgpu::InstanceDescriptor::new_without_display_handle();
+    let usable = backends & wgpu::Instance::enabled_backend_features();
+    if !usable.contains(wgpu::Backends::DX12) {
+        descriptor
+            .flags
+            .remove(wgpu::InstanceFlags::VALIDATION_INDIRECT_CALL);
+    }
     wgpu::InstanceDescriptor {
         backends,
-        ..wgpu::InstanceDescriptor::new_without_display_handle_from_env()
+        ..descriptor.with_env()
     }
 }
 
-/// How to choose an adapter.
+/// How to choose an adapter and what the device writes besides the work.
 #[derive(Clone, Debug, Default)]
 pub struct AdapterRequest {
     /// Case-insensitive substring the adapter name must contain.
     pub name_contains: Option<String>,
     /// Backends to consider; `None` means Vulkan, Metal and DX12 (`WGPU_BACKEND` overrides).
     pub backends: Option<wgpu::Backends>,
+    /// Whether programs on this device write a GPU timestamp around every
+    /// step, for [`Program::profile`](super::Program::profile), where the
+    /// adapter can ([`Gpu::timestamps`]). Off by default: a tracker frame
+    /// (439 dispatches) would write 440 of them.
+    pub profile: bool,
 }
 
 impl AdapterRequest {
-    /// The request described by `TRAJTRACK_ADAPTER` and `WGPU_BACKEND`.
+    /// The request described by `TRAJTRACK_ADAPTER`, `WGPU_BACKEND` and
+    /// `TRAJTRACK_PROFILE` ([`PROFILE_ENV`]).
     pub fn from_env() -> Self {
         Self {
             name_contains: std::env::var(ADAPTER_ENV).ok().filter(|s| !s.is_empty()),
             backends: wgpu::Backends::from_env(),
+            profile: std::env::var(PROFILE_ENV).is_ok_and(|v| !v.is_empty() && v != "0"),
         }
+    }
+
+    /// This request with timestamps on (`profile`) or off.
+    pub fn with_profile(self, profile: bool) -> Self {
+        Self { profile, ..self }
     }
 }
 
@@ -59,7 +110,8 @@ pub struct Gpu {
     pub reason: String,
     /// The instance flags it runs under ([`instance_descriptor`]).
     pub instance_flags: wgpu::InstanceFlags,
-    /// Whether per-dispatch timestamps can be written inside a compute pass.
+    /// Whether programs on this device write per-step timestamps: asked
+    /// for ([`AdapterRequest::profile`]) and supported inside compute passes.
     pub timestamps: bool,
     /// Compiled pipelines by shader file, entry point and constants.
     pub(super) kernels: Mutex<HashMap<String, wgpu::ComputePipeline>>,
@@ -139,7 +191,7 @@ impl Gpu {
         );
         let available = adapter.features();
         let stamp = wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::TIMESTAMP_QUERY_INSIDE_PASSES;
-        let timestamps = available.contains(stamp);
+        let timestamps = request.profile && available.contains(stamp);
         let required_features = if timestamps {
             stamp
         } else {
@@ -184,6 +236,13 @@ impl Gpu {
             Some(message) => Err(GpuError::Device(message)),
             None => Ok(()),
         }
+    }
+
+    /// Whether wgpu runs its validation dispatch before every indirect
+    /// dispatch on this device (see [`instance_descriptor`]).
+    pub fn validates_indirect(&self) -> bool {
+        self.instance_flags
+            .contains(wgpu::InstanceFlags::VALIDATION_INDIRECT_CALL)
     }
 
     /// One line naming the adapter, for reports next to every number.

@@ -43,7 +43,8 @@ pub enum GpuError {
     /// Waiting for the device failed or timed out.
     #[error("waiting for the GPU failed: {0}")]
     Poll(#[from] wgpu::PollError),
-    /// A step's fixed workgroup count exceeds what the adapter dispatches.
+    /// A step's fixed workgroup count, or the cap of indirect arguments
+    /// (`ops::indirect::dispatch_args`), exceeds what the adapter dispatches.
     #[error("step `{step}`: {groups:?} workgroups exceed the adapter's {limit} per dimension")]
     Dispatch {
         /// The step's label.

@@ -2,8 +2,9 @@
 
 /// GPU time per pass name, in microseconds, in the order passes first ran.
 ///
-/// Steps sharing a name are summed. Present only where the adapter supports
-/// timestamps inside compute passes.
+/// Steps sharing a name are summed. Present only where the device writes
+/// timestamps: asked for ([`AdapterRequest::profile`](super::AdapterRequest::profile))
+/// and supported inside compute passes.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Profile {
     /// (pass name, µs) pairs.

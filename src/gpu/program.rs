@@ -2,6 +2,8 @@
 
 use super::{Gpu, GpuError, Profile};
 use bytemuck::Pod;
+use std::collections::HashSet;
+use std::time::Instant;
 
 /// Handle of a tensor (a storage buffer of 4-byte elements) in a program.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -19,6 +21,35 @@ pub enum Dispatch {
         /// Element offset of the first of the three counts.
         offset: u32,
     },
+}
+
+/// What one run of a program records, per run: the numbers a change to a
+/// model's steps shows in review (`tests/dispatch_count.rs` pins them for
+/// the tracker's frame).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct DispatchCounts {
+    /// Dispatches the program records (one per step).
+    pub dispatches: usize,
+    /// Of them, indirect ones ([`Dispatch::Indirect`]).
+    pub indirect: usize,
+    /// Distinct compute pipelines the steps bind.
+    pub pipelines: usize,
+    /// Dispatches wgpu adds: one validation dispatch before each indirect
+    /// one where the device validates them ([`Gpu::validates_indirect`]),
+    /// else none.
+    pub wgpu_validation: usize,
+    /// Timestamp writes: one before the first step and one after every
+    /// step where the device writes timestamps ([`Gpu::timestamps`]), else none.
+    pub timestamp_writes: usize,
+}
+
+/// Host time of a program's last [`Program::run`], in milliseconds.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct RunTimes {
+    /// Recording every step into the pass and finishing the command buffer.
+    pub record_ms: f64,
+    /// `Queue::submit` of that command buffer.
+    pub submit_ms: f64,
 }
 
 struct TensorDesc {
@@ -286,6 +317,7 @@ impl<'g> ProgramBuilder<'g> {
             host,
             queries,
             profile: None,
+            times: RunTimes::default(),
         })
     }
 }
@@ -318,6 +350,7 @@ pub struct Program<'g> {
     host: Vec<Vec<u8>>,
     queries: Option<Queries>,
     profile: Option<Profile>,
+    times: RunTimes,
 }
 
 impl Program<'_> {
@@ -340,6 +373,7 @@ impl Program<'_> {
     /// Records every step into one compute pass of one encoder, submits once,
     /// and copies the read-back tensors (and timestamps) to the host.
     pub fn run(&mut self) -> Result<(), GpuError> {
+        let start = Instant::now();
         let device = &self.gpu.device;
         let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
             label: Some("frame"),
@@ -385,7 +419,14 @@ impl Program<'_> {
         encoder.map_buffer_on_submit(&self.staging, wgpu::MapMode::Read, .., move |r| {
             let _ = tx.send(r);
         });
-        let index = self.gpu.queue.submit([encoder.finish()]);
+        let commands = encoder.finish();
+        let recorded = Instant::now();
+        let index = self.gpu.queue.submit([commands]);
+        let submitted = Instant::now();
+        self.times = RunTimes {
+            record_ms: (recorded - start).as_secs_f64() * 1e3,
+            submit_ms: (submitted - recorded).as_secs_f64() * 1e3,
+        };
         device.poll(wgpu::PollType::Wait {
             submission_index: Some(index),
             timeout: None,
@@ -430,14 +471,43 @@ impl Program<'_> {
         bytemuck::cast_slice(&self.host[i])
     }
 
-    /// GPU time per pass of the last run, where the adapter has timestamps.
+    /// GPU time per pass of the last run, where the device writes
+    /// timestamps ([`Gpu::timestamps`]).
     pub fn profile(&self) -> Option<&Profile> {
         self.profile.as_ref()
+    }
+
+    /// Host time of the last run's recording and submit.
+    pub fn last_run(&self) -> RunTimes {
+        self.times
     }
 
     /// Number of dispatches one run records.
     pub fn dispatch_count(&self) -> usize {
         self.steps.len()
+    }
+
+    /// What one run records: dispatches, indirect ones, distinct pipelines,
+    /// wgpu's validation dispatches and timestamp writes.
+    pub fn counts(&self) -> DispatchCounts {
+        let indirect = self
+            .steps
+            .iter()
+            .filter(|s| matches!(s.dispatch, Dispatch::Indirect { .. }))
+            .count();
+        let pipelines: HashSet<&wgpu::ComputePipeline> =
+            self.steps.iter().map(|s| &s.pipeline).collect();
+        DispatchCounts {
+            dispatches: self.steps.len(),
+            indirect,
+            pipelines: pipelines.len(),
+            wgpu_validation: if self.gpu.validates_indirect() {
+                indirect
+            } else {
+                0
+            },
+            timestamp_writes: self.queries.as_ref().map_or(0, |q| q.count as usize),
+        }
     }
 
     /// Bytes of GPU memory this program allocated (tensors and staging).

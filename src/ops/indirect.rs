@@ -1,4 +1,11 @@
 //! Indirect-dispatch arguments computed on the GPU from a GPU-side count.
+//!
+//! Every indirect dispatch in trajtrack reads arguments written here, and
+//! they never exceed the device's dispatch limit: the x count is capped at
+//! `max_groups`, which [`dispatch_args`] checks against
+//! `max_compute_workgroups_per_dimension`, for any u32 count (the ceiling
+//! cannot overflow), and y = z = 1. That is what lets the device skip wgpu's
+//! own check of indirect arguments ([`crate::gpu::instance_descriptor`]).
 
 use super::{Kernel, check_len};
 use crate::gpu::{Dispatch, GpuError, ProgramBuilder, TensorId};
@@ -23,6 +30,8 @@ pub const DISPATCH_ARGS: Kernel<DispatchParams, 2> = Kernel::new(
 
 /// Appends a step writing `args[0..3] = (min(ceil(count[0]/per_group), max_groups), 1, 1)`
 /// and returns the [`Dispatch`] that later steps use to size themselves by it.
+/// A `max_groups` over the device's `max_compute_workgroups_per_dimension`
+/// is [`GpuError::Dispatch`]: the arguments must stay valid without wgpu's check.
 pub fn dispatch_args(
     b: &mut ProgramBuilder,
     count: TensorId,
@@ -32,9 +41,18 @@ pub fn dispatch_args(
 ) -> Result<Dispatch, GpuError> {
     check_len(b, count, 1, "dispatch count")?;
     check_len(b, args, 3, "dispatch arguments")?;
+    let limit = b.gpu().device.limits().max_compute_workgroups_per_dimension;
+    let max_groups = u32::try_from(max_groups).unwrap_or(u32::MAX);
+    if max_groups > limit {
+        return Err(GpuError::Dispatch {
+            step: "dispatch_args",
+            groups: [max_groups, 1, 1],
+            limit,
+        });
+    }
     let p = DispatchParams {
-        per_group: per_group.max(1) as u32,
-        max_groups: max_groups as u32,
+        per_group: u32::try_from(per_group.max(1)).unwrap_or(u32::MAX),
+        max_groups,
     };
     let one = Dispatch::Direct([1, 1, 1]);
     DISPATCH_ARGS.step(b, "dispatch_args", &[], &p, [count, args], one)?;
@@ -43,5 +61,8 @@ pub fn dispatch_args(
 
 /// CPU reference: the workgroup count [`dispatch_args`] writes.
 pub fn dispatch_args_ref(count: u32, per_group: usize, max_groups: usize) -> u32 {
-    (count.div_ceil(per_group.max(1) as u32)).min(max_groups as u32)
+    let per_group = u32::try_from(per_group.max(1)).unwrap_or(u32::MAX);
+    count
+        .div_ceil(per_group)
+        .min(u32::try_from(max_groups).unwrap_or(u32::MAX))
 }

@@ -10,7 +10,7 @@ use std::time::Instant;
 use super::refine::{Decision, Evidence, GlobalRule, Refinement, decide, global_box};
 use super::{BatchTracker, StepOutput};
 use crate::geometry::{Box3, PointCloud};
-use crate::gpu::{Gpu, GpuError, Program, ProgramBuilder};
+use crate::gpu::{DispatchCounts, Gpu, GpuError, Program, ProgramBuilder};
 use crate::model::imm::{
     ImmConfig, ImmError, ImmGpuTensors, ImmReference, ImmTarget, Latent, record_imm,
 };
@@ -209,11 +209,16 @@ pub fn fit_rows(sizes: &[usize], budget: usize) -> Option<usize> {
 pub struct StageTimings {
     /// Host: cutting, packing and uploading the inputs.
     pub upload_ms: f64,
-    /// Submit to results on the host (GPU work and read-back).
+    /// Submit to results on the host (recording, GPU work and read-back).
     pub gpu_ms: f64,
+    /// Host, part of `gpu_ms`: recording the frame's pass and finishing it.
+    pub record_ms: f64,
+    /// Host, part of `gpu_ms`: the one `Queue::submit`.
+    pub submit_ms: f64,
     /// Host: box update and refinement.
     pub fusion_ms: f64,
-    /// GPU time per pass where the adapter has timestamps (µs): crop,
+    /// GPU time per pass where the device writes timestamps
+    /// ([`AdapterRequest::profile`](crate::gpu::AdapterRequest::profile)), µs: crop,
     /// voxelize, sparse stages, fuser, head, `imm.*`.
     pub passes: Vec<(String, f64)>,
 }
@@ -402,6 +407,13 @@ impl<'g> TrajTrackBatch<'g> {
         self.program.allocated_bytes()
     }
 
+    /// What one frame records: dispatches, indirect ones, pipelines, wgpu's
+    /// validation dispatches and timestamp writes (the frame program's
+    /// [`Program::counts`]).
+    pub fn dispatch_counts(&self) -> DispatchCounts {
+        self.program.counts()
+    }
+
     /// (Re)starts `slot` at `first` in the frame of `cloud`; `key` seeds the
     /// target's latent samples, so they do not depend on the slot or batch.
     pub fn start_slot(
@@ -579,6 +591,8 @@ impl<'g> TrajTrackBatch<'g> {
         self.timings = StageTimings {
             upload_ms: (t1 - t0).as_secs_f64() * 1e3,
             gpu_ms: (t2 - t1).as_secs_f64() * 1e3,
+            record_ms: self.program.last_run().record_ms,
+            submit_ms: self.program.last_run().submit_ms,
             fusion_ms: t2.elapsed().as_secs_f64() * 1e3,
             passes: self
                 .program

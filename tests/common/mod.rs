@@ -5,16 +5,19 @@
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::sync::OnceLock;
-use trajtrack::gpu::Gpu;
+use trajtrack::gpu::{AdapterRequest, Gpu};
 
 /// Environment variable that replays a test's random inputs.
 pub const SEED_ENV: &str = "TRAJTRACK_SEED";
 
-/// The one device of this test binary (lavapipe on a headless box).
+/// The one device of this test binary (lavapipe on a headless box), with
+/// timestamps on, so that the tests that check profiles see them.
 pub fn gpu() -> &'static Gpu {
     static GPU: OnceLock<Gpu> = OnceLock::new();
     GPU.get_or_init(|| {
-        let gpu = Gpu::from_env().unwrap_or_else(|e| panic!("no GPU adapter for the tests: {e}"));
+        let request = AdapterRequest::from_env().with_profile(true);
+        let gpu =
+            Gpu::new(&request).unwrap_or_else(|e| panic!("no GPU adapter for the tests: {e}"));
         eprintln!("adapter: {}", gpu.describe());
         gpu
     })
