@@ -9,14 +9,18 @@
 #      (lavapipe/llvmpipe) is refused, its numbers are no GPU result
 #      (ALLOW_SOFTWARE=1 runs anyway and labels the table so);
 #   3. runs `trajtrack bench` for full and lite at batch 1 and 64 (one JSON
-#      per run, each under its own time limit);
+#      per run, each under its own time limit), timestamps off, then each
+#      once more with --profile (FRAMES/4 frames) for the GPU time per pass;
 #   4. runs the PyTorch reference (train/bench_trajtrack.py --device cuda)
 #      on the same GPU if torch with CUDA is importable;
 #   5. runs a steady-state soak (lite, batch 1, $SOAK frames) and prints its
 #      host RSS and GPU memory, first / last / max;
-#   6. prints one short table (and keeps the JSON in $OUT_DIR).
+#   6. prints one short table: latency, dispatches per frame (with wgpu's
+#      validation dispatches), the host's record and submit time, and the
+#      GPU time from the profiled runs (and keeps the JSON in $OUT_DIR).
 # wgpu's own settings reach the instance, e.g. WGPU_BACKEND=vulkan or
-# WGPU_VALIDATION_INDIRECT_CALL=0 (no check before each indirect dispatch).
+# WGPU_VALIDATION_INDIRECT_CALL=1 (wgpu's check before each indirect dispatch,
+# which trajtrack skips off DX12: see README "Benchmarks").
 # Usage: benches/gpu.sh [OUT_DIR]   (env: FRAMES, WARMUP, BATCH, SOAK, PYTHON,
 #        BUILD_TIMEOUT, ALLOW_SOFTWARE)
 set -uo pipefail
@@ -87,14 +91,18 @@ case "$adapter" in
     echo "ALLOW_SOFTWARE=1: benchmarking the software adapter anyway" ;;
 esac
 
-echo "== trajtrack bench (full, lite; batch $BATCH; $WARMUP + $FRAMES frames; one run each)"
-rm -f "$OUT_DIR"/trajtrack-*.json
+PROFILE_FRAMES=$(( FRAMES / 4 > 0 ? FRAMES / 4 : 1 ))
+echo "== trajtrack bench (full, lite; batch $BATCH; $WARMUP + $FRAMES frames, then $PROFILE_FRAMES with --profile)"
+rm -f "$OUT_DIR"/trajtrack-*.json "$OUT_DIR"/profile-*.json
 for config in full lite; do
   for b in ${BATCH//,/ }; do
-    timeout 45 "$BIN" bench --config "$config" --batch "$b" --frames "$FRAMES" \
-      --warmup "$WARMUP" --json >"$OUT_DIR/trajtrack-$config-$b.json" 2>"$OUT_DIR/trajtrack-$config-$b.log" \
-      || { tail -3 "$OUT_DIR/trajtrack-$config-$b.log"; echo "trajtrack bench $config batch $b failed or timed out"; \
-           rm -f "$OUT_DIR/trajtrack-$config-$b.json"; }
+    for run in trajtrack profile; do
+      if [ "$run" = profile ]; then extra=(--profile); frames=$PROFILE_FRAMES; else extra=(); frames=$FRAMES; fi
+      timeout 45 "$BIN" bench --config "$config" --batch "$b" --frames "$frames" --warmup "$WARMUP" \
+        "${extra[@]}" --json >"$OUT_DIR/$run-$config-$b.json" 2>"$OUT_DIR/$run-$config-$b.log" \
+        || { tail -3 "$OUT_DIR/$run-$config-$b.log"; echo "trajtrack bench $config batch $b ${extra[*]} failed or timed out"; \
+             rm -f "$OUT_DIR/$run-$config-$b.json"; }
+    done
   done
 done
 
@@ -119,11 +127,15 @@ d, label = sys.argv[1], sys.argv[2]
 def load(name):
     p = os.path.join(d, name)
     return json.load(open(p)) if os.path.exists(p) and os.path.getsize(p) else None
-runs = [load(f) for f in sorted(os.listdir(d)) if f.startswith("trajtrack-") and f.endswith(".json")]
-runs = [r for r in runs if r]
+def configs(prefix):
+    runs = [load(f) for f in sorted(os.listdir(d)) if f.startswith(prefix) and f.endswith(".json")]
+    runs = [r for r in runs if r]
+    return runs, [c for r in runs for c in r["configs"]]
+runs, timed = configs("trajtrack-")
 if not runs:
     sys.exit("no trajtrack result")
-rust = dict(runs[0], configs=[c for r in runs for c in r["configs"]])
+rust = dict(runs[0], configs=timed)
+profiled = {(c["name"], c["batch"]): c for c in configs("profile-")[1]}
 torch = load("torch.json")
 ref = {(c["name"], c["batch"]): c for c in (torch or {}).get("configs", [])}
 print(f"trajtrack on {rust['adapter']}{label}")
@@ -137,8 +149,19 @@ for c in rust["configs"]:
     sp = f"{c['fps'] / t['fps']:7.2f}x" if t else f"{'-':>8}"
     print(f"{c['name']:<5} {c['batch']:>5} {c['latency_ms']['median']:9.3f} {c['latency_ms']['p99']:8.3f} "
           f"{c['fps']:9.1f} {c['target_fps']:11.1f} {c['gflops']:8.1f} {c['gpu_bytes'] / 1e6:7.1f} {tf} {sp}")
+print(f"per frame (wgpu validates indirect dispatches: {rust['indirect_validation']}):")
 for c in rust["configs"]:
-    parts = ", ".join(f"{k} {v:.3f}" for k, v in c["passes_ms"].items()) or "no timestamps"
-    print(f"  {c['name']} b{c['batch']} GPU ms: {parts}")
+    n, h = c["dispatches"], c["host_ms"]
+    print(f"  {c['name']} b{c['batch']}: {n['per_frame']} dispatches ({n['indirect']} indirect) "
+          f"+ {n['wgpu_validation']} wgpu validation, {n['pipelines']} pipelines; "
+          f"host record {h['record']:.3f} ms, submit {h['submit']:.3f} ms")
+for c in rust["configs"]:
+    p = profiled.get((c["name"], c["batch"]))
+    if p and p["gpu_ms"] is not None:
+        parts = ", ".join(f"{k} {v:.3f}" for k, v in p["passes_ms"].items())
+        print(f"  {c['name']} b{c['batch']} GPU ms (--profile, {p['frames']} frames): {p['gpu_ms']:.3f} = {parts}; "
+              f"frame {p['latency_ms']['median']:.3f} ms with timestamps")
+    else:
+        print(f"  {c['name']} b{c['batch']} GPU ms: no timestamps")
 print("targets (issue 8): full b1 >= 1000 frames/s; b64 >= 20000 target-frames/s")
 PY

@@ -239,7 +239,9 @@ impl Gpu {
     }
 
     /// Whether wgpu runs its validation dispatch before every indirect
-    /// dispatch on this device (see [`instance_descriptor`]).
+    /// dispatch on this device (see [`instance_descriptor`]): the instance
+    /// flag; wgpu also needs compute shaders and indirect execution for
+    /// it, which every adapter that runs trajtrack's programs has.
     pub fn validates_indirect(&self) -> bool {
         self.instance_flags
             .contains(wgpu::InstanceFlags::VALIDATION_INDIRECT_CALL)

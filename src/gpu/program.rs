@@ -2,7 +2,6 @@
 
 use super::{Gpu, GpuError, Profile};
 use bytemuck::Pod;
-use std::collections::HashSet;
 use std::time::Instant;
 
 /// Handle of a tensor (a storage buffer of 4-byte elements) in a program.
@@ -46,7 +45,8 @@ pub struct DispatchCounts {
 /// Host time of a program's last [`Program::run`], in milliseconds.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct RunTimes {
-    /// Recording every step into the pass and finishing the command buffer.
+    /// Recording every step into the pass, the read-back copies, and
+    /// finishing the command buffer.
     pub record_ms: f64,
     /// `Queue::submit` of that command buffer.
     pub submit_ms: f64,
@@ -495,8 +495,10 @@ impl Program<'_> {
             .iter()
             .filter(|s| matches!(s.dispatch, Dispatch::Indirect { .. }))
             .count();
-        let pipelines: HashSet<&wgpu::ComputePipeline> =
+        let mut pipelines: Vec<&wgpu::ComputePipeline> =
             self.steps.iter().map(|s| &s.pipeline).collect();
+        pipelines.sort_unstable();
+        pipelines.dedup();
         DispatchCounts {
             dispatches: self.steps.len(),
             indirect,
