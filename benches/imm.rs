@@ -9,7 +9,10 @@
 use criterion::{Criterion, criterion_group, criterion_main};
 use rand::SeedableRng;
 use trajtrack::gpu::Gpu;
-use trajtrack::model::imm::{ImmConfig, ImmGpu, ImmReference, ImmTarget, ImmVariant, Latent};
+use trajtrack::model::imm::{
+    ImmConfig, ImmGpuTensors, ImmReference, ImmSpec, ImmTarget, ImmVariant, ImmWeights, Latent,
+};
+use trajtrack::model::step::Standalone;
 
 fn target() -> Vec<ImmTarget> {
     vec![ImmTarget {
@@ -34,11 +37,16 @@ fn bench_imm(c: &mut Criterion) {
             ..ImmConfig::released()
         };
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
-        let model = ImmReference::random(config.clone(), &mut rng).expect("random model");
+        let model = ImmWeights::random(config.clone(), &mut rng).expect("random model");
         let targets = target();
-        let mut imm = ImmGpu::new(&gpu, &model, 1, config.num_samples).expect("program");
-        imm.predict(&targets, &Latent::Sampled).expect("warm-up"); // lavapipe JIT
-        imm.predict(&targets, &Latent::Sampled).expect("run");
+        let spec = ImmSpec {
+            weights: &model,
+            targets: 1,
+            samples: config.num_samples,
+        };
+        let mut imm = Standalone::<ImmGpuTensors>::new(&gpu, spec).expect("program");
+        imm.run((&targets, &Latent::Sampled)).expect("warm-up"); // lavapipe JIT
+        imm.run((&targets, &Latent::Sampled)).expect("run");
         let passes = imm
             .profile()
             .map(|p| {
@@ -54,12 +62,13 @@ fn bench_imm(c: &mut Criterion) {
             imm.dispatch_count(),
             gpu.info.name
         );
+        let reference = ImmReference::new(model);
         let name = format!("{variant:?}").to_lowercase();
         g.bench_function(format!("{name}_gpu_k5"), |b| {
-            b.iter(|| imm.predict(&targets, &Latent::Sampled).expect("run"))
+            b.iter(|| imm.run((&targets, &Latent::Sampled)).expect("run"))
         });
         g.bench_function(format!("{name}_cpu_f64_k5"), |b| {
-            b.iter(|| model.predict(&targets, &Latent::Sampled).expect("run"))
+            b.iter(|| reference.predict(&targets, &Latent::Sampled).expect("run"))
         });
     }
     g.finish();

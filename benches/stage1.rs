@@ -1,4 +1,4 @@
-//! One Stage 1 step ([`Stage1Program::run`]: crop, voxelize, sparse backbone,
+//! One Stage 1 step ([`Standalone::run_clouds`]: crop, voxelize, sparse backbone,
 //! conv_out, fuser, head and the box update) for the lite and the full
 //! nuScenes car model, at batch 1 and 8, with random weights, on two
 //! consecutive frames of a simulated nuScenes scene (the 8 cars with the
@@ -34,7 +34,8 @@ use trajtrack::model::stage1::Stage1Config;
 use trajtrack::model::stage1::config::FUSER_STRIDES;
 use trajtrack::model::stage1::dense::DenseTailWeights;
 use trajtrack::model::stage1::load::Stage1Weights;
-use trajtrack::model::stage1::program::Stage1Program;
+use trajtrack::model::stage1::program::{Stage1Spec, Stage1Tensors};
+use trajtrack::model::step::Standalone;
 use trajtrack::ops::sparse::{
     NONE, SparseGrid, TAPS, strided_set_ref, strided_table_ref, subm_table_ref,
 };
@@ -247,10 +248,12 @@ fn stage1(c: &mut Criterion) {
         let w = Stage1Weights::random(&config, &mut rng);
         for batch in [1, TARGETS] {
             let refs = &refs[..batch];
-            let mut step = Stage1Program::new(&gpu, &w, batch, max_points).expect("build");
-            step.run(&prev, &this, refs).expect("warm-up"); // lavapipe JIT-compiles at first use
+            let mut step =
+                Standalone::<Stage1Tensors>::new(&gpu, Stage1Spec::new(&w, batch, max_points))
+                    .expect("build");
+            step.run_clouds(&prev, &this, refs).expect("warm-up"); // lavapipe JIT-compiles at first use
             let t = Instant::now();
-            let out = step.run(&prev, &this, refs).expect("run");
+            let out = step.run_clouds(&prev, &this, refs).expect("run");
             let warm = t.elapsed();
             let points: Vec<[u32; 2]> = out.iter().map(|o| o.crop_points).collect();
             let macs = step_macs(&w, &prev, &this, refs);
@@ -273,13 +276,13 @@ fn stage1(c: &mut Criterion) {
             }
             let median_ms = if warm.as_secs_f64() < CRITERION_MAX_STEP_S {
                 criterion_median_ms(c, &format!("{preset}_batch{batch}"), || {
-                    step.run(&prev, &this, refs).expect("run");
+                    step.run_clouds(&prev, &this, refs).expect("run");
                 })
             } else {
                 let s: Vec<f64> = (0..SLOW_STEPS)
                     .map(|_| {
                         let t = Instant::now();
-                        step.run(&prev, &this, refs).expect("run");
+                        step.run_clouds(&prev, &this, refs).expect("run");
                         t.elapsed().as_secs_f64()
                     })
                     .collect();

@@ -13,8 +13,9 @@ use imm_common::{flatten, load, relative_error};
 use stage1_common::{clouds, fixture, io_tensor};
 use trajtrack::geometry::Box3;
 use trajtrack::gpu::ProgramBuilder;
-use trajtrack::model::imm::{Latent, record_imm};
-use trajtrack::model::stage1::program::{VOXELS_PER_ITEM, record_stage1};
+use trajtrack::model::imm::{ImmGpuTensors, ImmSpec, Latent};
+use trajtrack::model::stage1::program::{CloudCuts, Stage1Spec, Stage1Tensors, VOXELS_PER_ITEM};
+use trajtrack::model::step::GpuStep;
 
 #[test]
 fn stage1_and_imm_share_one_submit() {
@@ -30,35 +31,32 @@ fn stage1_and_imm_share_one_submit() {
     };
 
     let mut b = ProgramBuilder::new(gpu());
-    let s1 = record_stage1(&mut b, &stage1, 1, 2048, VOXELS_PER_ITEM).unwrap();
+    let spec = Stage1Spec {
+        weights: &stage1,
+        targets: 1,
+        points: 2048,
+        voxels_per_crop: VOXELS_PER_ITEM,
+        read_crops: false,
+    };
+    let s1 = Stage1Tensors::record(&mut b, spec).unwrap();
     let s1_dispatches = b.step_count();
-    let imm_t = record_imm(&mut b, &imm.model, imm.targets.len(), k).unwrap();
+    let spec = ImmSpec {
+        weights: imm.model.weights(),
+        targets: imm.targets.len(),
+        samples: k,
+    };
+    let imm_t = ImmGpuTensors::record(&mut b, spec).unwrap();
     let mut p = b.build().unwrap();
     assert!(
         p.dispatch_count() > s1_dispatches,
         "the IMM's passes are in the same program"
     );
-    s1.write(
-        &p,
-        &stage1.config.point_cloud_range,
-        &prev,
-        &this,
-        &[reference],
-    )
-    .unwrap();
-    let call = imm_t
-        .write(
-            &p,
-            imm.model.config(),
-            imm.targets.len(),
-            k,
-            &imm.targets,
-            &latent,
-        )
-        .unwrap();
+    let cuts = CloudCuts::new(&stage1.config.point_cloud_range, &prev, &this, &[reference]);
+    let pending = s1.write(&p, &cuts.items()).unwrap();
+    let call = imm_t.write(&p, (&imm.targets, &latent)).unwrap();
     p.run().unwrap();
 
-    let local = s1.read(&p, &[reference]).unwrap();
+    let local = s1.read(&p, pending).unwrap();
     let expected: Vec<f64> = io_tensor(&io, "output", &[1, 6])
         .iter()
         .map(|&v| v as f64)
@@ -69,7 +67,7 @@ fn stage1_and_imm_share_one_submit() {
         &expected,
         1e-4,
     );
-    let trajectories = imm_t.read(&p, imm.model.config(), &call);
+    let trajectories = imm_t.read(&p, call).unwrap();
     let cpu = imm.model.predict(&imm.targets, &latent).unwrap();
     let err = relative_error(&trajectories, &flatten(&cpu));
     assert!(err <= 1e-4, "IMM in the frame program vs CPU: {err:.3e}");

@@ -8,7 +8,10 @@ mod imm_common;
 
 use common::{gpu, rng};
 use imm_common::{flatten, load, relative_error, synthetic_targets};
-use trajtrack::model::imm::{ImmConfig, ImmError, ImmGpu, ImmReference, ImmVariant, Latent};
+use trajtrack::model::imm::{
+    ImmConfig, ImmError, ImmGpuTensors, ImmReference, ImmSpec, ImmVariant, ImmWeights, Latent,
+};
+use trajtrack::model::step::Standalone;
 
 /// f32 GPU against the f64 reference.
 const TOLERANCE: f64 = 1e-4;
@@ -22,8 +25,10 @@ fn gpu_matches_reference_and_pytorch_on_fixtures() {
             eps: &f.eps,
             samples: k,
         };
-        let mut imm = ImmGpu::new(gpu(), &f.model, f.targets.len(), k).unwrap();
-        let out = imm.predict(&f.targets, &latent).unwrap();
+        let mut imm =
+            Standalone::<ImmGpuTensors>::new(gpu(), spec(f.model.weights(), f.targets.len(), k))
+                .unwrap();
+        let out = imm.run((&f.targets, &latent)).unwrap();
         let cpu = f.model.predict(&f.targets, &latent).unwrap();
         let vs_cpu = relative_error(&out, &flatten(&cpu));
         let vs_torch = relative_error(&out, &f.expected_f32);
@@ -45,20 +50,23 @@ fn gpu_batch_equals_each_target_alone() {
         let f = load(variant);
         let k = f.model.config().num_samples;
         let per_target = k * f.model.config().nz;
-        let mut batch_imm = ImmGpu::new(gpu(), &f.model, f.targets.len(), k).unwrap();
+        let mut batch_imm =
+            Standalone::<ImmGpuTensors>::new(gpu(), spec(f.model.weights(), f.targets.len(), k))
+                .unwrap();
         let latent = Latent::Injected {
             eps: &f.eps,
             samples: k,
         };
-        let batch = batch_imm.predict(&f.targets, &latent).unwrap();
-        let mut one_imm = ImmGpu::new(gpu(), &f.model, 1, k).unwrap();
+        let batch = batch_imm.run((&f.targets, &latent)).unwrap();
+        let mut one_imm =
+            Standalone::<ImmGpuTensors>::new(gpu(), spec(f.model.weights(), 1, k)).unwrap();
         for (i, target) in f.targets.iter().enumerate() {
             let eps = &f.eps[i * per_target..(i + 1) * per_target];
             let alone = one_imm
-                .predict(
+                .run((
                     std::slice::from_ref(target),
                     &Latent::Injected { eps, samples: k },
-                )
+                ))
                 .unwrap();
             let err = relative_error(&alone, &flatten(&batch[i..i + 1]));
             assert!(
@@ -68,11 +76,19 @@ fn gpu_batch_equals_each_target_alone() {
         }
         // Fewer targets than the program holds is fine; more is an error.
         let first = batch_imm
-            .predict(&f.targets[..1], &latent_prefix(&f.eps, per_target, k))
+            .run((&f.targets[..1], &latent_prefix(&f.eps, per_target, k)))
             .unwrap();
         assert_eq!(first[0], batch[0]);
-        let too_many = one_imm.predict(&f.targets, &latent);
+        let too_many = one_imm.run((&f.targets, &latent));
         assert!(matches!(too_many, Err(ImmError::Gpu(_))));
+    }
+}
+
+fn spec(weights: &ImmWeights, targets: usize, samples: usize) -> ImmSpec<'_> {
+    ImmSpec {
+        weights,
+        targets,
+        samples,
     }
 }
 
@@ -86,14 +102,16 @@ fn latent_prefix(eps: &[f64], per_target: usize, samples: usize) -> Latent<'_> {
 #[test]
 fn gpu_prior_mean_is_deterministic() {
     let f = load("trajformer");
-    let mut imm = ImmGpu::new(gpu(), &f.model, f.targets.len(), 1).unwrap();
-    let a = imm.predict(&f.targets, &Latent::PriorMean).unwrap();
-    let b = imm.predict(&f.targets, &Latent::PriorMean).unwrap();
+    let mut imm =
+        Standalone::<ImmGpuTensors>::new(gpu(), spec(f.model.weights(), f.targets.len(), 1))
+            .unwrap();
+    let a = imm.run((&f.targets, &Latent::PriorMean)).unwrap();
+    let b = imm.run((&f.targets, &Latent::PriorMean)).unwrap();
     assert_eq!(a, b, "z = mean must give identical runs");
     let err = relative_error(&a, &f.expected_mean_f64);
     assert!(err <= TOLERANCE, "mean vs torch {err:.3e}");
     assert!(matches!(
-        imm.predict(&f.targets, &Latent::Sampled),
+        imm.run((&f.targets, &Latent::Sampled)),
         Err(ImmError::Gpu(_))
     ));
 }
@@ -105,15 +123,21 @@ fn gpu_matches_reference_at_full_widths() {
             variant,
             ..ImmConfig::released()
         };
-        let model = ImmReference::random(
+        let weights = ImmWeights::random(
             config.clone(),
             &mut rng(&format!("full widths {variant:?}")),
         )
         .unwrap();
         let targets = synthetic_targets(2, config.history_len);
-        let mut imm = ImmGpu::new(gpu(), &model, targets.len(), config.num_samples).unwrap();
-        let out = imm.predict(&targets, &Latent::Sampled).unwrap();
-        let cpu = model.predict(&targets, &Latent::Sampled).unwrap();
+        let mut imm = Standalone::<ImmGpuTensors>::new(
+            gpu(),
+            spec(&weights, targets.len(), config.num_samples),
+        )
+        .unwrap();
+        let out = imm.run((&targets, &Latent::Sampled)).unwrap();
+        let cpu = ImmReference::new(weights)
+            .predict(&targets, &Latent::Sampled)
+            .unwrap();
         let err = relative_error(&out, &flatten(&cpu));
         println!(
             "{variant:?} full widths: GPU vs CPU {err:.2e}, {} dispatches",

@@ -6,7 +6,7 @@ use std::path::Path;
 
 use safetensors::Dtype;
 use safetensors::tensor::TensorView;
-use trajtrack::model::imm::{ImmError, ImmReference};
+use trajtrack::model::imm::{ImmError, ImmWeights};
 use trajtrack::model::weights::{
     DtypeMismatch, ElementKind, ShapeMismatch, TensorSelection, TensorSpec, TensorValues,
     WeightFile, WeightsError,
@@ -245,7 +245,7 @@ fn imm_loader_lists_all_bad_tensors_and_ignores_other_parts() {
         tensors.push(f32_tensor("stage1.backbone.w", &[1], &[0.0]));
     });
     let file = WeightFile::from_bytes("edited.safetensors", &bytes).unwrap();
-    let err = ImmReference::from_weights(&file).err().expect("must fail");
+    let err = ImmWeights::from_weights(&file).err().expect("must fail");
     let ImmError::Weights(WeightsError::Tensors { report, .. }) = &err else {
         panic!("unexpected error {err}");
     };
@@ -267,5 +267,5 @@ fn imm_loader_lists_all_bad_tensors_and_ignores_other_parts() {
         tensors.push(f32_tensor("stage1.backbone.w", &[1], &[0.0]));
     });
     let file = WeightFile::from_bytes("no_future.safetensors", &bytes).unwrap();
-    assert!(ImmReference::from_weights(&file).is_ok());
+    assert!(ImmWeights::from_weights(&file).is_ok());
 }

@@ -19,7 +19,8 @@ use std::collections::BTreeMap;
 use trajtrack::data::Category;
 use trajtrack::geometry::Box3;
 use trajtrack::model::stage1::load::load_stage1;
-use trajtrack::model::stage1::program::Stage1Program;
+use trajtrack::model::stage1::program::{Stage1Spec, Stage1Tensors};
+use trajtrack::model::step::Standalone;
 use trajtrack::model::weights::WeightFile;
 use trajtrack::sim::{Difficulty, SensorPreset, SimConfig, generate_scene, scene_tracklets};
 
@@ -70,7 +71,8 @@ fn parked_mean_offset(weights: &str, preset: SensorPreset) -> ([f64; 3], usize) 
     }
     let capacity = by_frame.values().map(Vec::len).max().unwrap_or(1);
     let mut program =
-        Stage1Program::new(gpu(), &w, capacity, MAX_POINTS).unwrap_or_else(|e| panic!("{e}"));
+        Standalone::<Stage1Tensors>::new(gpu(), Stage1Spec::new(&w, capacity, MAX_POINTS))
+            .unwrap_or_else(|e| panic!("{e}"));
     let (mut sum, mut n) = ([0.0; 3], 0usize);
     for (f, refs) in &by_frame {
         let cloud = |g: usize| {
@@ -82,7 +84,7 @@ fn parked_mean_offset(weights: &str, preset: SensorPreset) -> ([f64; 3], usize) 
             t.cloud().unwrap_or_else(|e| panic!("{e}")).clone()
         };
         let out = program
-            .run(&cloud(f - 1), &cloud(*f), refs)
+            .run_clouds(&cloud(f - 1), &cloud(*f), refs)
             .unwrap_or_else(|e| panic!("{e}"));
         for o in out.iter().filter(|o| o.crop_points[1] > 5) {
             for (s, v) in sum.iter_mut().zip(&o.raw[..3]) {

@@ -21,7 +21,8 @@ use trajtrack::model::stage1::config::Stage1Config;
 use trajtrack::model::stage1::dense::dense_tail;
 use trajtrack::model::stage1::load::{CONFIG_SECTION, Stage1Weights, load_stage1};
 use trajtrack::model::stage1::names::stage1_tensors;
-use trajtrack::model::stage1::program::Stage1Program;
+use trajtrack::model::stage1::program::{Stage1Spec, Stage1Tensors};
+use trajtrack::model::step::Standalone;
 use trajtrack::model::weights::{TensorSelection, TensorSpec, WeightFile, WeightsError};
 use trajtrack::ops::sparse::SparseGrid;
 use trajtrack::ops::voxelize::{CropItem, CropShape, VoxelGrid, crop, voxelize};
@@ -230,9 +231,11 @@ fn a_whole_stage1_step_matches_the_reference_and_moves_the_box() {
     let (prev, this) = clouds(&io);
     let (prev, this) = (to_global(&reference, prev), to_global(&reference, this));
     // 4096 rows: both targets' crops of both frames, shared.
-    let mut step = Stage1Program::new(gpu(), &w, 2, 4096).unwrap();
+    let mut step = Standalone::<Stage1Tensors>::new(gpu(), Stage1Spec::new(&w, 2, 4096)).unwrap();
     // Two targets with the same box: batching must not mix them.
-    let out = step.run(&prev, &this, &[reference, reference]).unwrap();
+    let out = step
+        .run_clouds(&prev, &this, &[reference, reference])
+        .unwrap();
     let expected = io_reference(&io, "output", &[1, 6]);
     assert_close("Stage 1 step vs PyTorch", &out[0].raw, &expected, 1e-3);
     assert_offset_within(&out[0].raw, &expected, OFFSET_TOL_M);
@@ -253,11 +256,11 @@ fn a_whole_stage1_step_matches_the_reference_and_moves_the_box() {
         assert!(names.contains(&"voxelize") && names.contains(&"fuser") && names.contains(&"head"));
     }
     // Bad input: too many targets and an oversized cloud are typed errors.
-    assert!(step.run(&prev, &this, &[reference; 3]).is_err());
+    assert!(step.run_clouds(&prev, &this, &[reference; 3]).is_err());
     // 4000 points at the box centre: more than the 4096 rows hold with the
     // current frame and the unused target.
     let big = PointCloud::from_points(vec![[20.0, 5.0, 0.8, 0.0]; 4000]);
-    assert!(step.run(&big, &this, &[reference]).is_err());
+    assert!(step.run_clouds(&big, &this, &[reference]).is_err());
 }
 
 /// Box-frame points of `reference` back in the global frame.
@@ -351,8 +354,9 @@ fn a_crop_of_more_than_8192_points_matches_the_reference_uncut() {
     // The whole step in a global frame: every point reaches the network.
     let reference = Box3::new(DVec3::new(12.0, -3.0, 0.8), DVec3::new(1.9, 4.5, 1.6), -0.2);
     let (prev, this) = (to_global(&reference, prev), to_global(&reference, this));
-    let mut step = Stage1Program::new(gpu(), &w, 1, prev.len() + n).unwrap();
-    let out = step.run(&prev, &this, &[reference]).unwrap();
+    let mut step =
+        Standalone::<Stage1Tensors>::new(gpu(), Stage1Spec::new(&w, 1, prev.len() + n)).unwrap();
+    let out = step.run_clouds(&prev, &this, &[reference]).unwrap();
     assert_eq!(out[0].crop_points, [prev.len() as u32, n as u32]);
     let expected = io_reference(&io, "output", &[1, 6]);
     assert_close(

@@ -10,10 +10,11 @@ mod common;
 use common::{assert_close, gpu};
 use glam::DVec3;
 use trajtrack::geometry::{Box3, PointCloud};
-use trajtrack::model::imm::{ImmReference, ImmTarget, Latent};
+use trajtrack::model::imm::{ImmReference, ImmTarget, ImmWeights, Latent};
 use trajtrack::model::stage1::config::Stage1Config;
 use trajtrack::model::stage1::load::load_stage1;
-use trajtrack::model::stage1::program::Stage1Program;
+use trajtrack::model::stage1::program::{Stage1Spec, Stage1Tensors};
+use trajtrack::model::step::Standalone;
 use trajtrack::model::weights::{TensorSelection, TensorSpec, WeightFile};
 
 const FIXTURES: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/train");
@@ -62,8 +63,8 @@ fn exported_stage1_matches_pytorch() {
     );
     let prev = global_cloud(&io, "points_prev", counts[0] as usize, &reference);
     let this = global_cloud(&io, "points_this", counts[1] as usize, &reference);
-    let mut step = Stage1Program::new(gpu(), &w, 1, 1024).unwrap();
-    let out = step.run(&prev, &this, &[reference]).unwrap();
+    let mut step = Standalone::<Stage1Tensors>::new(gpu(), Stage1Spec::new(&w, 1, 1024)).unwrap();
+    let out = step.run_clouds(&prev, &this, &[reference]).unwrap();
     let expected = io_tensor(&io, "output", &[1, 6]);
     assert_close(
         "exported tiny Stage 1 step vs PyTorch",
@@ -92,7 +93,8 @@ fn exported_stage1_matches_pytorch() {
 #[test]
 fn exported_imm_matches_pytorch() {
     let file = open("tiny_export.safetensors");
-    let model = ImmReference::from_weights(&file).unwrap_or_else(|e| panic!("{e}"));
+    let model =
+        ImmReference::new(ImmWeights::from_weights(&file).unwrap_or_else(|e| panic!("{e}")));
     let c = model.config().clone();
     let (b, h, k, t) = (2, c.history_len, c.num_samples, c.horizon);
     let io = open("tiny_export_io.safetensors");
@@ -157,7 +159,7 @@ fn shipped_lite_weights_load() {
             Stage1Config::preset(&name),
             "{path}"
         );
-        let imm = ImmReference::from_weights(&file).unwrap_or_else(|e| panic!("{e}"));
+        let imm = ImmWeights::from_weights(&file).unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(imm.config().model_dim, 64, "{path}: the lite IMM");
         assert_eq!(
             imm.config().alignment.current_future_index,

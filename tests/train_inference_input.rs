@@ -6,7 +6,7 @@
 //! simulated nuScenes-preset set, with the crop range of the tiny test
 //! weights. Here the same set is simulated again, opened with the library's
 //! dataset opener, and each pair goes through the tracker's Stage 1 path
-//! (`Stage1Program::run`: the tracker's cut, upload and GPU crop) with the
+//! (`Standalone::run_clouds`: the tracker's cut, upload and GPU crop) with the
 //! first box as the reference, as the tracker's first step has it; the
 //! crops are read back from the GPU. Any difference in which frame enters
 //! as "previous", the crop range, the box frame, the yaw sign, the point
@@ -32,7 +32,8 @@ use stage1_common::io_tensor;
 use trajtrack::data::Category;
 use trajtrack::data::Dataset;
 use trajtrack::model::stage1::load::load_stage1;
-use trajtrack::model::stage1::program::Stage1Program;
+use trajtrack::model::stage1::program::{Stage1Spec, Stage1Tensors};
+use trajtrack::model::step::Standalone;
 use trajtrack::model::weights::WeightFile;
 
 const FIXTURE: &str = concat!(
@@ -124,7 +125,8 @@ fn the_tracker_builds_the_trainers_input_for_the_same_pair() {
         .tracklets(data.default_split(), &[Category::Car], 0)
         .unwrap();
     let weights = load_stage1(&WeightFile::open(WEIGHTS).unwrap()).unwrap();
-    let mut program = Stage1Program::new(gpu(), &weights, 1, 1 << 16).unwrap();
+    let mut program =
+        Standalone::<Stage1Tensors>::new(gpu(), Stage1Spec::new(&weights, 1, 1 << 16)).unwrap();
 
     for (i, token) in pairs.tokens.iter().enumerate() {
         let tracklet = tracklets
@@ -151,7 +153,7 @@ fn the_tracker_builds_the_trainers_input_for_the_same_pair() {
             );
         }
 
-        program.run(prev, this, &[reference]).unwrap();
+        program.run_clouds(prev, this, &[reference]).unwrap();
         let [tracker_prev, tracker_this] = program.crops().swap_remove(0);
         for (frame, got) in [("prev", tracker_prev), ("this", tracker_this)] {
             let what = format!("pair {i} ({token}) {frame}");

@@ -9,9 +9,10 @@ use trajtrack::data::{DatasetFormat, Tracklet};
 use trajtrack::eval::ope::{EvalTracker, TrackletRecord, run_ope};
 use trajtrack::eval::oracle::OracleTracker;
 use trajtrack::gpu::Gpu;
+use trajtrack::model::trajtrack::TrajTrackModel;
 use trajtrack::tracker::kalman::{KalmanConfig, KalmanTracker};
 use trajtrack::tracker::refine::{BlendSettings, GlobalRule, Refinement};
-use trajtrack::tracker::trajtrack::{TrajTrackBatch, TrajTrackConfig, TrajTrackModel};
+use trajtrack::tracker::trajtrack::{TrajTrackBatch, TrajTrackConfig};
 use trajtrack::tracker::zero::ZeroTracker;
 
 /// The trackers `eval` and `demo` run.

@@ -5,7 +5,7 @@
 use super::SuccessPrecision;
 use crate::data::{DataError, Tracklet};
 use crate::geometry::{Box3, IouMode, PointCloud, center_distance, iou_3d};
-use crate::tracker::trajtrack::fnv1a64;
+use crate::model::trajtrack::fnv1a64;
 use crate::tracker::{BatchTracker, Chosen, StepOutput};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;

@@ -9,10 +9,9 @@
 use super::ope::EvalTracker;
 use crate::geometry::{Box3, IouMode, PointCloud, iou_3d};
 use crate::gpu::Gpu;
+use crate::model::trajtrack::TrajTrackModel;
 use crate::tracker::refine::{Decision, GlobalRule, global_box};
-use crate::tracker::trajtrack::{
-    TrackerError, TrajTrackBatch, TrajTrackConfig, TrajTrackModel, step_output,
-};
+use crate::tracker::trajtrack::{TrackerError, TrajTrackBatch, TrajTrackConfig, step_output};
 use crate::tracker::{Chosen, StepOutput};
 
 /// The label of every oracle output and report.

@@ -1,5 +1,8 @@
-//! Models: Stage 1 (P2P-voxel), the IMM (TrajFormer CVAE) and weight loading.
+//! Models: Stage 1 (P2P-voxel), the IMM (TrajFormer CVAE), the TrajTrack
+//! model that holds both, and weight loading.
 
 pub mod imm;
 pub mod stage1;
+pub mod step;
+pub mod trajtrack;
 pub mod weights;

@@ -5,7 +5,8 @@
 //! use trajtrack::geometry::{Box3, PointCloud};
 //! use trajtrack::gpu::Gpu;
 //! use trajtrack::tracker::Tracker;
-//! use trajtrack::tracker::trajtrack::{TrajTrackConfig, TrajTrackModel};
+//! use trajtrack::model::trajtrack::TrajTrackModel;
+//! use trajtrack::tracker::trajtrack::TrajTrackConfig;
 //!
 //! # fn sweep() -> PointCloud { PointCloud::default() }
 //! # fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -27,11 +28,10 @@
 //! ```
 
 use super::Chosen;
-use super::trajtrack::{
-    StageTimings, TrackerError, TrajTrackBatch, TrajTrackConfig, TrajTrackModel,
-};
+use super::trajtrack::{StageTimings, TrackerError, TrajTrackBatch, TrajTrackConfig};
 use crate::geometry::{Box3, PointCloud};
 use crate::gpu::Gpu;
+use crate::model::trajtrack::TrajTrackModel;
 
 /// One target's result for one frame.
 #[derive(Clone, Debug, PartialEq)]

@@ -4,7 +4,6 @@
 //! the refinement runs on the host in f64.
 
 use std::collections::VecDeque;
-use std::path::Path;
 use std::time::Instant;
 
 use super::refine::{Decision, Evidence, GlobalRule, Refinement, decide, global_box};
@@ -12,19 +11,19 @@ use super::{BatchTracker, StepOutput};
 use crate::geometry::{Box3, PointCloud};
 use crate::gpu::{Gpu, GpuError, Program, ProgramBuilder};
 use crate::model::imm::{
-    ImmConfig, ImmError, ImmGpuTensors, ImmReference, ImmTarget, Latent, record_imm,
+    ImmConfig, ImmError, ImmGpuTensors, ImmSpec, ImmTarget, ImmWeights, Latent,
 };
-use crate::model::stage1::Stage1Config;
 use crate::model::stage1::backbone::capacities;
-use crate::model::stage1::load::{Stage1Weights, load_stage1};
+use crate::model::stage1::load::Stage1Weights;
 use crate::model::stage1::program::{
-    Stage1Error, Stage1Item, Stage1Tensors, VOXELS_PER_ITEM, near_box, point_rows, record_stage1,
+    Stage1Error, Stage1Item, Stage1Spec, Stage1Tensors, VOXELS_PER_ITEM, near_box, point_rows,
 };
-use crate::model::weights::{WeightFile, WeightsError};
+use crate::model::step::GpuStep;
+/// The model and its weight-file fingerprint, re-exported where the tracker
+/// used to define them.
+pub use crate::model::trajtrack::{TrajTrackModel, fnv1a64};
 use crate::ops::voxelize::MAX_SLOTS;
 use crate::options::OptionValue;
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
 
 /// Largest cloud a frame may hold; larger ones are an error.
 pub const MAX_CLOUD_POINTS: usize = 1 << 24;
@@ -32,9 +31,6 @@ pub const MAX_CLOUD_POINTS: usize = 1 << 24;
 /// What went wrong while tracking.
 #[derive(Debug, thiserror::Error)]
 pub enum TrackerError {
-    /// The weight file is unreadable or does not match the model.
-    #[error(transparent)]
-    Weights(#[from] WeightsError),
     /// Stage 1 failed on the GPU.
     #[error(transparent)]
     Stage1(#[from] Stage1Error),
@@ -75,54 +71,6 @@ pub enum TrackerError {
         /// The limit.
         limit: usize,
     },
-}
-
-/// The weights of both stages.
-pub struct TrajTrackModel {
-    /// Stage 1, BN folded.
-    pub stage1: Stage1Weights,
-    /// The IMM.
-    pub imm: ImmReference,
-    /// FNV-1a 64 hash of the weight file(s), for reports.
-    pub weights_hash: String,
-}
-
-/// FNV-1a, 64 bits, as 16 hex digits: a stable fingerprint (not a
-/// cryptographic hash) of a weight file.
-pub fn fnv1a64(bytes: &[u8]) -> u64 {
-    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, &b| {
-        (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3)
-    })
-}
-
-impl TrajTrackModel {
-    /// Loads a file holding both Stage 1 (`stage1` config section) and the
-    /// IMM (`imm.*` tensors, `imm` config section).
-    pub fn load(path: impl AsRef<Path>) -> Result<Self, TrackerError> {
-        let path = path.as_ref();
-        let bytes = std::fs::read(path).map_err(|source| WeightsError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        let file = WeightFile::from_bytes(path.to_path_buf(), &bytes)?;
-        Ok(Self {
-            stage1: load_stage1(&file)?,
-            imm: ImmReference::from_weights(&file)?,
-            weights_hash: format!("fnv1a64:{:016x}", fnv1a64(&bytes)),
-        })
-    }
-
-    /// Random weights, for timing: Stage 1 of `stage1` (see
-    /// [`Stage1Weights::random`]) and an IMM of `imm` (see
-    /// [`ImmReference::random`]), both from `seed`.
-    pub fn random(stage1: &Stage1Config, imm: ImmConfig, seed: u64) -> Result<Self, TrackerError> {
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        Ok(Self {
-            stage1: Stage1Weights::random(stage1, &mut rng),
-            imm: ImmReference::random(imm, &mut rng)?,
-            weights_hash: format!("random:{}:seed{seed}", stage1.name),
-        })
-    }
 }
 
 /// Settings of a [`TrajTrackBatch`].
@@ -272,7 +220,7 @@ pub struct TrajTrackBatch<'g> {
     gpu: &'g Gpu,
     /// Kept to rebuild the program when a frame needs more point rows or voxels.
     stage1_weights: Stage1Weights,
-    imm_weights: ImmReference,
+    imm_weights: ImmWeights,
     point_limit: usize,
     program: Program<'g>,
     stage1: Stage1Tensors,
@@ -538,24 +486,17 @@ impl<'g> TrajTrackBatch<'g> {
                     this: &c[1],
                 })
                 .collect();
-            self.stage1.write_items(&self.program, &items)?;
-            let call = self.imm.write(
-                &self.program,
-                &self.imm_config,
-                capacity,
-                self.samples,
-                &imm_targets,
-                &latent,
-            )?;
+            let pending = self.stage1.write(&self.program, &items)?;
+            let call = self.imm.write(&self.program, (&imm_targets, &latent))?;
             let t1 = Instant::now();
             self.program.run()?;
             let t2 = Instant::now();
-            match self.stage1.read(&self.program, &refs) {
+            match self.stage1.read(&self.program, pending) {
                 Err(Stage1Error::Overflow { .. }) if self.grow_voxels() => continue,
                 local => break (local?, call, t1, t2),
             }
         };
-        let trajectories = self.imm.read(&self.program, &self.imm_config, &call);
+        let trajectories = self.imm.read(&self.program, call)?;
         let proposals = local
             .iter()
             .zip(&trajectories)
@@ -716,12 +657,28 @@ impl BatchTracker for TrajTrackBatch<'_> {
 fn build_frame<'g>(
     gpu: &'g Gpu,
     stage1: &Stage1Weights,
-    imm: &ImmReference,
+    imm: &ImmWeights,
     (capacity, samples): (usize, usize),
     (points, voxels_per_crop): (usize, usize),
 ) -> Result<(Program<'g>, Stage1Tensors, ImmGpuTensors), TrackerError> {
     let mut b = ProgramBuilder::new(gpu);
-    let s1 = record_stage1(&mut b, stage1, capacity, points, voxels_per_crop)?;
-    let imm = record_imm(&mut b, imm, capacity, samples)?;
+    let s1 = Stage1Tensors::record(
+        &mut b,
+        Stage1Spec {
+            weights: stage1,
+            targets: capacity,
+            points,
+            voxels_per_crop,
+            read_crops: false,
+        },
+    )?;
+    let imm = ImmGpuTensors::record(
+        &mut b,
+        ImmSpec {
+            weights: imm,
+            targets: capacity,
+            samples,
+        },
+    )?;
     Ok((b.build()?, s1, imm))
 }

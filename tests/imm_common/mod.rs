@@ -4,7 +4,7 @@
 
 use std::path::PathBuf;
 
-use trajtrack::model::imm::{ImmReference, ImmTarget, Trajectories};
+use trajtrack::model::imm::{ImmReference, ImmTarget, ImmWeights, Trajectories};
 use trajtrack::model::weights::{TensorSelection, TensorSpec, WeightFile};
 
 /// Targets in each fixture.
@@ -30,8 +30,9 @@ fn fixture_path(name: &str) -> PathBuf {
 
 /// Loads the fixture of `variant` (`trajformer` or `mlp`).
 pub fn load(variant: &str) -> Fixture {
-    let model = ImmReference::from_file(fixture_path(&format!("{variant}_small.safetensors")))
+    let weights = ImmWeights::from_file(fixture_path(&format!("{variant}_small.safetensors")))
         .unwrap_or_else(|e| panic!("{e}"));
+    let model = ImmReference::new(weights);
     let c = model.config().clone();
     let (b, h, k, t) = (FIXTURE_TARGETS, c.history_len, c.num_samples, c.horizon);
     let io = WeightFile::open(fixture_path(&format!("{variant}_small_io.safetensors"))).unwrap();

@@ -1,6 +1,7 @@
-//! The IMM on the GPU: every step of one call appended to a
-//! [`ProgramBuilder`], so it records into the same compute pass as Stage 1
-//! with no host round trip between the 12 autoregressive passes.
+//! The IMM on the GPU as a [`GpuStep`]: every step of one call appended to
+//! a [`ProgramBuilder`], so it records into the same compute pass as Stage 1
+//! with no host round trip between the 12 autoregressive passes; on its
+//! own it runs in a [`crate::model::step::Standalone`].
 //!
 //! Rows are (target, sample) pairs, `targets × samples` of them; the past
 //! encoder runs on each row (the released code also repeats the context and
@@ -14,23 +15,30 @@
 //!   in f64, the positional half fc[:, d:]·pe[t] a per-position table;
 //! - residual add and post-norm are one kernel (`shaders/glue.wgsl`).
 
+use super::call::{ImmError, ImmTarget, PreparedTarget, Trajectories, prepare_batch};
 use super::config::ImmConfig;
 use super::latent::Latent;
 use super::layers::{Attention, LayerNorm, Linear, PositionalEncoding, TransformerLayer};
 use super::network::{Body, PAST_FEATURES};
-use super::reference::{
-    ImmError, ImmReference, ImmTarget, PreparedTarget, Trajectories, prepare_batch,
-};
-use crate::gpu::{Dispatch, Gpu, GpuError, Profile, Program, ProgramBuilder, TensorId};
+use super::weights::ImmWeights;
+use crate::gpu::{Dispatch, GpuError, Program, ProgramBuilder, TensorId};
+use crate::model::step::GpuStep;
 use crate::ops::attention::{AttentionShape, View, attention};
 use crate::ops::glue::{ADD_LAYER_NORM, ADD_ROWS, APPEND_TOKEN, GlueParams, LATENT, MEAN_ROWS};
 use crate::ops::linear::{LinearShape, linear};
 use crate::ops::{Kernel, groups};
 
-/// The host-written inputs and the output of one IMM call on the GPU.
-#[derive(Debug, Clone, Copy)]
+/// The host-written inputs and the output of one IMM call on the GPU,
+/// with the sizes it was recorded for.
+#[derive(Debug, Clone)]
 pub struct ImmGpuTensors {
-    /// Past feature rows `[rows, history_len, 6]` (see [`ImmGpu`]).
+    /// The configuration of the recorded weights.
+    pub config: ImmConfig,
+    /// Targets per call.
+    pub targets: usize,
+    /// Samples per target.
+    pub samples: usize,
+    /// Past feature rows `[rows, history_len, 6]`, rows = targets × samples.
     pub features: TensorId,
     /// Heading vectors `[rows, 2]`.
     pub heading: TensorId,
@@ -384,15 +392,26 @@ impl Recorder<'_, '_> {
     }
 }
 
+/// What an IMM call is recorded from: its weights and sizes.
+#[derive(Clone, Copy)]
+pub struct ImmSpec<'w> {
+    /// The weights.
+    pub weights: &'w ImmWeights,
+    /// Targets per call.
+    pub targets: usize,
+    /// Samples per target.
+    pub samples: usize,
+}
+
 /// Appends one IMM call for `targets × samples` rows to `b` and returns
 /// its tensors. The host writes `features`, `heading` and `eps` before the
 /// run; `output` holds the scene-normalised trajectories after it.
-pub fn record_imm(
-    b: &mut ProgramBuilder,
-    model: &ImmReference,
-    targets: usize,
-    samples: usize,
-) -> Result<ImmGpuTensors, GpuError> {
+fn record(b: &mut ProgramBuilder, spec: ImmSpec<'_>) -> Result<ImmGpuTensors, GpuError> {
+    let ImmSpec {
+        weights: model,
+        targets,
+        samples,
+    } = spec;
     let c = model.config();
     let net = model.network();
     let (d, h, t, nz) = (c.model_dim, c.history_len, c.horizon, c.nz);
@@ -563,6 +582,9 @@ pub fn record_imm(
     r.b.scope(None);
     r.b.read_back(output);
     Ok(ImmGpuTensors {
+        config: c.clone(),
+        targets: targets.max(1),
+        samples: samples.max(1),
         features,
         heading,
         eps,
@@ -576,18 +598,25 @@ pub struct PreparedCall {
     samples: usize,
 }
 
-impl ImmGpuTensors {
-    /// Uploads one call's inputs into `p`, a program holding these tensors
-    /// (recorded for `capacity` targets × `samples` samples).
-    pub fn write(
+impl GpuStep for ImmGpuTensors {
+    type Spec<'s> = ImmSpec<'s>;
+    type Input<'a> = (&'a [ImmTarget], &'a Latent<'a>);
+    type Pending = PreparedCall;
+    type Output = Vec<Trajectories>;
+    type Error = ImmError;
+
+    fn record(b: &mut ProgramBuilder, spec: ImmSpec<'_>) -> Result<Self, GpuError> {
+        record(b, spec)
+    }
+
+    /// Uploads one call's inputs: at most `targets` targets, and `latent`
+    /// must give the recorded sample count.
+    fn write(
         &self,
         p: &Program,
-        config: &ImmConfig,
-        capacity: usize,
-        samples: usize,
-        targets: &[ImmTarget],
-        latent: &Latent,
+        (targets, latent): (&[ImmTarget], &Latent),
     ) -> Result<PreparedCall, ImmError> {
+        let (config, capacity, samples) = (&self.config, self.targets, self.samples);
         let k = latent.sample_count(config);
         if k != samples || targets.len() > capacity {
             return Err(ImmError::Gpu(GpuError::Shape {
@@ -624,11 +653,14 @@ impl ImmGpuTensors {
         })
     }
 
-    /// The trajectories of a call after the program ran.
-    pub fn read(&self, p: &Program, config: &ImmConfig, call: &PreparedCall) -> Vec<Trajectories> {
+    /// The trajectories of a call after the program ran (like
+    /// [`super::ImmReference::predict`]).
+    fn read(&self, p: &Program, call: PreparedCall) -> Result<Vec<Trajectories>, ImmError> {
+        let horizon = self.config.horizon;
         let out: &[f32] = p.read(self.output);
-        let per_target = call.samples * config.horizon * 2;
-        call.prepared
+        let per_target = call.samples * horizon * 2;
+        Ok(call
+            .prepared
             .iter()
             .enumerate()
             .map(|(i, (inputs, _))| {
@@ -636,67 +668,8 @@ impl ImmGpuTensors {
                     .iter()
                     .map(|&v| f64::from(v))
                     .collect();
-                inputs.trajectories(call.samples, config.horizon, &seq)
+                inputs.trajectories(call.samples, horizon, &seq)
             })
-            .collect()
-    }
-}
-
-/// A stand-alone GPU program running the IMM for up to `targets` targets
-/// with `samples` samples each.
-pub struct ImmGpu<'g> {
-    program: Program<'g>,
-    tensors: ImmGpuTensors,
-    config: ImmConfig,
-    targets: usize,
-    samples: usize,
-}
-
-impl<'g> ImmGpu<'g> {
-    /// Builds the program for `model`.
-    pub fn new(
-        gpu: &'g Gpu,
-        model: &ImmReference,
-        targets: usize,
-        samples: usize,
-    ) -> Result<Self, ImmError> {
-        let mut b = ProgramBuilder::new(gpu);
-        let tensors = record_imm(&mut b, model, targets, samples)?;
-        Ok(Self {
-            program: b.build()?,
-            tensors,
-            config: model.config().clone(),
-            targets: targets.max(1),
-            samples: samples.max(1),
-        })
-    }
-
-    /// Predicts like [`ImmReference::predict`]; `latent` must give the
-    /// program's sample count and at most its target count.
-    pub fn predict(
-        &mut self,
-        targets: &[ImmTarget],
-        latent: &Latent,
-    ) -> Result<Vec<Trajectories>, ImmError> {
-        let prepared = self.tensors.write(
-            &self.program,
-            &self.config,
-            self.targets,
-            self.samples,
-            targets,
-            latent,
-        )?;
-        self.program.run()?;
-        Ok(self.tensors.read(&self.program, &self.config, &prepared))
-    }
-
-    /// Dispatches one call records.
-    pub fn dispatch_count(&self) -> usize {
-        self.program.dispatch_count()
-    }
-
-    /// GPU time per pass of the last call, where the adapter has timestamps.
-    pub fn profile(&self) -> Option<&Profile> {
-        self.program.profile()
+            .collect())
     }
 }

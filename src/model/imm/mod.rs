@@ -6,21 +6,26 @@
 //!   from the `imm` section of the weight file's config.
 //! - [`tensor_specs`] / [`tensor_selection`]: the official `imm.*` weight
 //!   table checked by [`crate::model::weights`].
-//! - [`ImmReference`]: the f64 CPU reference forward.
-//! - [`record_imm`] / [`ImmGpu`]: the same forward as WGSL passes.
+//! - [`ImmWeights`]: the configuration and weights the model holds, which
+//!   both forwards read.
+//! - [`ImmGpuTensors`]: the forward as WGSL passes, a
+//!   [`GpuStep`](crate::model::step::GpuStep) recorded from an [`ImmSpec`].
+//! - [`ImmReference`]: the f64 CPU reference forward, beside the GPU path.
+//! - [`ImmTarget`] / [`Trajectories`]: one call's inputs and outputs.
 
+mod call;
 mod config;
 mod gpu;
 mod latent;
 mod layers;
 mod network;
 mod reference;
+mod weights;
 
+pub use call::{ImmError, ImmTarget, METRES_PER_IMM_UNIT, Trajectories};
 pub use config::{HistoryAlignment, HistoryWindow, ImmConfig, ImmConfigError, ImmVariant};
-pub use gpu::{ImmGpu, ImmGpuTensors, PreparedCall, record_imm};
+pub use gpu::{ImmGpuTensors, ImmSpec, PreparedCall};
 pub use latent::{Latent, sample_eps};
 pub use network::IMM_SCOPE;
-pub use reference::{
-    IMM_CONFIG_SECTION, ImmError, ImmReference, ImmTarget, METRES_PER_IMM_UNIT, Trajectories,
-    tensor_selection, tensor_specs,
-};
+pub use reference::ImmReference;
+pub use weights::{IMM_CONFIG_SECTION, ImmWeights, tensor_selection, tensor_specs};

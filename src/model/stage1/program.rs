@@ -1,13 +1,15 @@
-//! One Stage 1 step for a batch of targets as a single GPU program:
-//! crop both frames into each reference box, voxelize, sparse backbone,
-//! BEV fuser and head, all in one compute pass and one submit; then the box
-//! update on the host: c_new = c + R·(dx, dy, dz) (use_rot is false).
+//! One Stage 1 step for a batch of targets as a [`GpuStep`]: crop both
+//! frames into each reference box, voxelize, sparse backbone, BEV fuser and
+//! head, all in one compute pass and one submit; then the box update on
+//! the host: c_new = c + R·(dx, dy, dz) (use_rot is false). On its own it
+//! runs in a [`Standalone`] (see [`Standalone::run_clouds`]).
 
 use super::backbone::{capacities, sparse_backbone};
 use super::dense::dense_tail;
 use super::load::Stage1Weights;
 use crate::geometry::{Box3, PointCloud};
-use crate::gpu::{Gpu, GpuError, Profile, Program, ProgramBuilder, TensorId};
+use crate::gpu::{GpuError, Program, ProgramBuilder, TensorId};
+use crate::model::step::{GpuStep, Standalone};
 use crate::ops::voxelize::{CropItem, CropShape, Cropped, NONE, crop};
 use glam::DVec3;
 
@@ -70,6 +72,8 @@ pub struct Stage1Tensors {
     pub points: usize,
     /// Voxels per crop its site capacities are sized for ([`capacities`]).
     pub voxels_per_crop: usize,
+    /// The point-cloud range of the weights' config (the crop's box).
+    pub range: [f32; 6],
     /// Input: every item's points packed, [points, 4]; item i owns a
     /// contiguous run of rows, at least one.
     pub cloud: TensorId,
@@ -86,52 +90,38 @@ pub struct Stage1Tensors {
     pub stage_counts: Vec<TensorId>,
 }
 
-/// Appends a whole Stage 1 step to `b`, so it can share one compute pass
-/// (and one submit) with other work of the frame, such as the IMM. The
-/// step holds `points` rows of points in all, which its targets share: one
+/// What a Stage 1 step is recorded from: its weights and sizes. The step
+/// holds `points` rows of points in all, which its targets share: one
 /// dense crop may use nearly all of them (see [`point_rows`]); its site
 /// capacities hold `voxels_per_crop` voxels per crop, also shared.
-pub fn record_stage1(
-    b: &mut ProgramBuilder,
-    w: &Stage1Weights,
-    targets: usize,
-    points: usize,
-    voxels_per_crop: usize,
-) -> Result<Stage1Tensors, GpuError> {
-    let cfg = &w.config;
-    let cloud = b.tensor("clouds", points * 4);
-    let items = b.tensor("crop items", 2 * targets * CropItem::WORDS);
-    let wlh = b.tensor("wlh", targets * 3);
-    b.scope(Some("crop"));
-    let shape = CropShape {
-        batch: 2 * targets,
-        cloud_points: points,
-        range: cfg.point_cloud_range,
-    };
-    let cropped = crop(b, &shape, cloud, items)?;
-    let backbone = sparse_backbone(
-        b,
-        cfg,
-        &w.backbone,
-        &cropped,
-        capacities(cfg, 2 * targets, voxels_per_crop),
-    )?;
-    let out = dense_tail(b, cfg, &w.dense, targets, backbone.bev, wlh)?;
-    let stage_counts: Vec<TensorId> = backbone.sets.iter().map(|s| s.count).collect();
-    for &t in [out, cropped.counts].iter().chain(&stage_counts) {
-        b.read_back(t);
+#[derive(Clone, Copy, Debug)]
+pub struct Stage1Spec<'w> {
+    /// The folded weights.
+    pub weights: &'w Stage1Weights,
+    /// Targets per step.
+    pub targets: usize,
+    /// Point rows, shared by every target and both frames.
+    pub points: usize,
+    /// Voxels per crop of the site capacities.
+    pub voxels_per_crop: usize,
+    /// Also read the crops back ([`Standalone::crops`]); the tracker's
+    /// frame program does not.
+    pub read_crops: bool,
+}
+
+impl<'w> Stage1Spec<'w> {
+    /// A step for `targets` targets over `points` rows with
+    /// [`VOXELS_PER_ITEM`] voxels per crop that reads its crops back: the
+    /// stand-alone step of the tests and benches.
+    pub fn new(weights: &'w Stage1Weights, targets: usize, points: usize) -> Self {
+        Self {
+            weights,
+            targets,
+            points,
+            voxels_per_crop: VOXELS_PER_ITEM,
+            read_crops: true,
+        }
     }
-    Ok(Stage1Tensors {
-        targets,
-        points,
-        voxels_per_crop,
-        cloud,
-        items,
-        wlh,
-        out,
-        cropped,
-        stage_counts,
-    })
 }
 
 /// One target's inputs to a Stage 1 step: its reference box and the points
@@ -176,42 +166,110 @@ pub fn near_box(points: &[[f32; 4]], reference: &Box3, range: &[f32; 6]) -> Vec<
         .collect()
 }
 
-impl Stage1Tensors {
-    /// Uploads one step's inputs from whole clouds shared by every target:
-    /// each target's points are cut with [`near_box`] first.
-    pub fn write(
-        &self,
-        p: &Program,
-        range: &[f32; 6],
-        prev: &PointCloud,
-        this: &PointCloud,
-        refs: &[Box3],
-    ) -> Result<(), Stage1Error> {
-        let cuts: Vec<(Vec<_>, Vec<_>)> = refs
+/// Each target's points of two whole clouds shared by every target, cut
+/// with [`near_box`] around its reference box: the [`Stage1Item`]s of one
+/// step.
+#[derive(Clone, Debug)]
+pub struct CloudCuts {
+    refs: Vec<Box3>,
+    cuts: Vec<[Vec<[f32; 4]>; 2]>,
+}
+
+impl CloudCuts {
+    /// Cuts `prev` and `this` around each of `refs` with `range`.
+    pub fn new(range: &[f32; 6], prev: &PointCloud, this: &PointCloud, refs: &[Box3]) -> Self {
+        let cuts = refs
             .iter()
             .map(|r| {
-                (
+                [
                     near_box(prev.points(), r, range),
                     near_box(this.points(), r, range),
-                )
+                ]
             })
             .collect();
-        let items: Vec<Stage1Item> = refs
+        Self {
+            refs: refs.to_vec(),
+            cuts,
+        }
+    }
+
+    /// One item per reference box, in order.
+    pub fn items(&self) -> Vec<Stage1Item<'_>> {
+        self.refs
             .iter()
-            .zip(&cuts)
-            .map(|(r, (a, b))| Stage1Item {
+            .zip(&self.cuts)
+            .map(|(r, [a, b])| Stage1Item {
                 reference: *r,
                 prev: a,
                 this: b,
             })
-            .collect();
-        self.write_items(p, &items)
+            .collect()
+    }
+}
+
+impl GpuStep for Stage1Tensors {
+    type Spec<'s> = Stage1Spec<'s>;
+    type Input<'a> = &'a [Stage1Item<'a>];
+    type Pending = Vec<Box3>;
+    type Output = Vec<Stage1Output>;
+    type Error = Stage1Error;
+
+    /// Appends a whole Stage 1 step to `b`, so it can share one compute
+    /// pass (and one submit) with other work of the frame, such as the IMM.
+    fn record(b: &mut ProgramBuilder, spec: Stage1Spec<'_>) -> Result<Self, GpuError> {
+        let Stage1Spec {
+            weights: w,
+            targets,
+            points,
+            voxels_per_crop,
+            read_crops,
+        } = spec;
+        let cfg = &w.config;
+        let cloud = b.tensor("clouds", points * 4);
+        let items = b.tensor("crop items", 2 * targets * CropItem::WORDS);
+        let wlh = b.tensor("wlh", targets * 3);
+        b.scope(Some("crop"));
+        let shape = CropShape {
+            batch: 2 * targets,
+            cloud_points: points,
+            range: cfg.point_cloud_range,
+        };
+        let cropped = crop(b, &shape, cloud, items)?;
+        let backbone = sparse_backbone(
+            b,
+            cfg,
+            &w.backbone,
+            &cropped,
+            capacities(cfg, 2 * targets, voxels_per_crop),
+        )?;
+        let out = dense_tail(b, cfg, &w.dense, targets, backbone.bev, wlh)?;
+        let stage_counts: Vec<TensorId> = backbone.sets.iter().map(|s| s.count).collect();
+        for &t in [out, cropped.counts].iter().chain(&stage_counts) {
+            b.read_back(t);
+        }
+        if read_crops {
+            b.read_back(cropped.pts);
+            b.read_back(cropped.item);
+        }
+        Ok(Stage1Tensors {
+            targets,
+            points,
+            voxels_per_crop,
+            range: cfg.point_cloud_range,
+            cloud,
+            items,
+            wlh,
+            out,
+            cropped,
+            stage_counts,
+        })
     }
 
     /// Uploads one step's inputs, one [`Stage1Item`] per target; all
     /// frames together must fit the program's `points` ([`point_rows`]).
-    /// Unused targets get empty crops; their outputs are dropped.
-    pub fn write_items(&self, p: &Program, items: &[Stage1Item]) -> Result<(), Stage1Error> {
+    /// Unused targets get empty crops; their outputs are dropped. Keeps
+    /// the reference boxes for [`read`](Self::read).
+    fn write(&self, p: &Program, items: &[Stage1Item]) -> Result<Vec<Box3>, Stage1Error> {
         if items.len() > self.targets {
             return Err(Stage1Error::TooManyTargets {
                 given: items.len(),
@@ -259,11 +317,12 @@ impl Stage1Tensors {
         p.write(self.cloud, &cloud)?;
         p.write(self.items, &crops)?;
         p.write(self.wlh, &wlh)?;
-        Ok(())
+        Ok(items.iter().map(|i| i.reference).collect())
     }
 
-    /// Reads one step's results after the program ran: b_local per target.
-    pub fn read(&self, p: &Program, refs: &[Box3]) -> Result<Vec<Stage1Output>, Stage1Error> {
+    /// Reads one step's results after the program ran: b_local per
+    /// reference box.
+    fn read(&self, p: &Program, refs: Vec<Box3>) -> Result<Vec<Stage1Output>, Stage1Error> {
         for (stage, &c) in self.stage_counts.iter().enumerate() {
             if p.read::<u32>(c)[2] != 0 {
                 return Err(Stage1Error::Overflow { stage });
@@ -290,70 +349,35 @@ impl Stage1Tensors {
     }
 }
 
-/// A compiled Stage 1 step for up to `targets` targets, on its own.
-pub struct Stage1Program<'g> {
-    program: Program<'g>,
-    tensors: Stage1Tensors,
-    range: [f32; 6],
-}
-
-impl<'g> Stage1Program<'g> {
-    /// Builds the program for `points` rows shared by all targets and
-    /// frames and [`VOXELS_PER_ITEM`] voxels per crop: all buffers,
-    /// pipelines and weights are created here. Unlike the tracker's frame
-    /// program, it also reads the crops back ([`Stage1Program::crops`]).
-    pub fn new(
-        gpu: &'g Gpu,
-        w: &Stage1Weights,
-        targets: usize,
-        points: usize,
-    ) -> Result<Self, GpuError> {
-        let mut b = ProgramBuilder::new(gpu);
-        let tensors = record_stage1(&mut b, w, targets, points, VOXELS_PER_ITEM)?;
-        b.read_back(tensors.cropped.pts);
-        b.read_back(tensors.cropped.item);
-        Ok(Self {
-            program: b.build()?,
-            tensors,
-            range: w.config.point_cloud_range,
-        })
-    }
-
-    /// Runs one step: `refs[t]` is target t's reference box (its previous
-    /// output); both clouds are in the same frame as the boxes.
-    pub fn run(
+impl Standalone<'_, Stage1Tensors> {
+    /// Runs one step from whole clouds shared by every target: `refs[t]` is
+    /// target t's reference box (its previous output), both clouds are in
+    /// the same frame as the boxes, and each target's points are cut with
+    /// [`near_box`] first.
+    pub fn run_clouds(
         &mut self,
         prev: &PointCloud,
         this: &PointCloud,
         refs: &[Box3],
     ) -> Result<Vec<Stage1Output>, Stage1Error> {
-        self.tensors
-            .write(&self.program, &self.range, prev, this, refs)?;
-        self.program.run()?;
-        self.tensors.read(&self.program, refs)
+        let cuts = CloudCuts::new(&self.step().range, prev, this, refs);
+        self.run(&cuts.items())
     }
+
     /// The last step's crops as Stage 1 saw them: per target, the kept
     /// points of the previous and of the current frame in the reference
-    /// box's frame, in row order, after the empty-crop rule.
+    /// box's frame, in row order, after the empty-crop rule. Empty unless
+    /// the step was recorded with [`Stage1Spec::read_crops`].
     pub fn crops(&self) -> Vec<[Vec<[f32; 4]>; 2]> {
-        let pts = self.program.read::<[f32; 4]>(self.tensors.cropped.pts);
-        let item = self.program.read::<u32>(self.tensors.cropped.item);
-        let mut out = vec![[Vec::new(), Vec::new()]; self.tensors.targets];
+        let (p, t) = (self.program(), self.step());
+        let pts = p.read::<[f32; 4]>(t.cropped.pts);
+        let item = p.read::<u32>(t.cropped.item);
+        let mut out = vec![[Vec::new(), Vec::new()]; t.targets];
         for (p, &i) in pts.iter().zip(item) {
-            if i != NONE && (i as usize) < 2 * self.tensors.targets {
+            if i != NONE && (i as usize) < 2 * t.targets {
                 out[i as usize / 2][i as usize % 2].push(*p);
             }
         }
         out
-    }
-
-    /// GPU time per pass of the last step (crop, voxelize, sparse stages, conv_out, fuser, head).
-    pub fn profile(&self) -> Option<&Profile> {
-        self.program.profile()
-    }
-
-    /// Bytes of GPU memory the program holds.
-    pub fn allocated_bytes(&self) -> u64 {
-        self.program.allocated_bytes()
     }
 }
