@@ -2,6 +2,7 @@
 //! model that holds both, and weight loading.
 
 pub mod imm;
+pub mod nn;
 pub mod stage1;
 pub mod step;
 pub mod trajtrack;

@@ -18,14 +18,14 @@
 use super::call::{ImmError, ImmTarget, PreparedTarget, Trajectories, prepare_batch};
 use super::config::ImmConfig;
 use super::latent::Latent;
-use super::layers::{Attention, LayerNorm, Linear, PositionalEncoding, TransformerLayer};
+use super::layers::{Attention, LayerNorm, PositionalEncoding, TransformerLayer};
 use super::network::{Body, PAST_FEATURES};
 use super::weights::ImmWeights;
 use crate::gpu::{Dispatch, GpuError, Program, ProgramBuilder, TensorId};
+use crate::model::nn::{Linear, LinearTensors};
 use crate::model::step::GpuStep;
 use crate::ops::attention::{AttentionShape, View, attention};
 use crate::ops::glue::{ADD_LAYER_NORM, ADD_ROWS, APPEND_TOKEN, GlueParams, LATENT, MEAN_ROWS};
-use crate::ops::linear::{LinearShape, linear};
 use crate::ops::{Kernel, groups};
 
 /// The host-written inputs and the output of one IMM call on the GPU,
@@ -52,60 +52,6 @@ fn f32s(v: &[f64]) -> Vec<f32> {
     v.iter().map(|&x| x as f32).collect()
 }
 
-/// A linear layer's weights on the GPU.
-struct GpuLinear {
-    w: TensorId,
-    b: TensorId,
-    inp: usize,
-    out: usize,
-}
-
-impl GpuLinear {
-    fn new(b: &mut ProgramBuilder, name: &str, weight: &[f64], bias: &[f64], inp: usize) -> Self {
-        Self {
-            w: b.constant(format!("{name}.weight"), &f32s(weight)),
-            b: b.constant(format!("{name}.bias"), &f32s(bias)),
-            inp,
-            out: bias.len(),
-        }
-    }
-
-    fn of(b: &mut ProgramBuilder, name: &str, l: &Linear) -> Self {
-        Self::new(b, name, &l.weight, &l.bias, l.inp)
-    }
-
-    /// Columns `cols` of the weight, with `bias` (zeros when `None`).
-    fn columns(
-        b: &mut ProgramBuilder,
-        name: &str,
-        l: &Linear,
-        cols: std::ops::Range<usize>,
-        with_bias: bool,
-    ) -> Self {
-        let w: Vec<f64> = l
-            .weight
-            .chunks_exact(l.inp)
-            .flat_map(|row| row[cols.clone()].iter().copied())
-            .collect();
-        let bias = if with_bias {
-            l.bias.clone()
-        } else {
-            vec![0.0; l.out]
-        };
-        Self::new(b, name, &w, &bias, cols.len())
-    }
-
-    /// Rows of several layers stacked into one (a fused projection).
-    fn stacked(b: &mut ProgramBuilder, name: &str, layers: &[&Linear]) -> Self {
-        let w: Vec<f64> = layers
-            .iter()
-            .flat_map(|l| l.weight.iter().copied())
-            .collect();
-        let bias: Vec<f64> = layers.iter().flat_map(|l| l.bias.iter().copied()).collect();
-        Self::new(b, name, &w, &bias, layers[0].inp)
-    }
-}
-
 struct GpuNorm {
     w: TensorId,
     b: TensorId,
@@ -123,31 +69,28 @@ impl GpuNorm {
 /// Attention weights: Q/K/V fused for self-attention, Q alone plus K/V fused
 /// for cross-attention.
 struct GpuAttention {
-    q_or_qkv: GpuLinear,
-    kv: Option<GpuLinear>,
-    out: GpuLinear,
+    q_or_qkv: LinearTensors,
+    kv: Option<LinearTensors>,
+    out: LinearTensors,
     heads: usize,
 }
 
 impl GpuAttention {
     fn of(b: &mut ProgramBuilder, name: &str, a: &Attention, cross: bool) -> Self {
         let (q_or_qkv, kv) = if cross {
+            let kv = Linear::stacked(&[&a.key, &a.value]);
             (
-                GpuLinear::of(b, &format!("{name}.q"), &a.query),
-                Some(GpuLinear::stacked(
-                    b,
-                    &format!("{name}.kv"),
-                    &[&a.key, &a.value],
-                )),
+                a.query.record(b, &format!("{name}.q")),
+                Some(kv.record(b, &format!("{name}.kv"))),
             )
         } else {
-            let qkv = GpuLinear::stacked(b, &format!("{name}.qkv"), &[&a.query, &a.key, &a.value]);
-            (qkv, None)
+            let qkv = Linear::stacked(&[&a.query, &a.key, &a.value]);
+            (qkv.record(b, &format!("{name}.qkv")), None)
         };
         Self {
             q_or_qkv,
             kv,
-            out: GpuLinear::of(b, &format!("{name}.out"), &a.out),
+            out: a.out.record(b, &format!("{name}.out")),
             heads: a.heads,
         }
     }
@@ -156,8 +99,8 @@ impl GpuAttention {
 struct GpuLayer {
     self_attn: GpuAttention,
     cross_attn: Option<GpuAttention>,
-    linear1: GpuLinear,
-    linear2: GpuLinear,
+    linear1: LinearTensors,
+    linear2: LinearTensors,
     norms: Vec<GpuNorm>,
 }
 
@@ -169,8 +112,8 @@ impl GpuLayer {
                 .cross_attn
                 .as_ref()
                 .map(|a| GpuAttention::of(b, &format!("{name}.cross"), a, true)),
-            linear1: GpuLinear::of(b, &format!("{name}.linear1"), &l.ffn.linear1),
-            linear2: GpuLinear::of(b, &format!("{name}.linear2"), &l.ffn.linear2),
+            linear1: l.ffn.linear1.record(b, &format!("{name}.linear1")),
+            linear2: l.ffn.linear2.record(b, &format!("{name}.linear2")),
             norms: l
                 .norms
                 .iter()
@@ -185,7 +128,7 @@ impl GpuLayer {
 /// fc[:, :d]·input_fc (composed in f64 on the host) plus the per-position
 /// table fc[:, d:]·pe[t]: the same affine map as the reference.
 struct GpuEmbedding {
-    fc: GpuLinear,
+    fc: LinearTensors,
     table: TensorId,
 }
 
@@ -193,47 +136,37 @@ impl GpuEmbedding {
     fn of(
         b: &mut ProgramBuilder,
         name: &str,
-        input_fc: &Linear,
+        input_fc: &Linear<f64>,
         p: &PositionalEncoding,
         rows: usize,
     ) -> Self {
         let d = p.d;
-        let half = |cols: std::ops::Range<usize>| Linear {
-            weight: p
-                .fc
-                .weight
-                .chunks_exact(2 * d)
-                .flat_map(|r| r[cols.clone()].iter().copied())
-                .collect(),
-            bias: vec![0.0; d],
-            inp: d,
-            out: d,
-        };
+        let half = |cols| p.fc.columns(cols, false);
         let (on_x, on_pe) = (half(0..d), half(d..2 * d));
         // Column k of the composition is on_x applied to column k of input_fc.
         let columns: Vec<f64> = (0..input_fc.inp)
-            .flat_map(|k| {
-                input_fc
-                    .weight
-                    .iter()
-                    .skip(k)
-                    .step_by(input_fc.inp)
-                    .copied()
-            })
+            .flat_map(|k| input_fc.w.iter().skip(k).step_by(input_fc.inp).copied())
             .collect();
         let composed_t = on_x.apply(&columns); // [inp, d]
         let weight: Vec<f64> = (0..d)
             .flat_map(|o| composed_t.iter().skip(o).step_by(d).copied())
             .collect();
         let bias: Vec<f64> = on_x
-            .apply(&input_fc.bias)
+            .apply(&input_fc.b)
             .iter()
-            .zip(&p.fc.bias)
+            .zip(&p.fc.b)
             .map(|(a, b)| a + b)
             .collect();
         let table = on_pe.apply(&p.pe[..rows * d]);
         Self {
-            fc: GpuLinear::new(b, &format!("{name}.fc"), &weight, &bias, input_fc.inp),
+            fc: Linear {
+                inp: input_fc.inp,
+                out: d,
+                w: weight,
+                b: bias,
+                relu: false,
+            }
+            .record(b, &format!("{name}.fc")),
             table: b.constant(format!("{name}.pe_table"), &f32s(&table)),
         }
     }
@@ -246,8 +179,8 @@ enum GpuBody {
         decoder: Vec<GpuLayer>,
     },
     Mlp {
-        fuse_tokens: GpuLinear,
-        fuse_context: GpuLinear,
+        fuse_tokens: LinearTensors,
+        fuse_context: LinearTensors,
     },
 }
 
@@ -276,22 +209,16 @@ impl Recorder<'_, '_> {
         t
     }
 
+    /// y = layer(x) over `rows` rows, into the scratch tensor of `role`.
     fn linear(
         &mut self,
-        l: &GpuLinear,
+        l: &LinearTensors,
         x: TensorId,
         rows: usize,
-        relu: bool,
         role: &str,
     ) -> Result<TensorId, GpuError> {
         let y = self.scratch(role, l.out);
-        let shape = LinearShape {
-            rows,
-            inp: l.inp,
-            out: l.out,
-            relu,
-        };
-        linear(self.b, &shape, x, l.w, l.b, y)?;
+        l.apply(self.b, rows, x, y)?;
         Ok(y)
     }
 
@@ -364,7 +291,7 @@ impl Recorder<'_, '_> {
         let q_len = if last_only { 1 } else { len };
         let rows = seqs * q_len;
         let view = |stride, offset| View { stride, offset };
-        let qkv = self.linear(&l.self_attn.q_or_qkv, x, seqs * len, false, "qkv")?;
+        let qkv = self.linear(&l.self_attn.q_or_qkv, x, seqs * len, "qkv")?;
         let att = self.scratch("att", d);
         let mut s = AttentionShape::dense(seqs, q_len, len, heads, d / heads);
         s.q = if last_only {
@@ -374,19 +301,19 @@ impl Recorder<'_, '_> {
         };
         (s.k, s.v) = (view(3 * d, d), view(3 * d, 2 * d));
         attention(self.b, &s, qkv, qkv, qkv, att)?;
-        let proj = self.linear(&l.self_attn.out, att, rows, false, "proj")?;
+        let proj = self.linear(&l.self_attn.out, att, rows, "proj")?;
         let pick = if last_only { (len, len - 1) } else { (1, 0) };
         let mut h = self.add_norm(x, pick, proj, &l.norms[0], rows, "h1")?;
         if let (Some(cross), Some((kv, mem_len))) = (&l.cross_attn, memory) {
-            let q = self.linear(&cross.q_or_qkv, h, rows, false, "q")?;
+            let q = self.linear(&cross.q_or_qkv, h, rows, "q")?;
             let mut s = AttentionShape::dense(seqs, q_len, mem_len, heads, d / heads);
             (s.k, s.v) = (view(2 * d, 0), view(2 * d, d));
             attention(self.b, &s, q, kv, kv, att)?;
-            let proj = self.linear(&cross.out, att, rows, false, "proj")?;
+            let proj = self.linear(&cross.out, att, rows, "proj")?;
             h = self.add_norm(h, (1, 0), proj, &l.norms[1], rows, "h2")?;
         }
-        let hidden = self.linear(&l.linear1, h, rows, true, "ffn")?;
-        let proj = self.linear(&l.linear2, hidden, rows, false, "proj")?;
+        let hidden = self.linear(&l.linear1, h, rows, "ffn")?;
+        let proj = self.linear(&l.linear2, hidden, rows, "proj")?;
         let last = l.norms.len() - 1;
         self.add_norm(h, (1, 0), proj, &l.norms[last], rows, "out")
     }
@@ -423,15 +350,15 @@ fn record(b: &mut ProgramBuilder, spec: ImmSpec<'_>) -> Result<ImmGpuTensors, Gp
 
     let past_embed = GpuEmbedding::of(b, "imm.past", &net.past_input_fc, &net.past_pos, h);
     let dec_embed = GpuEmbedding::of(b, "imm.dec", &net.dec_input_fc, &net.dec_pos, t);
-    let head: Vec<GpuLinear> = net
+    let head: Vec<LinearTensors> = net
         .head
         .mlp
         .iter()
         .enumerate()
-        .map(|(i, l)| GpuLinear::of(b, &format!("imm.dec.out_mlp.{i}"), l))
+        .map(|(i, l)| l.record(b, &format!("imm.dec.out_mlp.{i}")))
         .collect();
-    let out_fc = GpuLinear::of(b, "imm.dec.out_fc", &net.head.out_fc);
-    let p_z_net = GpuLinear::of(b, "imm.dec.p_z_net", &net.p_z_net);
+    let out_fc = net.head.out_fc.record(b, "imm.dec.out_fc");
+    let p_z_net = net.p_z_net.record(b, "imm.dec.p_z_net");
     let body = match &net.body {
         Body::Trajformer { encoder, decoder } => GpuBody::Trajformer {
             encoder: encoder
@@ -446,8 +373,8 @@ fn record(b: &mut ProgramBuilder, spec: ImmSpec<'_>) -> Result<ImmGpuTensors, Gp
                 .collect(),
         },
         Body::Mlp { fuse } => GpuBody::Mlp {
-            fuse_tokens: GpuLinear::columns(b, "imm.dec.fuse_x", fuse, 0..d, true),
-            fuse_context: GpuLinear::columns(b, "imm.dec.fuse_c", fuse, d..2 * d, false),
+            fuse_tokens: fuse.columns(0..d, true).record(b, "imm.dec.fuse_x"),
+            fuse_context: fuse.columns(d..2 * d, false).record(b, "imm.dec.fuse_c"),
         },
     };
 
@@ -459,7 +386,7 @@ fn record(b: &mut ProgramBuilder, spec: ImmSpec<'_>) -> Result<ImmGpuTensors, Gp
         scratch: Vec::new(),
     };
     // Past encoder (docs/imm.md §4, §10) on rows × h tokens, then c̄.
-    let p = r.linear(&past_embed.fc, features, rows * h, false, "pos")?;
+    let p = r.linear(&past_embed.fc, features, rows * h, "pos")?;
     let mut x = r.add_rows(p, past_embed.table, rows * h, d, (1, h), "x")?;
     if let GpuBody::Trajformer { encoder, .. } = &body {
         for layer in encoder {
@@ -485,13 +412,7 @@ fn record(b: &mut ProgramBuilder, spec: ImmSpec<'_>) -> Result<ImmGpuTensors, Gp
                     .and_then(|a| a.kv.as_ref())
                     .expect("decoder layers have cross-attention");
                 let y = r.b.tensor(format!("imm.memory.{i}"), rows * h * kv.out);
-                let shape = LinearShape {
-                    rows: rows * h,
-                    inp: kv.inp,
-                    out: kv.out,
-                    relu: false,
-                };
-                linear(r.b, &shape, x, kv.w, kv.b, y).map(|()| y)
+                kv.apply(r.b, rows * h, x, y).map(|()| y)
             })
             .collect::<Result<_, _>>()?,
         GpuBody::Mlp { .. } => Vec::new(),
@@ -499,13 +420,7 @@ fn record(b: &mut ProgramBuilder, spec: ImmSpec<'_>) -> Result<ImmGpuTensors, Gp
     let fused_context = match &body {
         GpuBody::Mlp { fuse_context, .. } => {
             let y = r.b.tensor("imm.fused_context", rows * d);
-            let shape = LinearShape {
-                rows,
-                inp: d,
-                out: d,
-                relu: false,
-            };
-            linear(r.b, &shape, context_mean, fuse_context.w, fuse_context.b, y)?;
+            fuse_context.apply(r.b, rows, context_mean, y)?;
             Some(y)
         }
         GpuBody::Trajformer { .. } => None,
@@ -513,13 +428,7 @@ fn record(b: &mut ProgramBuilder, spec: ImmSpec<'_>) -> Result<ImmGpuTensors, Gp
     // Prior and z (docs/imm.md §5).
     r.b.scope(Some("imm.prior"));
     let prior = r.b.tensor("imm.prior", rows * 2 * nz);
-    let shape = LinearShape {
-        rows,
-        inp: d,
-        out: 2 * nz,
-        relu: false,
-    };
-    linear(r.b, &shape, context_mean, p_z_net.w, p_z_net.b, prior)?;
+    p_z_net.apply(r.b, rows, context_mean, prior)?;
     let zh = r.b.tensor("imm.zh", rows * (nz + 2));
     r.glue(
         &LATENT,
@@ -545,7 +454,7 @@ fn record(b: &mut ProgramBuilder, spec: ImmSpec<'_>) -> Result<ImmGpuTensors, Gp
         let (prev, y_prev) = if pass == 0 { (zh, zh) } else { (prev, output) };
         let words = [rows as u32, len as u32, width as u32, y_len as u32];
         r.glue(&APPEND_TOKEN, words, [prev, y_prev, zh, tok], n * width)?;
-        let p = r.linear(&dec_embed.fc, tok, n, false, "pos")?;
+        let p = r.linear(&dec_embed.fc, tok, n, "pos")?;
         let x = r.add_rows(p, dec_embed.table, n, d, (1, len), "x")?;
         // Before the last pass only the newest position is fed back, so the
         // last layer and the head run for it alone (docs/imm.md §6.2).
@@ -560,7 +469,7 @@ fn record(b: &mut ProgramBuilder, spec: ImmSpec<'_>) -> Result<ImmGpuTensors, Gp
                 (x, if last_only { rows } else { n })
             }
             GpuBody::Mlp { fuse_tokens, .. } => {
-                let f = r.linear(fuse_tokens, x, n, false, "fuse")?;
+                let f = r.linear(fuse_tokens, x, n, "fuse")?;
                 let ctx = fused_context.expect("built with the MLP body");
                 (r.add_rows(f, ctx, n, d, (len, rows), "fused")?, n)
             }
@@ -568,15 +477,9 @@ fn record(b: &mut ProgramBuilder, spec: ImmSpec<'_>) -> Result<ImmGpuTensors, Gp
         let mut y = features;
         for (i, l) in head.iter().enumerate() {
             let role = if i % 2 == 0 { "head.a" } else { "head.b" };
-            y = r.linear(l, y, out_rows, true, role)?;
+            y = r.linear(l, y, out_rows, role)?;
         }
-        let shape = LinearShape {
-            rows: out_rows,
-            inp: out_fc.inp,
-            out: 2,
-            relu: false,
-        };
-        linear(r.b, &shape, y, out_fc.w, out_fc.b, output)?;
+        out_fc.apply(r.b, out_rows, y, output)?;
         y_len = out_rows / rows;
     }
     r.b.scope(None);

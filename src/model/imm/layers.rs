@@ -3,39 +3,23 @@
 //!
 //! Activations are row-major `[rows, width]` slices. Every block is loaded
 //! through a [`ParamSource`], so the weight-name table and the loader are the
-//! same code and cannot drift apart.
+//! same code and cannot drift apart; the linear layers are
+//! [`crate::model::nn::Linear`] in f64.
 
-use crate::model::weights::{TensorSet, TensorSpec, WeightsError};
+use crate::model::nn::{Linear, ParamSource};
+use crate::model::weights::WeightsError;
 
 /// PyTorch's default LayerNorm epsilon.
 const LAYER_NORM_EPS: f64 = 1e-5;
-
-/// Where parameters come from: a checked tensor set, or a collector that
-/// only records the names and shapes asked for.
-pub(crate) trait ParamSource {
-    /// The values of tensor `name` with shape `shape`, row-major.
-    fn take(&mut self, name: &str, shape: &[usize]) -> Result<Vec<f64>, WeightsError>;
-}
-
-/// Records every requested tensor; returns zeros.
-#[derive(Default)]
-pub(crate) struct SpecCollector(pub Vec<TensorSpec>);
-
-impl ParamSource for SpecCollector {
-    fn take(&mut self, name: &str, shape: &[usize]) -> Result<Vec<f64>, WeightsError> {
-        let spec = TensorSpec::new(name, shape);
-        let zeros = vec![0.0; spec.numel()];
-        self.0.push(spec);
-        Ok(zeros)
-    }
-}
 
 /// Random unit-scale parameters, for timing and tests: matrices
 /// U(±√(3/fan_in)), LayerNorm weights 1 ± 0.2, other vectors U(±0.2), and
 /// the sinusoidal `pe` buffers as the released code computes them.
 pub(crate) struct RandomSource<'r, R: rand::Rng>(pub &'r mut R);
 
-impl<R: rand::Rng> ParamSource for RandomSource<'_, R> {
+impl<R: rand::Rng> ParamSource<f64> for RandomSource<'_, R> {
+    type Error = WeightsError;
+
     fn take(&mut self, name: &str, shape: &[usize]) -> Result<Vec<f64>, WeightsError> {
         let n: usize = shape.iter().product();
         let rng = &mut *self.0;
@@ -63,53 +47,6 @@ impl<R: rand::Rng> ParamSource for RandomSource<'_, R> {
     }
 }
 
-impl ParamSource for &TensorSet {
-    fn take(&mut self, name: &str, _shape: &[usize]) -> Result<Vec<f64>, WeightsError> {
-        Ok(self.get(name)?.to_f64())
-    }
-}
-
-/// `Linear(inp → out)`: y = x·Wᵀ + b, W of shape `[out, inp]`.
-#[derive(Clone)]
-pub(crate) struct Linear {
-    pub(crate) weight: Vec<f64>,
-    pub(crate) bias: Vec<f64>,
-    pub(crate) inp: usize,
-    pub(crate) out: usize,
-}
-
-impl Linear {
-    pub fn load(
-        src: &mut impl ParamSource,
-        prefix: &str,
-        inp: usize,
-        out: usize,
-    ) -> Result<Self, WeightsError> {
-        Ok(Self {
-            weight: src.take(&format!("{prefix}.weight"), &[out, inp])?,
-            bias: src.take(&format!("{prefix}.bias"), &[out])?,
-            inp,
-            out,
-        })
-    }
-
-    /// Applies the layer to every row of `x` (`[rows, inp]`).
-    pub fn apply(&self, x: &[f64]) -> Vec<f64> {
-        let mut y = Vec::with_capacity(x.len() / self.inp * self.out);
-        for row in x.chunks_exact(self.inp) {
-            for (w, b) in self.weight.chunks_exact(self.inp).zip(&self.bias) {
-                y.push(b + w.iter().zip(row).map(|(w, x)| w * x).sum::<f64>());
-            }
-        }
-        y
-    }
-}
-
-/// In-place ReLU.
-pub(crate) fn relu(x: &mut [f64]) {
-    x.iter_mut().for_each(|v| *v = v.max(0.0));
-}
-
 /// Row-wise x + y.
 fn add(x: &[f64], y: &[f64]) -> Vec<f64> {
     x.iter().zip(y).map(|(a, b)| a + b).collect()
@@ -134,7 +71,11 @@ pub(crate) struct LayerNorm {
 }
 
 impl LayerNorm {
-    pub fn load(src: &mut impl ParamSource, prefix: &str, d: usize) -> Result<Self, WeightsError> {
+    pub fn load(
+        src: &mut impl ParamSource<f64, Error = WeightsError>,
+        prefix: &str,
+        d: usize,
+    ) -> Result<Self, WeightsError> {
         Ok(Self {
             weight: src.take(&format!("{prefix}.weight"), &[d])?,
             bias: src.take(&format!("{prefix}.bias"), &[d])?,
@@ -158,25 +99,25 @@ impl LayerNorm {
 /// Standard multi-head attention without any mask (docs/imm.md §3.1).
 #[derive(Clone)]
 pub(crate) struct Attention {
-    pub(crate) query: Linear,
-    pub(crate) key: Linear,
-    pub(crate) value: Linear,
-    pub(crate) out: Linear,
+    pub(crate) query: Linear<f64>,
+    pub(crate) key: Linear<f64>,
+    pub(crate) value: Linear<f64>,
+    pub(crate) out: Linear<f64>,
     pub(crate) heads: usize,
 }
 
 impl Attention {
     pub fn load(
-        src: &mut impl ParamSource,
+        src: &mut impl ParamSource<f64, Error = WeightsError>,
         prefix: &str,
         d: usize,
         heads: usize,
     ) -> Result<Self, WeightsError> {
         Ok(Self {
-            query: Linear::load(src, &format!("{prefix}.query_proj"), d, d)?,
-            key: Linear::load(src, &format!("{prefix}.key_proj"), d, d)?,
-            value: Linear::load(src, &format!("{prefix}.value_proj"), d, d)?,
-            out: Linear::load(src, &format!("{prefix}.out_proj"), d, d)?,
+            query: Linear::load(src, &format!("{prefix}.query_proj"), (d, d), false)?,
+            key: Linear::load(src, &format!("{prefix}.key_proj"), (d, d), false)?,
+            value: Linear::load(src, &format!("{prefix}.value_proj"), (d, d), false)?,
+            out: Linear::load(src, &format!("{prefix}.out_proj"), (d, d), false)?,
             heads,
         })
     }
@@ -220,27 +161,25 @@ impl Attention {
 /// The ReLU feed-forward block linear2(ReLU(linear1(x))).
 #[derive(Clone)]
 pub(crate) struct FeedForward {
-    pub(crate) linear1: Linear,
-    pub(crate) linear2: Linear,
+    pub(crate) linear1: Linear<f64>,
+    pub(crate) linear2: Linear<f64>,
 }
 
 impl FeedForward {
     fn load(
-        src: &mut impl ParamSource,
+        src: &mut impl ParamSource<f64, Error = WeightsError>,
         prefix: &str,
         d: usize,
         ff: usize,
     ) -> Result<Self, WeightsError> {
         Ok(Self {
-            linear1: Linear::load(src, &format!("{prefix}.linear1"), d, ff)?,
-            linear2: Linear::load(src, &format!("{prefix}.linear2"), ff, d)?,
+            linear1: Linear::load(src, &format!("{prefix}.linear1"), (d, ff), true)?,
+            linear2: Linear::load(src, &format!("{prefix}.linear2"), (ff, d), false)?,
         })
     }
 
     fn apply(&self, x: &[f64]) -> Vec<f64> {
-        let mut hidden = self.linear1.apply(x);
-        relu(&mut hidden);
-        self.linear2.apply(&hidden)
+        self.linear2.apply(&self.linear1.apply(x))
     }
 }
 
@@ -261,7 +200,7 @@ pub(crate) struct TransformerLayer {
 impl TransformerLayer {
     /// Loads an encoder layer (`cross` false) or a decoder layer.
     pub fn load(
-        src: &mut impl ParamSource,
+        src: &mut impl ParamSource<f64, Error = WeightsError>,
         prefix: &str,
         (d, ff, heads): (usize, usize, usize),
         cross: bool,
@@ -309,20 +248,20 @@ impl TransformerLayer {
 #[derive(Clone)]
 pub(crate) struct PositionalEncoding {
     pub(crate) pe: Vec<f64>,
-    pub(crate) fc: Linear,
+    pub(crate) fc: Linear<f64>,
     pub(crate) d: usize,
 }
 
 impl PositionalEncoding {
     pub fn load(
-        src: &mut impl ParamSource,
+        src: &mut impl ParamSource<f64, Error = WeightsError>,
         prefix: &str,
         d: usize,
         pe_len: usize,
     ) -> Result<Self, WeightsError> {
         Ok(Self {
             pe: src.take(&format!("{prefix}.pe"), &[pe_len, 1, d])?,
-            fc: Linear::load(src, &format!("{prefix}.fc"), 2 * d, d)?,
+            fc: Linear::load(src, &format!("{prefix}.fc"), (2 * d, d), false)?,
             d,
         })
     }
@@ -343,13 +282,13 @@ impl PositionalEncoding {
 /// followed by `out_fc` (docs/imm.md §3.5).
 #[derive(Clone)]
 pub(crate) struct OutputHead {
-    pub(crate) mlp: Vec<Linear>,
-    pub(crate) out_fc: Linear,
+    pub(crate) mlp: Vec<Linear<f64>>,
+    pub(crate) out_fc: Linear<f64>,
 }
 
 impl OutputHead {
     pub fn load(
-        src: &mut impl ParamSource,
+        src: &mut impl ParamSource<f64, Error = WeightsError>,
         prefix: &str,
         d: usize,
         hidden: &[usize],
@@ -361,21 +300,17 @@ impl OutputHead {
             mlp.push(Linear::load(
                 src,
                 &format!("{prefix}.out_mlp.affine_layers.{i}"),
-                inp,
-                width,
+                (inp, width),
+                true,
             )?);
             inp = width;
         }
-        let out_fc = Linear::load(src, &format!("{prefix}.out_fc"), inp, out)?;
+        let out_fc = Linear::load(src, &format!("{prefix}.out_fc"), (inp, out), false)?;
         Ok(Self { mlp, out_fc })
     }
 
     pub fn apply(&self, x: &[f64]) -> Vec<f64> {
-        let mut h = x.to_vec();
-        for layer in &self.mlp {
-            h = layer.apply(&h);
-            relu(&mut h);
-        }
+        let h = self.mlp.iter().fold(x.to_vec(), |h, layer| layer.apply(&h));
         self.out_fc.apply(&h)
     }
 }

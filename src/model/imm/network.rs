@@ -2,9 +2,8 @@
 //! [`super::layers`], under the official `imm.*` names (docs/imm.md §9, §10).
 
 use super::config::{ImmConfig, ImmVariant};
-use super::layers::{
-    Linear, OutputHead, ParamSource, PositionalEncoding, TransformerLayer, mean_rows,
-};
+use super::layers::{OutputHead, PositionalEncoding, TransformerLayer, mean_rows};
+use crate::model::nn::{Linear, ParamSource};
 use crate::model::weights::WeightsError;
 
 /// Name prefix of every IMM tensor.
@@ -16,7 +15,7 @@ pub(crate) const PAST_FEATURES: usize = 6;
 
 /// Loads `n` layers `{prefix}.layers.{i}` of a transformer stack.
 fn load_stack(
-    src: &mut impl ParamSource,
+    src: &mut impl ParamSource<f64, Error = WeightsError>,
     prefix: &str,
     n: usize,
     dims: (usize, usize, usize),
@@ -68,18 +67,18 @@ pub(crate) enum Body {
         decoder: Vec<TransformerLayer>,
     },
     /// `fuse`([P_j, c̄]) per future token; no attention anywhere.
-    Mlp { fuse: Linear },
+    Mlp { fuse: Linear<f64> },
 }
 
 /// The inference path of the IMM.
 #[derive(Clone)]
 pub(crate) struct ImmNetwork {
-    pub(crate) past_input_fc: Linear,
+    pub(crate) past_input_fc: Linear<f64>,
     pub(crate) past_pos: PositionalEncoding,
-    pub(crate) dec_input_fc: Linear,
+    pub(crate) dec_input_fc: Linear<f64>,
     pub(crate) dec_pos: PositionalEncoding,
     pub(crate) head: OutputHead,
-    pub(crate) p_z_net: Linear,
+    pub(crate) p_z_net: Linear<f64>,
     pub(crate) body: Body,
     d: usize,
 }
@@ -95,14 +94,18 @@ pub(crate) struct Context {
 impl ImmNetwork {
     /// Loads every inference tensor of `config` from `src`, in the
     /// registration order of the released modules.
-    pub fn load(src: &mut impl ParamSource, config: &ImmConfig) -> Result<Self, WeightsError> {
+    pub fn load(
+        src: &mut impl ParamSource<f64, Error = WeightsError>,
+        config: &ImmConfig,
+    ) -> Result<Self, WeightsError> {
         let d = config.model_dim;
         let pe_len = config.pe_len;
         let dims = (d, config.ff_dim, config.num_heads);
         let names = module_names(config.variant);
         let (enc, dec) = (names.encoder, names.decoder);
 
-        let past_input_fc = Linear::load(src, &format!("{enc}.input_fc"), PAST_FEATURES, d)?;
+        let past_input_fc =
+            Linear::load(src, &format!("{enc}.input_fc"), (PAST_FEATURES, d), false)?;
         let encoder = match config.variant {
             ImmVariant::Trajformer => load_stack(
                 src,
@@ -118,8 +121,8 @@ impl ImmNetwork {
         let dec_input_fc = Linear::load(
             src,
             &format!("{dec}.input_fc"),
-            config.decoder_input_dim(),
-            d,
+            (config.decoder_input_dim(), d),
+            false,
         )?;
         let decoder = match config.variant {
             ImmVariant::Trajformer => load_stack(
@@ -133,11 +136,11 @@ impl ImmNetwork {
         };
         let dec_pos = PositionalEncoding::load(src, &format!("{dec}.pos_encoder"), d, pe_len)?;
         let head = OutputHead::load(src, dec, d, &config.out_mlp_dims, 2)?;
-        let p_z_net = Linear::load(src, &format!("{dec}.p_z_net"), d, 2 * config.nz)?;
+        let p_z_net = Linear::load(src, &format!("{dec}.p_z_net"), (d, 2 * config.nz), false)?;
         let body = match config.variant {
             ImmVariant::Trajformer => Body::Trajformer { encoder, decoder },
             ImmVariant::Mlp => Body::Mlp {
-                fuse: Linear::load(src, &format!("{dec}.fuse"), 2 * d, d)?,
+                fuse: Linear::load(src, &format!("{dec}.fuse"), (2 * d, d), false)?,
             },
         };
         Ok(Self {

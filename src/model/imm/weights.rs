@@ -7,8 +7,9 @@ use std::path::Path;
 
 use super::call::ImmError;
 use super::config::ImmConfig;
-use super::layers::{RandomSource, SpecCollector};
+use super::layers::RandomSource;
 use super::network::{IMM_SCOPE, ImmNetwork, module_names};
+use crate::model::nn::SpecCollector;
 use crate::model::weights::{TensorSelection, TensorSpec, WeightFile};
 
 /// Section of the weight file's config that holds the [`ImmConfig`].

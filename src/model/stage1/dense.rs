@@ -9,9 +9,10 @@
 
 use super::config::{FUSER_STRIDES, Stage1Config};
 use crate::gpu::{GpuError, ProgramBuilder, TensorId};
+use crate::model::nn::Linear;
 use crate::ops::conv2d::{Conv2dShape, conv2d, conv2d_ref, pack_weights};
 use crate::ops::elementwise::{add, add_ref};
-use crate::ops::linear::{LinearShape, linear, linear_ref};
+use crate::ops::linear::linear_ref;
 use crate::ops::pool::{global_max_pool, global_max_pool_ref};
 use rand::Rng;
 
@@ -32,21 +33,6 @@ pub struct FoldedConv {
     pub b: Vec<f32>,
 }
 
-/// A folded linear layer, weights in PyTorch layout [out, in].
-#[derive(Clone, Debug)]
-pub struct FoldedLinear {
-    /// Input features.
-    pub inp: usize,
-    /// Output features.
-    pub out: usize,
-    /// Weights [out, in].
-    pub w: Vec<f32>,
-    /// Bias [out].
-    pub b: Vec<f32>,
-    /// ReLU after the bias.
-    pub relu: bool,
-}
-
 /// All folded weights of the dense tail.
 #[derive(Clone, Debug)]
 pub struct DenseTailWeights {
@@ -55,9 +41,9 @@ pub struct DenseTailWeights {
     /// The nine fuser convs, each followed by ReLU.
     pub fuser: Vec<FoldedConv>,
     /// The box-aware size MLP (Linear+BN+ReLU, Linear), if the config has one.
-    pub wlh_mlp: Option<[FoldedLinear; 2]>,
+    pub wlh_mlp: Option<[Linear; 2]>,
     /// The regression head: three Linear+BN+ReLU and the final Linear to 6.
-    pub head: [FoldedLinear; 4],
+    pub head: [Linear; 4],
 }
 
 fn random_uniform(rng: &mut impl Rng, n: usize, fan_in: usize) -> Vec<f32> {
@@ -94,26 +80,17 @@ impl FoldedConv {
     }
 }
 
-impl FoldedLinear {
-    fn random(rng: &mut impl Rng, inp: usize, out: usize, relu: bool) -> Self {
-        let w = random_uniform(rng, out * inp, inp);
-        let b = (0..out).map(|_| rng.random_range(-0.1..0.1)).collect();
-        Self {
-            inp,
-            out,
-            w,
-            b,
-            relu,
-        }
-    }
-
-    fn shape(&self, rows: usize) -> LinearShape {
-        LinearShape {
-            rows,
-            inp: self.inp,
-            out: self.out,
-            relu: self.relu,
-        }
+/// A random (batch-norm folded) linear layer: He-uniform weights, biases
+/// U(±0.1).
+fn random_linear(rng: &mut impl Rng, inp: usize, out: usize, relu: bool) -> Linear {
+    let w = random_uniform(rng, out * inp, inp);
+    let b = (0..out).map(|_| rng.random_range(-0.1..0.1)).collect();
+    Linear {
+        inp,
+        out,
+        w,
+        b,
+        relu,
     }
 }
 
@@ -130,16 +107,16 @@ impl DenseTailWeights {
         let feat = cfg.feature_width();
         let wlh_mlp = cfg.box_aware.then(|| {
             [
-                FoldedLinear::random(rng, 3, cfg.wlh_hidden, true),
-                FoldedLinear::random(rng, cfg.wlh_hidden, feat, false),
+                random_linear(rng, 3, cfg.wlh_hidden, true),
+                random_linear(rng, cfg.wlh_hidden, feat, false),
             ]
         });
         let [h0, h1, h2] = cfg.head_widths;
         let head = [
-            FoldedLinear::random(rng, feat, h0, true),
-            FoldedLinear::random(rng, h0, h1, true),
-            FoldedLinear::random(rng, h1, h2, true),
-            FoldedLinear::random(rng, h2, 6, false),
+            random_linear(rng, feat, h0, true),
+            random_linear(rng, h0, h1, true),
+            random_linear(rng, h1, h2, true),
+            random_linear(rng, h2, 6, false),
         ];
         Self {
             conv_out,
@@ -183,11 +160,10 @@ pub fn dense_tail(
         let y = b.tensor(format!("{name}.out"), batch * layer.cout * ho * wo);
         conv2d(b, &s, x, wt, bias, y).map(|()| (y, ho))
     };
-    let lin = |b: &mut ProgramBuilder, layer: &FoldedLinear, x: TensorId, name: &str| {
-        let wt = b.constant(format!("{name}.w"), &layer.w);
-        let bias = b.constant(format!("{name}.b"), &layer.b);
+    let lin = |b: &mut ProgramBuilder, layer: &Linear, x: TensorId, name: &str| {
+        let l = layer.record(b, name);
         let y = b.tensor(format!("{name}.out"), t * layer.out);
-        linear(b, &layer.shape(t), x, wt, bias, y).map(|()| y)
+        l.apply(b, t, x, y).map(|()| y)
     };
     b.scope(Some("conv_out"));
     let (mut x, _) = conv(b, &w.conv_out, 2 * t, side, bev, "conv_out")?;

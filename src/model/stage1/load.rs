@@ -2,41 +2,58 @@
 
 use super::backbone::{BackboneWeights, Block, SparseLayer, Stage};
 use super::config::{BN_EPS, FUSER_STRIDES, Stage1Config};
-use super::dense::{DenseTailWeights, FoldedConv, FoldedLinear};
+use super::dense::{DenseTailWeights, FoldedConv};
 use super::fold::{BatchNorm, fold_batch_norm};
 use super::names::{BACKBONE, FUSER, HEAD, stage1_selection, stage1_tensors};
-use crate::model::weights::{TensorSpec, WeightFile, WeightsError};
+use crate::model::nn::{Linear, ParamSource};
+use crate::model::weights::{TensorSet, TensorSpec, WeightFile, WeightsError};
 use crate::ops::sparse::TAPS;
 use crate::ops::sparse_conv::{SparseConvShape, pack_weights};
 
 /// Member of the weights file's `config` metadata that holds the Stage 1 config.
 pub const CONFIG_SECTION: &str = "stage1";
 
-/// Reads the four BN tensors under prefix `p`.
-fn batch_norm<E>(
-    p: &str,
-    get: &mut impl FnMut(&str) -> Result<Vec<f32>, E>,
-) -> Result<BatchNorm, E> {
+/// Reads the four BN tensors of `c` channels under prefix `p`.
+fn batch_norm<S: ParamSource<f32>>(p: &str, c: usize, src: &mut S) -> Result<BatchNorm, S::Error> {
     Ok(BatchNorm {
-        weight: get(&format!("{p}.weight"))?,
-        bias: get(&format!("{p}.bias"))?,
-        running_mean: get(&format!("{p}.running_mean"))?,
-        running_var: get(&format!("{p}.running_var"))?,
+        weight: src.take(&format!("{p}.weight"), &[c])?,
+        bias: src.take(&format!("{p}.bias"), &[c])?,
+        running_mean: src.take(&format!("{p}.running_mean"), &[c])?,
+        running_var: src.take(&format!("{p}.running_var"), &[c])?,
     })
 }
 
-/// A linear layer `w_name` (+ optional `bias_name`) folded with the BN under `bn`.
-fn linear_bn<E>(
+/// A weight of `shape` (output channel first) with an optional bias, folded
+/// with the BN under `bn`.
+fn folded<S: ParamSource<f32>>(
+    w_name: &str,
+    bias_name: Option<&str>,
+    bn: &str,
+    shape: &[usize],
+    src: &mut S,
+) -> Result<(Vec<f32>, Vec<f32>), S::Error> {
+    let c = shape[0];
+    let w = src.take(w_name, shape)?;
+    let bias = bias_name.map(|n| src.take(n, &[c])).transpose()?;
+    Ok(fold_batch_norm(
+        &w,
+        bias.as_deref(),
+        &batch_norm(bn, c, src)?,
+        BN_EPS,
+    ))
+}
+
+/// A linear layer `w_name` (+ optional `bias_name`) folded with the BN under
+/// `bn`, then ReLU.
+fn linear_bn<S: ParamSource<f32>>(
     w_name: &str,
     bias_name: Option<&str>,
     bn: &str,
     (inp, out): (usize, usize),
-    get: &mut impl FnMut(&str) -> Result<Vec<f32>, E>,
-) -> Result<FoldedLinear, E> {
-    let w = get(w_name)?;
-    let bias = bias_name.map(&mut *get).transpose()?;
-    let (w, b) = fold_batch_norm(&w, bias.as_deref(), &batch_norm(bn, get)?, BN_EPS);
-    Ok(FoldedLinear {
+    src: &mut S,
+) -> Result<Linear, S::Error> {
+    let (w, b) = folded(w_name, bias_name, bn, &[out, inp], src)?;
+    Ok(Linear {
         inp,
         out,
         w,
@@ -45,23 +62,40 @@ fn linear_bn<E>(
     })
 }
 
-/// The dense tail's folded weights (conv_out, fuser, head) for `cfg`.
-///
-/// `get(name)` returns the f32 data of an official-name tensor whose shape
-/// the caller has already checked against [`super::names::stage1_tensors`].
-pub fn dense_tail_weights<E>(
+/// Stage 1's tensors of a checked set in f32; spconv weights stored in the
+/// legacy layout (name, (in, out)) are converted to KRSC.
+struct FileSource<'a> {
+    set: &'a TensorSet,
+    legacy: Vec<(String, (usize, usize))>,
+}
+
+impl ParamSource<f32> for FileSource<'_> {
+    type Error = WeightsError;
+
+    fn take(&mut self, name: &str, shape: &[usize]) -> Result<Vec<f32>, WeightsError> {
+        let values = ParamSource::<f32>::take(&mut &*self.set, name, shape)?;
+        Ok(match self.legacy.iter().find(|(n, _)| n == name) {
+            Some(&(_, dims)) => krsc_from_legacy(&values, dims),
+            None => values,
+        })
+    }
+}
+
+/// The dense tail's folded weights (conv_out, fuser, head) for `cfg`, from
+/// official-name tensors whose shapes the source has checked against
+/// [`super::names::stage1_tensors`].
+pub fn dense_tail_weights<S: ParamSource<f32>>(
     cfg: &Stage1Config,
-    mut get: impl FnMut(&str) -> Result<Vec<f32>, E>,
-) -> Result<DenseTailWeights, E> {
-    let get = &mut get;
+    src: &mut S,
+) -> Result<DenseTailWeights, S::Error> {
     let mut conv = |name: &str,
                     bn: &str,
                     cin: usize,
                     cout: usize,
                     ksize: usize,
                     stride: usize|
-     -> Result<FoldedConv, E> {
-        let (w, b) = fold_batch_norm(&get(name)?, None, &batch_norm(bn, get)?, BN_EPS);
+     -> Result<FoldedConv, S::Error> {
+        let (w, b) = folded(name, None, bn, &[cout, cin, ksize, ksize], src)?;
         Ok(FoldedConv {
             cin,
             cout,
@@ -99,27 +133,20 @@ pub fn dense_tail_weights<E>(
             Some(&format!("{HEAD}wlh_mlp.0.bias")),
             &format!("{HEAD}wlh_mlp.1"),
             (3, cfg.wlh_hidden),
-            get,
+            src,
         )?;
-        let second = FoldedLinear {
-            inp: cfg.wlh_hidden,
-            out: feat,
-            w: get(&format!("{HEAD}wlh_mlp.3.weight"))?,
-            b: get(&format!("{HEAD}wlh_mlp.3.bias"))?,
-            relu: false,
-        };
+        let second = Linear::load(
+            src,
+            &format!("{HEAD}wlh_mlp.3"),
+            (cfg.wlh_hidden, feat),
+            false,
+        )?;
         Some([first, second])
     } else {
         None
     };
     let [h0, h1, h2] = cfg.head_widths;
-    let last = FoldedLinear {
-        inp: h2,
-        out: 6,
-        w: get(&format!("{HEAD}regression_head.9.weight"))?,
-        b: get(&format!("{HEAD}regression_head.9.bias"))?,
-        relu: false,
-    };
+    let last = Linear::load(src, &format!("{HEAD}regression_head.9"), (h2, 6), false)?;
     let mut hidden = |idx: usize, dims| {
         let w = format!("{HEAD}regression_head.{idx}.weight");
         linear_bn(
@@ -127,7 +154,7 @@ pub fn dense_tail_weights<E>(
             None,
             &format!("{HEAD}regression_head.{}", idx + 1),
             dims,
-            get,
+            src,
         )
     };
     let head = [
@@ -253,15 +280,9 @@ pub fn load_stage1(file: &WeightFile) -> Result<Stage1Weights, WeightsError> {
         spec.shape = layout.shape(&spec.shape);
     }
     let set = file.check(&specs, &stage1_selection())?;
-    let get = |name: &str| {
-        let values = set.get(name)?.to_f32();
-        Ok(match legacy.iter().find(|(n, _)| n == name) {
-            Some(&(_, dims)) => krsc_from_legacy(&values, dims),
-            None => values,
-        })
-    };
-    let backbone = backbone_weights(&config, get)?;
-    let dense = dense_tail_weights(&config, get)?;
+    let mut src = FileSource { set: &set, legacy };
+    let backbone = backbone_weights(&config, &mut src)?;
+    let dense = dense_tail_weights(&config, &mut src)?;
     Ok(Stage1Weights {
         config,
         backbone,
@@ -271,16 +292,14 @@ pub fn load_stage1(file: &WeightFile) -> Result<Stage1Weights, WeightsError> {
 
 /// A spconv layer `w_name` (KRSC [cout, 3, 3, 3, cin]) with optional bias,
 /// folded with the BN under `bn` and packed for the sparse conv kernel.
-fn sparse_layer<E>(
+fn sparse_layer<S: ParamSource<f32>>(
     w_name: &str,
     bias_name: Option<&str>,
     bn: &str,
     (cin, cout): (usize, usize),
-    get: &mut impl FnMut(&str) -> Result<Vec<f32>, E>,
-) -> Result<SparseLayer, E> {
-    let w = get(w_name)?;
-    let bias = bias_name.map(&mut *get).transpose()?;
-    let (w, b) = fold_batch_norm(&w, bias.as_deref(), &batch_norm(bn, get)?, BN_EPS);
+    src: &mut S,
+) -> Result<SparseLayer, S::Error> {
+    let (w, b) = folded(w_name, bias_name, bn, &[cout, 3, 3, 3, cin], src)?;
     let shape = SparseConvShape {
         cin,
         cout,
@@ -292,12 +311,12 @@ fn sparse_layer<E>(
 }
 
 /// SparseBasicBlock `i` of `stage` (width `ch`): conv{1,2} with bias and bn{1,2}.
-fn block<E>(
+fn block<S: ParamSource<f32>>(
     stage: &str,
     i: usize,
     ch: usize,
-    get: &mut impl FnMut(&str) -> Result<Vec<f32>, E>,
-) -> Result<Block, E> {
+    src: &mut S,
+) -> Result<Block, S::Error> {
     let p = format!("{BACKBONE}{stage}.{i}");
     let mut conv = |j: usize| {
         let (w, b, bn) = (
@@ -305,7 +324,7 @@ fn block<E>(
             format!("{p}.conv{j}.bias"),
             format!("{p}.bn{j}"),
         );
-        sparse_layer(&w, Some(&b), &bn, (ch, ch), get)
+        sparse_layer(&w, Some(&b), &bn, (ch, ch), src)
     };
     Ok(Block {
         conv1: conv(1)?,
@@ -314,37 +333,37 @@ fn block<E>(
 }
 
 /// Stage `stage` (conv2..conv4): its stride-2 entry conv cin → ch and blocks 1, 2.
-fn strided_stage<E>(
+fn strided_stage<S: ParamSource<f32>>(
     stage: &str,
     (cin, ch): (usize, usize),
-    get: &mut impl FnMut(&str) -> Result<Vec<f32>, E>,
-) -> Result<Stage, E> {
+    src: &mut S,
+) -> Result<Stage, S::Error> {
     let w = format!("{BACKBONE}{stage}.0.0.weight");
-    let down = sparse_layer(&w, None, &format!("{BACKBONE}{stage}.0.1"), (cin, ch), get)?;
+    let down = sparse_layer(&w, None, &format!("{BACKBONE}{stage}.0.1"), (cin, ch), src)?;
     Ok(Stage {
         down: Some(down),
-        blocks: [block(stage, 1, ch, get)?, block(stage, 2, ch, get)?],
+        blocks: [block(stage, 1, ch, src)?, block(stage, 2, ch, src)?],
     })
 }
 
-/// The sparse backbone's folded, packed weights for `cfg` (see [`dense_tail_weights`] for `get`).
-pub fn backbone_weights<E>(
+/// The sparse backbone's folded, packed weights for `cfg` (see
+/// [`dense_tail_weights`] for `src`).
+pub fn backbone_weights<S: ParamSource<f32>>(
     cfg: &Stage1Config,
-    mut get: impl FnMut(&str) -> Result<Vec<f32>, E>,
-) -> Result<BackboneWeights, E> {
-    let get = &mut get;
+    src: &mut S,
+) -> Result<BackboneWeights, S::Error> {
     let c = cfg.backbone_channels;
     let w = format!("{BACKBONE}conv_input.0.weight");
-    let conv_input = sparse_layer(&w, None, &format!("{BACKBONE}conv_input.1"), (4, c[0]), get)?;
+    let conv_input = sparse_layer(&w, None, &format!("{BACKBONE}conv_input.1"), (4, c[0]), src)?;
     let first = Stage {
         down: None,
-        blocks: [block("conv1", 0, c[1], get)?, block("conv1", 1, c[1], get)?],
+        blocks: [block("conv1", 0, c[1], src)?, block("conv1", 1, c[1], src)?],
     };
     let stages = [
         first,
-        strided_stage("conv2", (c[1], c[2]), get)?,
-        strided_stage("conv3", (c[2], c[3]), get)?,
-        strided_stage("conv4", (c[3], c[4]), get)?,
+        strided_stage("conv2", (c[1], c[2]), src)?,
+        strided_stage("conv3", (c[2], c[3]), src)?,
+        strided_stage("conv4", (c[3], c[4]), src)?,
     ];
     Ok(BackboneWeights { conv_input, stages })
 }

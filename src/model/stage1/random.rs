@@ -7,6 +7,7 @@ use super::config::Stage1Config;
 use super::dense::DenseTailWeights;
 use super::load::{Stage1Weights, backbone_weights};
 use super::names::stage1_tensors;
+use crate::model::nn::ParamSource;
 use crate::model::weights::TensorSpec;
 use rand::Rng;
 use std::convert::Infallible;
@@ -35,29 +36,44 @@ fn random_tensor(spec: &TensorSpec, is_bn: bool, rng: &mut impl Rng) -> Vec<f32>
     }
 }
 
+/// Random official-name tensors of a config's table ([`random_tensor`]).
+struct RandomSource<'r, R> {
+    specs: Vec<TensorSpec>,
+    rng: &'r mut R,
+}
+
+impl<R: Rng> ParamSource<f32> for RandomSource<'_, R> {
+    type Error = Infallible;
+
+    fn take(&mut self, name: &str, _shape: &[usize]) -> Result<Vec<f32>, Infallible> {
+        // The loader asks only for names of `stage1_tensors(config)`.
+        let spec = self
+            .specs
+            .iter()
+            .find(|s| s.name == name)
+            .cloned()
+            .unwrap_or_else(|| TensorSpec::new(name, &[0]));
+        let prefix = name.rsplit_once('.').map_or(name, |(p, _)| p);
+        let running_var = format!("{prefix}.running_var");
+        let is_bn = self.specs.iter().any(|s| s.name == running_var);
+        Ok(random_tensor(&spec, is_bn, self.rng))
+    }
+}
+
 impl Stage1Weights {
     /// Random weights of the right shapes for `config` (see
     /// [`random_tensor`] for the scales of the backbone tensors and
     /// [`DenseTailWeights::random`] for the dense tail).
     pub fn random(config: &Stage1Config, rng: &mut impl Rng) -> Self {
-        let specs = stage1_tensors(config);
-        let mut get = |name: &str| -> Result<Vec<f32>, Infallible> {
-            // The loader asks only for names of `stage1_tensors(config)`.
-            let spec = specs
-                .iter()
-                .find(|s| s.name == name)
-                .cloned()
-                .unwrap_or_else(|| TensorSpec::new(name, &[0]));
-            let prefix = name.rsplit_once('.').map_or(name, |(p, _)| p);
-            let running_var = format!("{prefix}.running_var");
-            let is_bn = specs.iter().any(|s| s.name == running_var);
-            Ok(random_tensor(&spec, is_bn, rng))
+        let mut src = RandomSource {
+            specs: stage1_tensors(config),
+            rng,
         };
-        let backbone = match backbone_weights(config, &mut get) {
+        let backbone = match backbone_weights(config, &mut src) {
             Ok(b) => b,
             Err(never) => match never {},
         };
-        let dense = DenseTailWeights::random(config, rng);
+        let dense = DenseTailWeights::random(config, src.rng);
         Self {
             config: config.clone(),
             backbone,
