@@ -6,6 +6,7 @@
 //! after the first frame.
 
 pub mod kalman;
+pub mod local;
 pub mod refine;
 mod stream;
 pub mod trajtrack;

@@ -1,11 +1,13 @@
 //! TrajTrack on the GPU for a batch of independent targets in numbered
-//! slots: Stage 1 and the IMM of every target recorded into one program, so
-//! a frame is one upload, one compute pass, one submit and one read-back;
-//! the refinement runs on the host in f64.
+//! slots: the local proposer (Stage 1, see [`super::local`]) and the IMM of
+//! every target recorded into one program, so a frame is one upload, one
+//! compute pass, one submit and one read-back; the refinement runs on the
+//! host in f64.
 
 use std::collections::VecDeque;
 use std::time::Instant;
 
+use super::local::{LocalProposer, LocalRead, LocalSizes};
 use super::refine::{Decision, Evidence, GlobalRule, Refinement, decide, global_box};
 use super::{BatchTracker, StepOutput};
 use crate::geometry::{Box3, PointCloud};
@@ -13,11 +15,8 @@ use crate::gpu::{Gpu, GpuError, Program, ProgramBuilder};
 use crate::model::imm::{
     ImmConfig, ImmError, ImmGpuTensors, ImmSpec, ImmTarget, ImmWeights, Latent,
 };
-use crate::model::stage1::backbone::capacities;
 use crate::model::stage1::load::Stage1Weights;
-use crate::model::stage1::program::{
-    Stage1Error, Stage1Item, Stage1Spec, Stage1Tensors, VOXELS_PER_ITEM, near_box, point_rows,
-};
+use crate::model::stage1::program::{Stage1Error, Stage1Item, near_box};
 use crate::model::step::GpuStep;
 /// The model and its weight-file fingerprint, re-exported where the tracker
 /// used to define them.
@@ -215,15 +214,16 @@ impl Slot {
     }
 }
 
-/// TrajTrack for up to `capacity` targets at once.
-pub struct TrajTrackBatch<'g> {
+/// TrajTrack for up to `capacity` targets at once, over the local proposer
+/// `P` (Stage 1 unless told otherwise).
+pub struct TrajTrackBatch<'g, P: LocalProposer = Stage1Weights> {
     gpu: &'g Gpu,
-    /// Kept to rebuild the program when a frame needs more point rows or voxels.
-    stage1_weights: Stage1Weights,
+    /// Kept to rebuild the program when a frame needs more point rows or sites.
+    local: P,
     imm_weights: ImmWeights,
     point_limit: usize,
     program: Program<'g>,
-    stage1: Stage1Tensors,
+    local_tensors: P::Tensors,
     imm: ImmGpuTensors,
     imm_config: ImmConfig,
     range: [f32; 6],
@@ -234,14 +234,28 @@ pub struct TrajTrackBatch<'g> {
 }
 
 impl<'g> TrajTrackBatch<'g> {
-    /// Compiles the frame program for `config.capacity` targets.
+    /// Compiles the frame program for `config.capacity` targets: Stage 1 and
+    /// the IMM of `model`.
     pub fn new(
         gpu: &'g Gpu,
         model: &TrajTrackModel,
         config: TrajTrackConfig,
     ) -> Result<Self, TrackerError> {
+        Self::with_proposer(gpu, model.stage1.clone(), &model.imm, config)
+    }
+}
+
+impl<'g, P: LocalProposer> TrajTrackBatch<'g, P> {
+    /// Compiles the frame program for `config.capacity` targets: the local
+    /// proposer `local` and the IMM of `imm`.
+    pub fn with_proposer(
+        gpu: &'g Gpu,
+        local: P,
+        imm: &ImmWeights,
+        config: TrajTrackConfig,
+    ) -> Result<Self, TrackerError> {
         let capacity = config.capacity.max(1);
-        let imm_config = model.imm.config().clone();
+        let imm_config = imm.config().clone();
         let samples = config.latent().sample_count(&imm_config);
         let limits = gpu.device.limits();
         let binding = limits
@@ -259,24 +273,22 @@ impl<'g> TrajTrackBatch<'g> {
             }
             .into());
         }
-        let points = INITIAL_POINTS.max(2 * capacity).min(point_limit);
-        let (program, stage1, imm) = build_frame(
-            gpu,
-            &model.stage1,
-            &model.imm,
-            (capacity, samples),
-            (points, VOXELS_PER_ITEM),
-        )?;
+        let sizes = LocalSizes {
+            points: INITIAL_POINTS.max(2 * capacity).min(point_limit),
+            sites_per_crop: local.initial_sites(),
+        };
+        let (program, local_tensors, imm_tensors) =
+            build_frame(gpu, &local, imm, (capacity, samples), sizes)?;
         Ok(Self {
             gpu,
-            stage1_weights: model.stage1.clone(),
-            imm_weights: model.imm.clone(),
+            range: local.range(),
+            local,
+            imm_weights: imm.clone(),
             point_limit,
             program,
-            stage1,
-            imm,
+            local_tensors,
+            imm: imm_tensors,
             imm_config,
-            range: model.stage1.config.point_cloud_range,
             config: TrajTrackConfig { capacity, ..config },
             samples,
             slots: vec![None; capacity],
@@ -294,44 +306,57 @@ impl<'g> TrajTrackBatch<'g> {
     /// Point rows the frame program holds now (it grows up to
     /// [`point_limit`](Self::point_limit) as frames need).
     pub fn point_capacity(&self) -> usize {
-        self.stage1.points
+        self.sizes().points
     }
 
-    /// Voxels per crop the frame program's site capacities hold now (shared
-    /// by all crops; doubled when a frame overflows them).
+    /// Voxels (sites) per crop the frame program's site capacities hold now
+    /// (shared by all crops; doubled when a frame overflows them).
     pub fn voxels_per_crop(&self) -> usize {
-        self.stage1.voxels_per_crop
+        self.sizes().sites_per_crop
+    }
+
+    fn sizes(&self) -> LocalSizes {
+        self.local.sizes(&self.local_tensors)
     }
 
     /// Rebuilds the frame program with room for `rows` point rows (the next
     /// power of two, within the limit) if it holds fewer.
     fn reserve_points(&mut self, rows: usize) -> Result<(), TrackerError> {
+        let sizes = self.sizes();
         let points = rows.next_power_of_two().min(self.point_limit);
-        if points <= self.stage1.points {
+        if points <= sizes.points {
             return Ok(());
         }
-        self.rebuild(points, self.stage1.voxels_per_crop)
+        self.rebuild(LocalSizes { points, ..sizes })
     }
 
-    /// Rebuilds the frame program with twice the voxels per crop. False
+    /// Rebuilds the frame program with twice the sites per crop. False
     /// when no site capacity would grow (they are all the grid's size) or
     /// the larger program does not fit the adapter; the old one stays.
-    fn grow_voxels(&mut self) -> bool {
-        let (batch, cfg) = (2 * self.config.capacity, &self.stage1_weights.config);
-        let voxels = 2 * self.stage1.voxels_per_crop;
-        let grows = capacities(cfg, batch, voxels) != capacities(cfg, batch, voxels / 2);
-        grows && self.rebuild(self.stage1.points, voxels).is_ok()
+    fn grow_sites(&mut self) -> bool {
+        let sizes = self.sizes();
+        let sites_per_crop = 2 * sizes.sites_per_crop;
+        let grows = self
+            .local
+            .sites_grow(self.config.capacity, sizes.sites_per_crop);
+        grows
+            && self
+                .rebuild(LocalSizes {
+                    sites_per_crop,
+                    ..sizes
+                })
+                .is_ok()
     }
 
-    fn rebuild(&mut self, points: usize, voxels_per_crop: usize) -> Result<(), TrackerError> {
-        let (program, stage1, imm) = build_frame(
+    fn rebuild(&mut self, sizes: LocalSizes) -> Result<(), TrackerError> {
+        let (program, local, imm) = build_frame(
             self.gpu,
-            &self.stage1_weights,
+            &self.local,
             &self.imm_weights,
             (self.config.capacity, self.samples),
-            (points, voxels_per_crop),
+            sizes,
         )?;
-        (self.program, self.stage1, self.imm) = (program, stage1, imm);
+        (self.program, self.local_tensors, self.imm) = (program, local, imm);
         Ok(())
     }
 
@@ -458,10 +483,10 @@ impl<'g> TrajTrackBatch<'g> {
         }
         let sizes: Vec<usize> = crops.iter().map(Vec::len).collect();
         let capacity = self.config.capacity;
-        self.reserve_points(point_rows(capacity, &sizes))?;
+        self.reserve_points(self.local.point_rows(capacity, &sizes))?;
         // Past the limit every crop is cut to a common size; the unused
         // targets' empty-crop rows come off the budget first.
-        let budget = self.stage1.points - 2 * capacity.saturating_sub(inputs.len());
+        let budget = self.sizes().points - 2 * capacity.saturating_sub(inputs.len());
         let rows: Vec<usize> = sizes.iter().map(|&n| n.max(1)).collect();
         if let Some(m) = fit_rows(&rows, budget) {
             for c in crops.iter_mut().filter(|c| c.len() > m) {
@@ -486,14 +511,20 @@ impl<'g> TrajTrackBatch<'g> {
                     this: &c[1],
                 })
                 .collect();
-            let pending = self.stage1.write(&self.program, &items)?;
+            let pending = self
+                .local
+                .write(&self.local_tensors, &self.program, &items)?;
             let call = self.imm.write(&self.program, (&imm_targets, &latent))?;
             let t1 = Instant::now();
             self.program.run()?;
             let t2 = Instant::now();
-            match self.stage1.read(&self.program, pending) {
-                Err(Stage1Error::Overflow { .. }) if self.grow_voxels() => continue,
-                local => break (local?, call, t1, t2),
+            match self
+                .local
+                .read(&self.local_tensors, &self.program, pending)?
+            {
+                LocalRead::Overflow(_) if self.grow_sites() => continue,
+                LocalRead::Overflow(e) => return Err(e),
+                LocalRead::Done(local) => break (local, call, t1, t2),
             }
         };
         let trajectories = self.imm.read(&self.program, call)?;
@@ -513,7 +544,7 @@ impl<'g> TrajTrackBatch<'g> {
                     samples,
                     crop_points: s1.crop_points,
                     subsampled: *dropped,
-                    sigma_logits: [s1.raw[3], s1.raw[4]],
+                    sigma_logits: s1.sigma_logits,
                 }
             })
             .collect();
@@ -610,7 +641,7 @@ pub fn step_output(p: &Proposal, d: &Decision) -> StepOutput {
     }
 }
 
-impl BatchTracker for TrajTrackBatch<'_> {
+impl<P: LocalProposer> BatchTracker for TrajTrackBatch<'_, P> {
     type Error = TrackerError;
 
     fn label(&self) -> String {
@@ -652,26 +683,17 @@ impl BatchTracker for TrajTrackBatch<'_> {
     }
 }
 
-/// The frame program: Stage 1 for `capacity` targets over `points` rows
-/// and `voxels_per_crop`, then the IMM with `samples`, in one compute pass.
-fn build_frame<'g>(
+/// The frame program: the local proposer for `capacity` targets of
+/// `sizes`, then the IMM with `samples`, in one compute pass.
+fn build_frame<'g, P: LocalProposer>(
     gpu: &'g Gpu,
-    stage1: &Stage1Weights,
+    local: &P,
     imm: &ImmWeights,
     (capacity, samples): (usize, usize),
-    (points, voxels_per_crop): (usize, usize),
-) -> Result<(Program<'g>, Stage1Tensors, ImmGpuTensors), TrackerError> {
+    sizes: LocalSizes,
+) -> Result<(Program<'g>, P::Tensors, ImmGpuTensors), TrackerError> {
     let mut b = ProgramBuilder::new(gpu);
-    let s1 = Stage1Tensors::record(
-        &mut b,
-        Stage1Spec {
-            weights: stage1,
-            targets: capacity,
-            points,
-            voxels_per_crop,
-            read_crops: false,
-        },
-    )?;
+    let local = local.record(&mut b, capacity, sizes)?;
     let imm = ImmGpuTensors::record(
         &mut b,
         ImmSpec {
@@ -680,5 +702,5 @@ fn build_frame<'g>(
             samples,
         },
     )?;
-    Ok((b.build()?, s1, imm))
+    Ok((b.build()?, local, imm))
 }
