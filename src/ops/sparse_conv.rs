@@ -98,7 +98,7 @@ impl SparseConvShape {
 /// Repacks spconv KRSC weights `[cout, 3, 3, 3, cin]` (= `[cout, 27, cin]`)
 /// into the kernel's `[27, cin, cout4]` layout, `cout4` = cout rounded up to
 /// a multiple of 4 with zeros, so that each lane loads its 4 output channels'
-/// weights as one `vec4` (done once, at load). Returns `None` when `krsc`
+/// weights as one `vec4` (done once, when the layer is recorded). Returns `None` when `krsc`
 /// does not hold `cout·27·cin` values.
 pub fn pack_weights(s: &SparseConvShape, krsc: &[f32]) -> Option<Vec<f32>> {
     if krsc.len() != s.cout * TAPS * s.cin {

@@ -18,11 +18,11 @@
 use super::call::{ImmError, ImmTarget, PreparedTarget, Trajectories, prepare_batch};
 use super::config::ImmConfig;
 use super::latent::Latent;
-use super::layers::{Attention, LayerNorm, PositionalEncoding, TransformerLayer};
+use super::layers::{PositionalEncoding, TransformerLayer};
 use super::network::{Body, PAST_FEATURES};
 use super::weights::ImmWeights;
 use crate::gpu::{Dispatch, GpuError, Program, ProgramBuilder, TensorId};
-use crate::model::nn::{Linear, LinearTensors};
+use crate::model::nn::{AttentionTensors, LayerNormTensors, Linear, LinearTensors};
 use crate::model::step::GpuStep;
 use crate::ops::attention::{AttentionShape, View, attention};
 use crate::ops::glue::{ADD_LAYER_NORM, ADD_ROWS, APPEND_TOKEN, GlueParams, LATENT, MEAN_ROWS};
@@ -52,73 +52,29 @@ fn f32s(v: &[f64]) -> Vec<f32> {
     v.iter().map(|&x| x as f32).collect()
 }
 
-struct GpuNorm {
-    w: TensorId,
-    b: TensorId,
-}
-
-impl GpuNorm {
-    fn of(b: &mut ProgramBuilder, name: &str, n: &LayerNorm) -> Self {
-        Self {
-            w: b.constant(format!("{name}.weight"), &f32s(&n.weight)),
-            b: b.constant(format!("{name}.bias"), &f32s(&n.bias)),
-        }
-    }
-}
-
-/// Attention weights: Q/K/V fused for self-attention, Q alone plus K/V fused
-/// for cross-attention.
-struct GpuAttention {
-    q_or_qkv: LinearTensors,
-    kv: Option<LinearTensors>,
-    out: LinearTensors,
-    heads: usize,
-}
-
-impl GpuAttention {
-    fn of(b: &mut ProgramBuilder, name: &str, a: &Attention, cross: bool) -> Self {
-        let (q_or_qkv, kv) = if cross {
-            let kv = Linear::stacked(&[&a.key, &a.value]);
-            (
-                a.query.record(b, &format!("{name}.q")),
-                Some(kv.record(b, &format!("{name}.kv"))),
-            )
-        } else {
-            let qkv = Linear::stacked(&[&a.query, &a.key, &a.value]);
-            (qkv.record(b, &format!("{name}.qkv")), None)
-        };
-        Self {
-            q_or_qkv,
-            kv,
-            out: a.out.record(b, &format!("{name}.out")),
-            heads: a.heads,
-        }
-    }
-}
-
 struct GpuLayer {
-    self_attn: GpuAttention,
-    cross_attn: Option<GpuAttention>,
+    self_attn: AttentionTensors,
+    cross_attn: Option<AttentionTensors>,
     linear1: LinearTensors,
     linear2: LinearTensors,
-    norms: Vec<GpuNorm>,
+    norms: Vec<LayerNormTensors>,
 }
 
 impl GpuLayer {
     fn of(b: &mut ProgramBuilder, name: &str, l: &TransformerLayer) -> Self {
         Self {
-            self_attn: GpuAttention::of(b, &format!("{name}.self"), &l.self_attn, false),
+            self_attn: l.self_attn.record(b, &format!("{name}.self"), false),
             cross_attn: l
                 .cross_attn
                 .as_ref()
-                .map(|a| GpuAttention::of(b, &format!("{name}.cross"), a, true)),
+                .map(|a| a.record(b, &format!("{name}.cross"), true)),
             linear1: l.ffn.linear1.record(b, &format!("{name}.linear1")),
             linear2: l.ffn.linear2.record(b, &format!("{name}.linear2")),
             norms: l
                 .norms
                 .iter()
                 .enumerate()
-                .map(|(i, n)| GpuNorm::of(b, &format!("{name}.norm{}", i + 1), n))
+                .map(|(i, n)| n.record(b, &format!("{name}.norm{}", i + 1)))
                 .collect(),
         }
     }
@@ -261,7 +217,7 @@ impl Recorder<'_, '_> {
         x: TensorId,
         (stride, offset): (usize, usize),
         u: TensorId,
-        n: &GpuNorm,
+        n: &LayerNormTensors,
         rows: usize,
         role: &str,
     ) -> Result<TensorId, GpuError> {

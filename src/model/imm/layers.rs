@@ -4,13 +4,11 @@
 //! Activations are row-major `[rows, width]` slices. Every block is loaded
 //! through a [`ParamSource`], so the weight-name table and the loader are the
 //! same code and cannot drift apart; the linear layers are
-//! [`crate::model::nn::Linear`] in f64.
+//! [`crate::model::nn::Linear`], the attention [`crate::model::nn::Attention`]
+//! and the norms [`crate::model::nn::LayerNorm`], all in f64.
 
-use crate::model::nn::{Linear, ParamSource};
+use crate::model::nn::{Attention, LayerNorm, Linear, ParamSource};
 use crate::model::weights::WeightsError;
-
-/// PyTorch's default LayerNorm epsilon.
-const LAYER_NORM_EPS: f64 = 1e-5;
 
 /// Random unit-scale parameters, for timing and tests: matrices
 /// U(±√(3/fan_in)), LayerNorm weights 1 ± 0.2, other vectors U(±0.2), and
@@ -63,101 +61,6 @@ pub(crate) fn mean_rows(x: &[f64], width: usize) -> Vec<f64> {
     mean
 }
 
-/// LayerNorm over the last axis with affine weight and bias.
-#[derive(Clone)]
-pub(crate) struct LayerNorm {
-    pub(crate) weight: Vec<f64>,
-    pub(crate) bias: Vec<f64>,
-}
-
-impl LayerNorm {
-    pub fn load(
-        src: &mut impl ParamSource<f64, Error = WeightsError>,
-        prefix: &str,
-        d: usize,
-    ) -> Result<Self, WeightsError> {
-        Ok(Self {
-            weight: src.take(&format!("{prefix}.weight"), &[d])?,
-            bias: src.take(&format!("{prefix}.bias"), &[d])?,
-        })
-    }
-
-    pub fn apply(&self, mut x: Vec<f64>) -> Vec<f64> {
-        let d = self.weight.len();
-        for row in x.chunks_exact_mut(d) {
-            let mean = row.iter().sum::<f64>() / d as f64;
-            let var = row.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / d as f64;
-            let inv = 1.0 / (var + LAYER_NORM_EPS).sqrt();
-            for ((v, w), b) in row.iter_mut().zip(&self.weight).zip(&self.bias) {
-                *v = (*v - mean) * inv * w + b;
-            }
-        }
-        x
-    }
-}
-
-/// Standard multi-head attention without any mask (docs/imm.md §3.1).
-#[derive(Clone)]
-pub(crate) struct Attention {
-    pub(crate) query: Linear<f64>,
-    pub(crate) key: Linear<f64>,
-    pub(crate) value: Linear<f64>,
-    pub(crate) out: Linear<f64>,
-    pub(crate) heads: usize,
-}
-
-impl Attention {
-    pub fn load(
-        src: &mut impl ParamSource<f64, Error = WeightsError>,
-        prefix: &str,
-        d: usize,
-        heads: usize,
-    ) -> Result<Self, WeightsError> {
-        Ok(Self {
-            query: Linear::load(src, &format!("{prefix}.query_proj"), (d, d), false)?,
-            key: Linear::load(src, &format!("{prefix}.key_proj"), (d, d), false)?,
-            value: Linear::load(src, &format!("{prefix}.value_proj"), (d, d), false)?,
-            out: Linear::load(src, &format!("{prefix}.out_proj"), (d, d), false)?,
-            heads,
-        })
-    }
-
-    /// Attends every row of `query_in` over all rows of `memory`.
-    pub fn apply(&self, query_in: &[f64], memory: &[f64]) -> Vec<f64> {
-        let d = self.query.out;
-        let dh = d / self.heads;
-        let scale = 1.0 / (dh as f64).sqrt();
-        let q = self.query.apply(query_in);
-        let k = self.key.apply(memory);
-        let v = self.value.apply(memory);
-        let mut mixed = vec![0.0; q.len()];
-        let mut scores = Vec::new();
-        for (qi, out) in q.chunks_exact(d).zip(mixed.chunks_exact_mut(d)) {
-            for h in 0..self.heads {
-                let cols = h * dh..(h + 1) * dh;
-                scores.clear();
-                scores.extend(k.chunks_exact(d).map(|kj| {
-                    let dot: f64 = qi[cols.clone()]
-                        .iter()
-                        .zip(&kj[cols.clone()])
-                        .map(|(a, b)| a * b)
-                        .sum();
-                    dot * scale
-                }));
-                let max = scores.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-                scores.iter_mut().for_each(|s| *s = (*s - max).exp());
-                let total: f64 = scores.iter().sum();
-                for (p, vj) in scores.iter().zip(v.chunks_exact(d)) {
-                    for (o, x) in out[cols.clone()].iter_mut().zip(&vj[cols.clone()]) {
-                        *o += p / total * x;
-                    }
-                }
-            }
-        }
-        self.out.apply(&mixed)
-    }
-}
-
 /// The ReLU feed-forward block linear2(ReLU(linear1(x))).
 #[derive(Clone)]
 pub(crate) struct FeedForward {
@@ -188,13 +91,13 @@ impl FeedForward {
 /// it. No attention is masked.
 #[derive(Clone)]
 pub(crate) struct TransformerLayer {
-    pub(crate) self_attn: Attention,
+    pub(crate) self_attn: Attention<f64>,
     /// `multihead_attn` over the memory, decoder layers only.
-    pub(crate) cross_attn: Option<Attention>,
+    pub(crate) cross_attn: Option<Attention<f64>>,
     pub(crate) ffn: FeedForward,
     /// norm1 after self-attention, norm2 after cross-attention (decoder),
     /// the last one after the feed-forward block.
-    pub(crate) norms: Vec<LayerNorm>,
+    pub(crate) norms: Vec<LayerNorm<f64>>,
 }
 
 impl TransformerLayer {

@@ -5,38 +5,25 @@
 
 use super::config::Stage1Config;
 use crate::gpu::{GpuError, ProgramBuilder, TensorId};
+use crate::model::nn::SparseConv3d;
 use crate::ops::sparse::{ActiveSet, SparseGrid, strided_set, subm_table};
-use crate::ops::sparse_conv::{SparseConvShape, sparse_conv, to_dense_bev};
+use crate::ops::sparse_conv::to_dense_bev;
 use crate::ops::voxelize::{Cropped, VoxelGrid, voxelize};
-
-/// A folded sparse conv: weights packed [27, cin, cout] (see
-/// [`crate::ops::sparse_conv::pack_weights`]) and the folded bias.
-#[derive(Clone, Debug)]
-pub struct SparseLayer {
-    /// Input channels.
-    pub cin: usize,
-    /// Output channels.
-    pub cout: usize,
-    /// Packed weights [27, cin, cout].
-    pub w: Vec<f32>,
-    /// Bias [cout] (BN folded).
-    pub b: Vec<f32>,
-}
 
 /// One SparseBasicBlock: conv1 (+BN+ReLU), conv2 (+BN), + identity, ReLU.
 #[derive(Clone, Debug)]
 pub struct Block {
     /// First submanifold conv.
-    pub conv1: SparseLayer,
+    pub conv1: SparseConv3d,
     /// Second submanifold conv, followed by the residual add.
-    pub conv2: SparseLayer,
+    pub conv2: SparseConv3d,
 }
 
 /// One stage: an optional stride-2 entry conv and two blocks.
 #[derive(Clone, Debug)]
 pub struct Stage {
     /// The SparseConv3d k3 s2 p1 (+BN+ReLU) entering the stage (stages 2–4).
-    pub down: Option<SparseLayer>,
+    pub down: Option<SparseConv3d>,
     /// Its two SparseBasicBlocks.
     pub blocks: [Block; 2],
 }
@@ -45,7 +32,7 @@ pub struct Stage {
 #[derive(Clone, Debug)]
 pub struct BackboneWeights {
     /// conv_input: SubM 4 → c0 (+BN+ReLU).
-    pub conv_input: SparseLayer,
+    pub conv_input: SparseConv3d,
     /// conv1 .. conv4.
     pub stages: [Stage; 4],
 }
@@ -77,26 +64,18 @@ pub struct BackboneOutput {
     pub features: Vec<TensorId>,
 }
 
-#[allow(clippy::too_many_arguments)]
 fn conv(
     b: &mut ProgramBuilder,
     name: &str,
-    layer: &SparseLayer,
-    relu: bool,
+    layer: &SparseConv3d,
     input_cap: usize,
     (set, nbr): (&ActiveSet, TensorId),
     x: TensorId,
     residual: Option<TensorId>,
 ) -> Result<TensorId, GpuError> {
-    let s = SparseConvShape {
-        cin: layer.cin,
-        cout: layer.cout,
-        relu,
-    };
-    let w = b.constant(format!("{name}.w"), &layer.w);
-    let bias = b.constant(format!("{name}.b"), &layer.b);
+    let t = layer.record(b, name)?;
     let y = b.tensor(format!("{name}.out"), set.cap * layer.cout);
-    sparse_conv(b, &s, input_cap, set, nbr, x, w, bias, residual, y)?;
+    t.apply(b, input_cap, (set, nbr), x, residual, y)?;
     Ok(y)
 }
 
@@ -113,7 +92,6 @@ fn blocks(
             b,
             &format!("{name}.{i}.conv1"),
             &blk.conv1,
-            true,
             cap,
             table,
             x,
@@ -123,7 +101,6 @@ fn blocks(
             b,
             &format!("{name}.{i}.conv2"),
             &blk.conv2,
-            true,
             cap,
             table,
             h,
@@ -159,7 +136,6 @@ pub fn sparse_backbone(
         b,
         "conv_input",
         &w.conv_input,
-        true,
         set.cap,
         (&set, nbr),
         vox.feat,
@@ -181,7 +157,6 @@ pub fn sparse_backbone(
             b,
             &format!("{name}.0"),
             down,
-            true,
             set.cap,
             (&out, down_nbr),
             x,

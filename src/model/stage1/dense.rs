@@ -9,37 +9,20 @@
 
 use super::config::{FUSER_STRIDES, Stage1Config};
 use crate::gpu::{GpuError, ProgramBuilder, TensorId};
-use crate::model::nn::Linear;
-use crate::ops::conv2d::{Conv2dShape, conv2d, conv2d_ref, pack_weights};
+use crate::model::nn::{Conv2d, Linear};
+use crate::ops::conv2d::conv2d_ref;
 use crate::ops::elementwise::{add, add_ref};
 use crate::ops::linear::linear_ref;
 use crate::ops::pool::{global_max_pool, global_max_pool_ref};
 use rand::Rng;
 
-/// A folded conv layer, weights in PyTorch layout [cout, cin, k, k].
-#[derive(Clone, Debug)]
-pub struct FoldedConv {
-    /// Input channels.
-    pub cin: usize,
-    /// Output channels.
-    pub cout: usize,
-    /// Kernel size (1 or 3).
-    pub ksize: usize,
-    /// Stride (1 or 2).
-    pub stride: usize,
-    /// Weights [cout, cin, k, k].
-    pub w: Vec<f32>,
-    /// Bias [cout].
-    pub b: Vec<f32>,
-}
-
 /// All folded weights of the dense tail.
 #[derive(Clone, Debug)]
 pub struct DenseTailWeights {
     /// conv_out: 1×1, BEV channels c·D + d → bev_channels, ReLU.
-    pub conv_out: FoldedConv,
+    pub conv_out: Conv2d,
     /// The nine fuser convs, each followed by ReLU.
-    pub fuser: Vec<FoldedConv>,
+    pub fuser: Vec<Conv2d>,
     /// The box-aware size MLP (Linear+BN+ReLU, Linear), if the config has one.
     pub wlh_mlp: Option<[Linear; 2]>,
     /// The regression head: three Linear+BN+ReLU and the final Linear to 6.
@@ -52,31 +35,19 @@ fn random_uniform(rng: &mut impl Rng, n: usize, fan_in: usize) -> Vec<f32> {
     (0..n).map(|_| rng.random_range(-a..a)).collect()
 }
 
-impl FoldedConv {
-    fn random(rng: &mut impl Rng, cin: usize, cout: usize, ksize: usize, stride: usize) -> Self {
-        let w = random_uniform(rng, cout * cin * ksize * ksize, cin * ksize * ksize);
-        let b = (0..cout).map(|_| rng.random_range(-0.1..0.1)).collect();
-        Self {
-            cin,
-            cout,
-            ksize,
-            stride,
-            w,
-            b,
-        }
-    }
-
-    fn shape(&self, batch: usize, hw: usize) -> Conv2dShape {
-        Conv2dShape {
-            batch,
-            cin: self.cin,
-            h: hw,
-            w: hw,
-            cout: self.cout,
-            ksize: self.ksize,
-            stride: self.stride,
-            relu: true,
-        }
+/// A random (batch-norm folded) conv layer, then ReLU: He-uniform
+/// weights, biases U(±0.1).
+fn random_conv(rng: &mut impl Rng, cin: usize, cout: usize, ksize: usize, stride: usize) -> Conv2d {
+    let w = random_uniform(rng, cout * cin * ksize * ksize, cin * ksize * ksize);
+    let b = (0..cout).map(|_| rng.random_range(-0.1..0.1)).collect();
+    Conv2d {
+        cin,
+        cout,
+        ksize,
+        stride,
+        w,
+        b,
+        relu: true,
     }
 }
 
@@ -97,11 +68,11 @@ fn random_linear(rng: &mut impl Rng, inp: usize, out: usize, relu: bool) -> Line
 impl DenseTailWeights {
     /// Random weights of the right shapes, for timing and for tests.
     pub fn random(cfg: &Stage1Config, rng: &mut impl Rng) -> Self {
-        let conv_out = FoldedConv::random(rng, cfg.bev_in_channels(), cfg.bev_channels, 1, 1);
+        let conv_out = random_conv(rng, cfg.bev_in_channels(), cfg.bev_channels, 1, 1);
         let mut cin = 2 * cfg.bev_channels;
         let mut fuser = Vec::new();
         for (&cout, &stride) in cfg.fuser_channels.iter().zip(&FUSER_STRIDES) {
-            fuser.push(FoldedConv::random(rng, cin, cout, 3, stride));
+            fuser.push(random_conv(rng, cin, cout, 3, stride));
             cin = cout;
         }
         let feat = cfg.feature_width();
@@ -148,17 +119,15 @@ pub fn dense_tail(
     let t = targets;
     let mut side = bev_side(cfg);
     let conv = |b: &mut ProgramBuilder,
-                layer: &FoldedConv,
+                layer: &Conv2d,
                 batch: usize,
                 side: usize,
                 x: TensorId,
                 name: &str| {
-        let s = layer.shape(batch, side);
-        let (ho, wo) = s.out_hw();
-        let wt = b.constant(format!("{name}.w"), &pack_weights(&s, &layer.w));
-        let bias = b.constant(format!("{name}.b"), &layer.b);
+        let c = layer.record(b, name, batch, side);
+        let (ho, wo) = c.shape.out_hw();
         let y = b.tensor(format!("{name}.out"), batch * layer.cout * ho * wo);
-        conv2d(b, &s, x, wt, bias, y).map(|()| (y, ho))
+        c.apply(b, x, y).map(|()| (y, ho))
     };
     let lin = |b: &mut ProgramBuilder, layer: &Linear, x: TensorId, name: &str| {
         let l = layer.record(b, name);

@@ -1,14 +1,13 @@
 //! Building folded Stage 1 layers from official-name tensors.
 
-use super::backbone::{BackboneWeights, Block, SparseLayer, Stage};
+use super::backbone::{BackboneWeights, Block, Stage};
 use super::config::{BN_EPS, FUSER_STRIDES, Stage1Config};
-use super::dense::{DenseTailWeights, FoldedConv};
+use super::dense::DenseTailWeights;
 use super::fold::{BatchNorm, fold_batch_norm};
 use super::names::{BACKBONE, FUSER, HEAD, stage1_selection, stage1_tensors};
-use crate::model::nn::{Linear, ParamSource};
+use crate::model::nn::{Conv2d, Linear, ParamSource, SparseConv3d};
 use crate::model::weights::{TensorSet, TensorSpec, WeightFile, WeightsError};
 use crate::ops::sparse::TAPS;
-use crate::ops::sparse_conv::{SparseConvShape, pack_weights};
 
 /// Member of the weights file's `config` metadata that holds the Stage 1 config.
 pub const CONFIG_SECTION: &str = "stage1";
@@ -94,15 +93,16 @@ pub fn dense_tail_weights<S: ParamSource<f32>>(
                     cout: usize,
                     ksize: usize,
                     stride: usize|
-     -> Result<FoldedConv, S::Error> {
+     -> Result<Conv2d, S::Error> {
         let (w, b) = folded(name, None, bn, &[cout, cin, ksize, ksize], src)?;
-        Ok(FoldedConv {
+        Ok(Conv2d {
             cin,
             cout,
             ksize,
             stride,
             w,
             b,
+            relu: true,
         })
     };
     let conv_out = conv(
@@ -291,23 +291,22 @@ pub fn load_stage1(file: &WeightFile) -> Result<Stage1Weights, WeightsError> {
 }
 
 /// A spconv layer `w_name` (KRSC [cout, 3, 3, 3, cin]) with optional bias,
-/// folded with the BN under `bn` and packed for the sparse conv kernel.
+/// folded with the BN under `bn`, then ReLU.
 fn sparse_layer<S: ParamSource<f32>>(
     w_name: &str,
     bias_name: Option<&str>,
     bn: &str,
     (cin, cout): (usize, usize),
     src: &mut S,
-) -> Result<SparseLayer, S::Error> {
+) -> Result<SparseConv3d, S::Error> {
     let (w, b) = folded(w_name, bias_name, bn, &[cout, 3, 3, 3, cin], src)?;
-    let shape = SparseConvShape {
+    Ok(SparseConv3d {
         cin,
         cout,
-        relu: false,
-    };
-    // The caller checked the KRSC shape, so the sizes agree.
-    let w = pack_weights(&shape, &w).unwrap_or_default();
-    Ok(SparseLayer { cin, cout, w, b })
+        w,
+        b,
+        relu: true,
+    })
 }
 
 /// SparseBasicBlock `i` of `stage` (width `ch`): conv{1,2} with bias and bn{1,2}.

@@ -1,7 +1,7 @@
 //! Random Stage 1 weights of any preset, for timing and for tests: the
 //! backbone is built from random official-name tensors through the same
-//! loader a weights file goes through (so folding and packing are the real
-//! ones), the dense tail by [`DenseTailWeights::random`].
+//! loader a weights file goes through (so folding is the real one), the
+//! dense tail by [`DenseTailWeights::random`].
 
 use super::config::Stage1Config;
 use super::dense::DenseTailWeights;
