@@ -1,30 +1,28 @@
 //! TrajTrack on the GPU for a batch of independent targets in numbered
-//! slots: Stage 1 and the IMM of every target recorded into one program, so
-//! a frame is one upload, one compute pass, one submit and one read-back;
-//! the refinement runs on the host in f64.
+//! slots: the local proposer (Stage 1, see [`super::local`]) and the IMM of
+//! every target recorded into one program, so a frame is one upload, one
+//! compute pass, one submit and one read-back; the refinement runs on the
+//! host in f64.
 
 use std::collections::VecDeque;
-use std::path::Path;
 use std::time::Instant;
 
+use super::local::{LocalProposer, LocalRead, LocalSizes};
 use super::refine::{Decision, Evidence, GlobalRule, Refinement, decide, global_box};
 use super::{BatchTracker, StepOutput};
 use crate::geometry::{Box3, PointCloud};
 use crate::gpu::{DispatchCounts, Gpu, GpuError, Program, ProgramBuilder};
 use crate::model::imm::{
-    ImmConfig, ImmError, ImmGpuTensors, ImmReference, ImmTarget, Latent, record_imm,
+    ImmConfig, ImmError, ImmGpuTensors, ImmSpec, ImmTarget, ImmWeights, Latent,
 };
-use crate::model::stage1::Stage1Config;
-use crate::model::stage1::backbone::capacities;
-use crate::model::stage1::load::{Stage1Weights, load_stage1};
-use crate::model::stage1::program::{
-    Stage1Error, Stage1Item, Stage1Tensors, VOXELS_PER_ITEM, near_box, point_rows, record_stage1,
-};
-use crate::model::weights::{WeightFile, WeightsError};
+use crate::model::stage1::load::Stage1Weights;
+use crate::model::stage1::program::{Stage1Error, Stage1Item, near_box};
+use crate::model::step::GpuStep;
+/// The model and its weight-file fingerprint, re-exported where the tracker
+/// used to define them.
+pub use crate::model::trajtrack::{TrajTrackModel, fnv1a64};
 use crate::ops::voxelize::MAX_SLOTS;
 use crate::options::OptionValue;
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
 
 /// Largest cloud a frame may hold; larger ones are an error.
 pub const MAX_CLOUD_POINTS: usize = 1 << 24;
@@ -32,9 +30,6 @@ pub const MAX_CLOUD_POINTS: usize = 1 << 24;
 /// What went wrong while tracking.
 #[derive(Debug, thiserror::Error)]
 pub enum TrackerError {
-    /// The weight file is unreadable or does not match the model.
-    #[error(transparent)]
-    Weights(#[from] WeightsError),
     /// Stage 1 failed on the GPU.
     #[error(transparent)]
     Stage1(#[from] Stage1Error),
@@ -75,54 +70,6 @@ pub enum TrackerError {
         /// The limit.
         limit: usize,
     },
-}
-
-/// The weights of both stages.
-pub struct TrajTrackModel {
-    /// Stage 1, BN folded.
-    pub stage1: Stage1Weights,
-    /// The IMM.
-    pub imm: ImmReference,
-    /// FNV-1a 64 hash of the weight file(s), for reports.
-    pub weights_hash: String,
-}
-
-/// FNV-1a, 64 bits, as 16 hex digits: a stable fingerprint (not a
-/// cryptographic hash) of a weight file.
-pub fn fnv1a64(bytes: &[u8]) -> u64 {
-    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, &b| {
-        (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3)
-    })
-}
-
-impl TrajTrackModel {
-    /// Loads a file holding both Stage 1 (`stage1` config section) and the
-    /// IMM (`imm.*` tensors, `imm` config section).
-    pub fn load(path: impl AsRef<Path>) -> Result<Self, TrackerError> {
-        let path = path.as_ref();
-        let bytes = std::fs::read(path).map_err(|source| WeightsError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        let file = WeightFile::from_bytes(path.to_path_buf(), &bytes)?;
-        Ok(Self {
-            stage1: load_stage1(&file)?,
-            imm: ImmReference::from_weights(&file)?,
-            weights_hash: format!("fnv1a64:{:016x}", fnv1a64(&bytes)),
-        })
-    }
-
-    /// Random weights, for timing: Stage 1 of `stage1` (see
-    /// [`Stage1Weights::random`]) and an IMM of `imm` (see
-    /// [`ImmReference::random`]), both from `seed`.
-    pub fn random(stage1: &Stage1Config, imm: ImmConfig, seed: u64) -> Result<Self, TrackerError> {
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        Ok(Self {
-            stage1: Stage1Weights::random(stage1, &mut rng),
-            imm: ImmReference::random(imm, &mut rng)?,
-            weights_hash: format!("random:{}:seed{seed}", stage1.name),
-        })
-    }
 }
 
 /// Settings of a [`TrajTrackBatch`].
@@ -272,15 +219,16 @@ impl Slot {
     }
 }
 
-/// TrajTrack for up to `capacity` targets at once.
-pub struct TrajTrackBatch<'g> {
+/// TrajTrack for up to `capacity` targets at once, over the local proposer
+/// `P` (Stage 1 unless told otherwise).
+pub struct TrajTrackBatch<'g, P: LocalProposer = Stage1Weights> {
     gpu: &'g Gpu,
-    /// Kept to rebuild the program when a frame needs more point rows or voxels.
-    stage1_weights: Stage1Weights,
-    imm_weights: ImmReference,
+    /// Kept to rebuild the program when a frame needs more point rows or sites.
+    local: P,
+    imm_weights: ImmWeights,
     point_limit: usize,
     program: Program<'g>,
-    stage1: Stage1Tensors,
+    local_tensors: P::Tensors,
     imm: ImmGpuTensors,
     imm_config: ImmConfig,
     range: [f32; 6],
@@ -291,14 +239,28 @@ pub struct TrajTrackBatch<'g> {
 }
 
 impl<'g> TrajTrackBatch<'g> {
-    /// Compiles the frame program for `config.capacity` targets.
+    /// Compiles the frame program for `config.capacity` targets: Stage 1 and
+    /// the IMM of `model`.
     pub fn new(
         gpu: &'g Gpu,
         model: &TrajTrackModel,
         config: TrajTrackConfig,
     ) -> Result<Self, TrackerError> {
+        Self::with_proposer(gpu, model.stage1.clone(), &model.imm, config)
+    }
+}
+
+impl<'g, P: LocalProposer> TrajTrackBatch<'g, P> {
+    /// Compiles the frame program for `config.capacity` targets: the local
+    /// proposer `local` and the IMM of `imm`.
+    pub fn with_proposer(
+        gpu: &'g Gpu,
+        local: P,
+        imm: &ImmWeights,
+        config: TrajTrackConfig,
+    ) -> Result<Self, TrackerError> {
         let capacity = config.capacity.max(1);
-        let imm_config = model.imm.config().clone();
+        let imm_config = imm.config().clone();
         let samples = config.latent().sample_count(&imm_config);
         let limits = gpu.device.limits();
         let binding = limits
@@ -316,24 +278,22 @@ impl<'g> TrajTrackBatch<'g> {
             }
             .into());
         }
-        let points = INITIAL_POINTS.max(2 * capacity).min(point_limit);
-        let (program, stage1, imm) = build_frame(
-            gpu,
-            &model.stage1,
-            &model.imm,
-            (capacity, samples),
-            (points, VOXELS_PER_ITEM),
-        )?;
+        let sizes = LocalSizes {
+            points: INITIAL_POINTS.max(2 * capacity).min(point_limit),
+            sites_per_crop: local.initial_sites(),
+        };
+        let (program, local_tensors, imm_tensors) =
+            build_frame(gpu, &local, imm, (capacity, samples), sizes)?;
         Ok(Self {
             gpu,
-            stage1_weights: model.stage1.clone(),
-            imm_weights: model.imm.clone(),
+            range: local.range(),
+            local,
+            imm_weights: imm.clone(),
             point_limit,
             program,
-            stage1,
-            imm,
+            local_tensors,
+            imm: imm_tensors,
             imm_config,
-            range: model.stage1.config.point_cloud_range,
             config: TrajTrackConfig { capacity, ..config },
             samples,
             slots: vec![None; capacity],
@@ -351,44 +311,57 @@ impl<'g> TrajTrackBatch<'g> {
     /// Point rows the frame program holds now (it grows up to
     /// [`point_limit`](Self::point_limit) as frames need).
     pub fn point_capacity(&self) -> usize {
-        self.stage1.points
+        self.sizes().points
     }
 
-    /// Voxels per crop the frame program's site capacities hold now (shared
-    /// by all crops; doubled when a frame overflows them).
+    /// Voxels (sites) per crop the frame program's site capacities hold now
+    /// (shared by all crops; doubled when a frame overflows them).
     pub fn voxels_per_crop(&self) -> usize {
-        self.stage1.voxels_per_crop
+        self.sizes().sites_per_crop
+    }
+
+    fn sizes(&self) -> LocalSizes {
+        self.local.sizes(&self.local_tensors)
     }
 
     /// Rebuilds the frame program with room for `rows` point rows (the next
     /// power of two, within the limit) if it holds fewer.
     fn reserve_points(&mut self, rows: usize) -> Result<(), TrackerError> {
+        let sizes = self.sizes();
         let points = rows.next_power_of_two().min(self.point_limit);
-        if points <= self.stage1.points {
+        if points <= sizes.points {
             return Ok(());
         }
-        self.rebuild(points, self.stage1.voxels_per_crop)
+        self.rebuild(LocalSizes { points, ..sizes })
     }
 
-    /// Rebuilds the frame program with twice the voxels per crop. False
+    /// Rebuilds the frame program with twice the sites per crop. False
     /// when no site capacity would grow (they are all the grid's size) or
     /// the larger program does not fit the adapter; the old one stays.
-    fn grow_voxels(&mut self) -> bool {
-        let (batch, cfg) = (2 * self.config.capacity, &self.stage1_weights.config);
-        let voxels = 2 * self.stage1.voxels_per_crop;
-        let grows = capacities(cfg, batch, voxels) != capacities(cfg, batch, voxels / 2);
-        grows && self.rebuild(self.stage1.points, voxels).is_ok()
+    fn grow_sites(&mut self) -> bool {
+        let sizes = self.sizes();
+        let sites_per_crop = 2 * sizes.sites_per_crop;
+        let grows = self
+            .local
+            .sites_grow(self.config.capacity, sizes.sites_per_crop);
+        grows
+            && self
+                .rebuild(LocalSizes {
+                    sites_per_crop,
+                    ..sizes
+                })
+                .is_ok()
     }
 
-    fn rebuild(&mut self, points: usize, voxels_per_crop: usize) -> Result<(), TrackerError> {
-        let (program, stage1, imm) = build_frame(
+    fn rebuild(&mut self, sizes: LocalSizes) -> Result<(), TrackerError> {
+        let (program, local, imm) = build_frame(
             self.gpu,
-            &self.stage1_weights,
+            &self.local,
             &self.imm_weights,
             (self.config.capacity, self.samples),
-            (points, voxels_per_crop),
+            sizes,
         )?;
-        (self.program, self.stage1, self.imm) = (program, stage1, imm);
+        (self.program, self.local_tensors, self.imm) = (program, local, imm);
         Ok(())
     }
 
@@ -522,10 +495,10 @@ impl<'g> TrajTrackBatch<'g> {
         }
         let sizes: Vec<usize> = crops.iter().map(Vec::len).collect();
         let capacity = self.config.capacity;
-        self.reserve_points(point_rows(capacity, &sizes))?;
+        self.reserve_points(self.local.point_rows(capacity, &sizes))?;
         // Past the limit every crop is cut to a common size; the unused
         // targets' empty-crop rows come off the budget first.
-        let budget = self.stage1.points - 2 * capacity.saturating_sub(inputs.len());
+        let budget = self.sizes().points - 2 * capacity.saturating_sub(inputs.len());
         let rows: Vec<usize> = sizes.iter().map(|&n| n.max(1)).collect();
         if let Some(m) = fit_rows(&rows, budget) {
             for c in crops.iter_mut().filter(|c| c.len() > m) {
@@ -550,24 +523,23 @@ impl<'g> TrajTrackBatch<'g> {
                     this: &c[1],
                 })
                 .collect();
-            self.stage1.write_items(&self.program, &items)?;
-            let call = self.imm.write(
-                &self.program,
-                &self.imm_config,
-                capacity,
-                self.samples,
-                &imm_targets,
-                &latent,
-            )?;
+            let pending = self
+                .local
+                .write(&self.local_tensors, &self.program, &items)?;
+            let call = self.imm.write(&self.program, (&imm_targets, &latent))?;
             let t1 = Instant::now();
             self.program.run()?;
             let t2 = Instant::now();
-            match self.stage1.read(&self.program, &refs) {
-                Err(Stage1Error::Overflow { .. }) if self.grow_voxels() => continue,
-                local => break (local?, call, t1, t2),
+            match self
+                .local
+                .read(&self.local_tensors, &self.program, pending)?
+            {
+                LocalRead::Overflow(_) if self.grow_sites() => continue,
+                LocalRead::Overflow(e) => return Err(e),
+                LocalRead::Done(local) => break (local, call, t1, t2),
             }
         };
-        let trajectories = self.imm.read(&self.program, &self.imm_config, &call);
+        let trajectories = self.imm.read(&self.program, call)?;
         let proposals = local
             .iter()
             .zip(&trajectories)
@@ -584,7 +556,7 @@ impl<'g> TrajTrackBatch<'g> {
                     samples,
                     crop_points: s1.crop_points,
                     subsampled: *dropped,
-                    sigma_logits: [s1.raw[3], s1.raw[4]],
+                    sigma_logits: s1.sigma_logits,
                 }
             })
             .collect();
@@ -683,7 +655,7 @@ pub fn step_output(p: &Proposal, d: &Decision) -> StepOutput {
     }
 }
 
-impl BatchTracker for TrajTrackBatch<'_> {
+impl<P: LocalProposer> BatchTracker for TrajTrackBatch<'_, P> {
     type Error = TrackerError;
 
     fn label(&self) -> String {
@@ -725,17 +697,24 @@ impl BatchTracker for TrajTrackBatch<'_> {
     }
 }
 
-/// The frame program: Stage 1 for `capacity` targets over `points` rows
-/// and `voxels_per_crop`, then the IMM with `samples`, in one compute pass.
-fn build_frame<'g>(
+/// The frame program: the local proposer for `capacity` targets of
+/// `sizes`, then the IMM with `samples`, in one compute pass.
+fn build_frame<'g, P: LocalProposer>(
     gpu: &'g Gpu,
-    stage1: &Stage1Weights,
-    imm: &ImmReference,
+    local: &P,
+    imm: &ImmWeights,
     (capacity, samples): (usize, usize),
-    (points, voxels_per_crop): (usize, usize),
-) -> Result<(Program<'g>, Stage1Tensors, ImmGpuTensors), TrackerError> {
+    sizes: LocalSizes,
+) -> Result<(Program<'g>, P::Tensors, ImmGpuTensors), TrackerError> {
     let mut b = ProgramBuilder::new(gpu);
-    let s1 = record_stage1(&mut b, stage1, capacity, points, voxels_per_crop)?;
-    let imm = record_imm(&mut b, imm, capacity, samples)?;
-    Ok((b.build()?, s1, imm))
+    let local = local.record(&mut b, capacity, sizes)?;
+    let imm = ImmGpuTensors::record(
+        &mut b,
+        ImmSpec {
+            weights: imm,
+            targets: capacity,
+            samples,
+        },
+    )?;
+    Ok((b.build()?, local, imm))
 }

@@ -1,6 +1,7 @@
-//! The IMM on the GPU: every step of one call appended to a
-//! [`ProgramBuilder`], so it records into the same compute pass as Stage 1
-//! with no host round trip between the 12 autoregressive passes.
+//! The IMM on the GPU as a [`GpuStep`]: every step of one call appended to
+//! a [`ProgramBuilder`], so it records into the same compute pass as Stage 1
+//! with no host round trip between the 12 autoregressive passes; on its
+//! own it runs in a [`crate::model::step::Standalone`].
 //!
 //! Rows are (target, sample) pairs, `targets × samples` of them; the past
 //! encoder runs on each row (the released code also repeats the context and
@@ -14,23 +15,30 @@
 //!   in f64, the positional half fc[:, d:]·pe[t] a per-position table;
 //! - residual add and post-norm are one kernel (`shaders/glue.wgsl`).
 
+use super::call::{ImmError, ImmTarget, PreparedTarget, Trajectories, prepare_batch};
 use super::config::ImmConfig;
 use super::latent::Latent;
-use super::layers::{Attention, LayerNorm, Linear, PositionalEncoding, TransformerLayer};
+use super::layers::{PositionalEncoding, TransformerLayer};
 use super::network::{Body, PAST_FEATURES};
-use super::reference::{
-    ImmError, ImmReference, ImmTarget, PreparedTarget, Trajectories, prepare_batch,
-};
-use crate::gpu::{Dispatch, Gpu, GpuError, Profile, Program, ProgramBuilder, TensorId};
+use super::weights::ImmWeights;
+use crate::gpu::{Dispatch, GpuError, Program, ProgramBuilder, TensorId};
+use crate::model::nn::{AttentionTensors, LayerNormTensors, Linear, LinearTensors};
+use crate::model::step::GpuStep;
 use crate::ops::attention::{AttentionShape, View, attention};
 use crate::ops::glue::{ADD_LAYER_NORM, ADD_ROWS, APPEND_TOKEN, GlueParams, LATENT, MEAN_ROWS};
-use crate::ops::linear::{LinearShape, linear};
 use crate::ops::{Kernel, groups};
 
-/// The host-written inputs and the output of one IMM call on the GPU.
-#[derive(Debug, Clone, Copy)]
+/// The host-written inputs and the output of one IMM call on the GPU,
+/// with the sizes it was recorded for.
+#[derive(Debug, Clone)]
 pub struct ImmGpuTensors {
-    /// Past feature rows `[rows, history_len, 6]` (see [`ImmGpu`]).
+    /// The configuration of the recorded weights.
+    pub config: ImmConfig,
+    /// Targets per call.
+    pub targets: usize,
+    /// Samples per target.
+    pub samples: usize,
+    /// Past feature rows `[rows, history_len, 6]`, rows = targets × samples.
     pub features: TensorId,
     /// Heading vectors `[rows, 2]`.
     pub heading: TensorId,
@@ -44,130 +52,29 @@ fn f32s(v: &[f64]) -> Vec<f32> {
     v.iter().map(|&x| x as f32).collect()
 }
 
-/// A linear layer's weights on the GPU.
-struct GpuLinear {
-    w: TensorId,
-    b: TensorId,
-    inp: usize,
-    out: usize,
-}
-
-impl GpuLinear {
-    fn new(b: &mut ProgramBuilder, name: &str, weight: &[f64], bias: &[f64], inp: usize) -> Self {
-        Self {
-            w: b.constant(format!("{name}.weight"), &f32s(weight)),
-            b: b.constant(format!("{name}.bias"), &f32s(bias)),
-            inp,
-            out: bias.len(),
-        }
-    }
-
-    fn of(b: &mut ProgramBuilder, name: &str, l: &Linear) -> Self {
-        Self::new(b, name, &l.weight, &l.bias, l.inp)
-    }
-
-    /// Columns `cols` of the weight, with `bias` (zeros when `None`).
-    fn columns(
-        b: &mut ProgramBuilder,
-        name: &str,
-        l: &Linear,
-        cols: std::ops::Range<usize>,
-        with_bias: bool,
-    ) -> Self {
-        let w: Vec<f64> = l
-            .weight
-            .chunks_exact(l.inp)
-            .flat_map(|row| row[cols.clone()].iter().copied())
-            .collect();
-        let bias = if with_bias {
-            l.bias.clone()
-        } else {
-            vec![0.0; l.out]
-        };
-        Self::new(b, name, &w, &bias, cols.len())
-    }
-
-    /// Rows of several layers stacked into one (a fused projection).
-    fn stacked(b: &mut ProgramBuilder, name: &str, layers: &[&Linear]) -> Self {
-        let w: Vec<f64> = layers
-            .iter()
-            .flat_map(|l| l.weight.iter().copied())
-            .collect();
-        let bias: Vec<f64> = layers.iter().flat_map(|l| l.bias.iter().copied()).collect();
-        Self::new(b, name, &w, &bias, layers[0].inp)
-    }
-}
-
-struct GpuNorm {
-    w: TensorId,
-    b: TensorId,
-}
-
-impl GpuNorm {
-    fn of(b: &mut ProgramBuilder, name: &str, n: &LayerNorm) -> Self {
-        Self {
-            w: b.constant(format!("{name}.weight"), &f32s(&n.weight)),
-            b: b.constant(format!("{name}.bias"), &f32s(&n.bias)),
-        }
-    }
-}
-
-/// Attention weights: Q/K/V fused for self-attention, Q alone plus K/V fused
-/// for cross-attention.
-struct GpuAttention {
-    q_or_qkv: GpuLinear,
-    kv: Option<GpuLinear>,
-    out: GpuLinear,
-    heads: usize,
-}
-
-impl GpuAttention {
-    fn of(b: &mut ProgramBuilder, name: &str, a: &Attention, cross: bool) -> Self {
-        let (q_or_qkv, kv) = if cross {
-            (
-                GpuLinear::of(b, &format!("{name}.q"), &a.query),
-                Some(GpuLinear::stacked(
-                    b,
-                    &format!("{name}.kv"),
-                    &[&a.key, &a.value],
-                )),
-            )
-        } else {
-            let qkv = GpuLinear::stacked(b, &format!("{name}.qkv"), &[&a.query, &a.key, &a.value]);
-            (qkv, None)
-        };
-        Self {
-            q_or_qkv,
-            kv,
-            out: GpuLinear::of(b, &format!("{name}.out"), &a.out),
-            heads: a.heads,
-        }
-    }
-}
-
 struct GpuLayer {
-    self_attn: GpuAttention,
-    cross_attn: Option<GpuAttention>,
-    linear1: GpuLinear,
-    linear2: GpuLinear,
-    norms: Vec<GpuNorm>,
+    self_attn: AttentionTensors,
+    cross_attn: Option<AttentionTensors>,
+    linear1: LinearTensors,
+    linear2: LinearTensors,
+    norms: Vec<LayerNormTensors>,
 }
 
 impl GpuLayer {
     fn of(b: &mut ProgramBuilder, name: &str, l: &TransformerLayer) -> Self {
         Self {
-            self_attn: GpuAttention::of(b, &format!("{name}.self"), &l.self_attn, false),
+            self_attn: l.self_attn.record(b, &format!("{name}.self"), false),
             cross_attn: l
                 .cross_attn
                 .as_ref()
-                .map(|a| GpuAttention::of(b, &format!("{name}.cross"), a, true)),
-            linear1: GpuLinear::of(b, &format!("{name}.linear1"), &l.ffn.linear1),
-            linear2: GpuLinear::of(b, &format!("{name}.linear2"), &l.ffn.linear2),
+                .map(|a| a.record(b, &format!("{name}.cross"), true)),
+            linear1: l.ffn.linear1.record(b, &format!("{name}.linear1")),
+            linear2: l.ffn.linear2.record(b, &format!("{name}.linear2")),
             norms: l
                 .norms
                 .iter()
                 .enumerate()
-                .map(|(i, n)| GpuNorm::of(b, &format!("{name}.norm{}", i + 1), n))
+                .map(|(i, n)| n.record(b, &format!("{name}.norm{}", i + 1)))
                 .collect(),
         }
     }
@@ -177,7 +84,7 @@ impl GpuLayer {
 /// fc[:, :d]·input_fc (composed in f64 on the host) plus the per-position
 /// table fc[:, d:]·pe[t]: the same affine map as the reference.
 struct GpuEmbedding {
-    fc: GpuLinear,
+    fc: LinearTensors,
     table: TensorId,
 }
 
@@ -185,47 +92,37 @@ impl GpuEmbedding {
     fn of(
         b: &mut ProgramBuilder,
         name: &str,
-        input_fc: &Linear,
+        input_fc: &Linear<f64>,
         p: &PositionalEncoding,
         rows: usize,
     ) -> Self {
         let d = p.d;
-        let half = |cols: std::ops::Range<usize>| Linear {
-            weight: p
-                .fc
-                .weight
-                .chunks_exact(2 * d)
-                .flat_map(|r| r[cols.clone()].iter().copied())
-                .collect(),
-            bias: vec![0.0; d],
-            inp: d,
-            out: d,
-        };
+        let half = |cols| p.fc.columns(cols, false);
         let (on_x, on_pe) = (half(0..d), half(d..2 * d));
         // Column k of the composition is on_x applied to column k of input_fc.
         let columns: Vec<f64> = (0..input_fc.inp)
-            .flat_map(|k| {
-                input_fc
-                    .weight
-                    .iter()
-                    .skip(k)
-                    .step_by(input_fc.inp)
-                    .copied()
-            })
+            .flat_map(|k| input_fc.w.iter().skip(k).step_by(input_fc.inp).copied())
             .collect();
         let composed_t = on_x.apply(&columns); // [inp, d]
         let weight: Vec<f64> = (0..d)
             .flat_map(|o| composed_t.iter().skip(o).step_by(d).copied())
             .collect();
         let bias: Vec<f64> = on_x
-            .apply(&input_fc.bias)
+            .apply(&input_fc.b)
             .iter()
-            .zip(&p.fc.bias)
+            .zip(&p.fc.b)
             .map(|(a, b)| a + b)
             .collect();
         let table = on_pe.apply(&p.pe[..rows * d]);
         Self {
-            fc: GpuLinear::new(b, &format!("{name}.fc"), &weight, &bias, input_fc.inp),
+            fc: Linear {
+                inp: input_fc.inp,
+                out: d,
+                w: weight,
+                b: bias,
+                relu: false,
+            }
+            .record(b, &format!("{name}.fc")),
             table: b.constant(format!("{name}.pe_table"), &f32s(&table)),
         }
     }
@@ -238,8 +135,8 @@ enum GpuBody {
         decoder: Vec<GpuLayer>,
     },
     Mlp {
-        fuse_tokens: GpuLinear,
-        fuse_context: GpuLinear,
+        fuse_tokens: LinearTensors,
+        fuse_context: LinearTensors,
     },
 }
 
@@ -268,22 +165,16 @@ impl Recorder<'_, '_> {
         t
     }
 
+    /// y = layer(x) over `rows` rows, into the scratch tensor of `role`.
     fn linear(
         &mut self,
-        l: &GpuLinear,
+        l: &LinearTensors,
         x: TensorId,
         rows: usize,
-        relu: bool,
         role: &str,
     ) -> Result<TensorId, GpuError> {
         let y = self.scratch(role, l.out);
-        let shape = LinearShape {
-            rows,
-            inp: l.inp,
-            out: l.out,
-            relu,
-        };
-        linear(self.b, &shape, x, l.w, l.b, y)?;
+        l.apply(self.b, rows, x, y)?;
         Ok(y)
     }
 
@@ -326,7 +217,7 @@ impl Recorder<'_, '_> {
         x: TensorId,
         (stride, offset): (usize, usize),
         u: TensorId,
-        n: &GpuNorm,
+        n: &LayerNormTensors,
         rows: usize,
         role: &str,
     ) -> Result<TensorId, GpuError> {
@@ -356,7 +247,7 @@ impl Recorder<'_, '_> {
         let q_len = if last_only { 1 } else { len };
         let rows = seqs * q_len;
         let view = |stride, offset| View { stride, offset };
-        let qkv = self.linear(&l.self_attn.q_or_qkv, x, seqs * len, false, "qkv")?;
+        let qkv = self.linear(&l.self_attn.q_or_qkv, x, seqs * len, "qkv")?;
         let att = self.scratch("att", d);
         let mut s = AttentionShape::dense(seqs, q_len, len, heads, d / heads);
         s.q = if last_only {
@@ -366,33 +257,44 @@ impl Recorder<'_, '_> {
         };
         (s.k, s.v) = (view(3 * d, d), view(3 * d, 2 * d));
         attention(self.b, &s, qkv, qkv, qkv, att)?;
-        let proj = self.linear(&l.self_attn.out, att, rows, false, "proj")?;
+        let proj = self.linear(&l.self_attn.out, att, rows, "proj")?;
         let pick = if last_only { (len, len - 1) } else { (1, 0) };
         let mut h = self.add_norm(x, pick, proj, &l.norms[0], rows, "h1")?;
         if let (Some(cross), Some((kv, mem_len))) = (&l.cross_attn, memory) {
-            let q = self.linear(&cross.q_or_qkv, h, rows, false, "q")?;
+            let q = self.linear(&cross.q_or_qkv, h, rows, "q")?;
             let mut s = AttentionShape::dense(seqs, q_len, mem_len, heads, d / heads);
             (s.k, s.v) = (view(2 * d, 0), view(2 * d, d));
             attention(self.b, &s, q, kv, kv, att)?;
-            let proj = self.linear(&cross.out, att, rows, false, "proj")?;
+            let proj = self.linear(&cross.out, att, rows, "proj")?;
             h = self.add_norm(h, (1, 0), proj, &l.norms[1], rows, "h2")?;
         }
-        let hidden = self.linear(&l.linear1, h, rows, true, "ffn")?;
-        let proj = self.linear(&l.linear2, hidden, rows, false, "proj")?;
+        let hidden = self.linear(&l.linear1, h, rows, "ffn")?;
+        let proj = self.linear(&l.linear2, hidden, rows, "proj")?;
         let last = l.norms.len() - 1;
         self.add_norm(h, (1, 0), proj, &l.norms[last], rows, "out")
     }
 }
 
+/// What an IMM call is recorded from: its weights and sizes.
+#[derive(Clone, Copy)]
+pub struct ImmSpec<'w> {
+    /// The weights.
+    pub weights: &'w ImmWeights,
+    /// Targets per call.
+    pub targets: usize,
+    /// Samples per target.
+    pub samples: usize,
+}
+
 /// Appends one IMM call for `targets × samples` rows to `b` and returns
 /// its tensors. The host writes `features`, `heading` and `eps` before the
 /// run; `output` holds the scene-normalised trajectories after it.
-pub fn record_imm(
-    b: &mut ProgramBuilder,
-    model: &ImmReference,
-    targets: usize,
-    samples: usize,
-) -> Result<ImmGpuTensors, GpuError> {
+fn record(b: &mut ProgramBuilder, spec: ImmSpec<'_>) -> Result<ImmGpuTensors, GpuError> {
+    let ImmSpec {
+        weights: model,
+        targets,
+        samples,
+    } = spec;
     let c = model.config();
     let net = model.network();
     let (d, h, t, nz) = (c.model_dim, c.history_len, c.horizon, c.nz);
@@ -404,15 +306,15 @@ pub fn record_imm(
 
     let past_embed = GpuEmbedding::of(b, "imm.past", &net.past_input_fc, &net.past_pos, h);
     let dec_embed = GpuEmbedding::of(b, "imm.dec", &net.dec_input_fc, &net.dec_pos, t);
-    let head: Vec<GpuLinear> = net
+    let head: Vec<LinearTensors> = net
         .head
         .mlp
         .iter()
         .enumerate()
-        .map(|(i, l)| GpuLinear::of(b, &format!("imm.dec.out_mlp.{i}"), l))
+        .map(|(i, l)| l.record(b, &format!("imm.dec.out_mlp.{i}")))
         .collect();
-    let out_fc = GpuLinear::of(b, "imm.dec.out_fc", &net.head.out_fc);
-    let p_z_net = GpuLinear::of(b, "imm.dec.p_z_net", &net.p_z_net);
+    let out_fc = net.head.out_fc.record(b, "imm.dec.out_fc");
+    let p_z_net = net.p_z_net.record(b, "imm.dec.p_z_net");
     let body = match &net.body {
         Body::Trajformer { encoder, decoder } => GpuBody::Trajformer {
             encoder: encoder
@@ -427,8 +329,8 @@ pub fn record_imm(
                 .collect(),
         },
         Body::Mlp { fuse } => GpuBody::Mlp {
-            fuse_tokens: GpuLinear::columns(b, "imm.dec.fuse_x", fuse, 0..d, true),
-            fuse_context: GpuLinear::columns(b, "imm.dec.fuse_c", fuse, d..2 * d, false),
+            fuse_tokens: fuse.columns(0..d, true).record(b, "imm.dec.fuse_x"),
+            fuse_context: fuse.columns(d..2 * d, false).record(b, "imm.dec.fuse_c"),
         },
     };
 
@@ -440,7 +342,7 @@ pub fn record_imm(
         scratch: Vec::new(),
     };
     // Past encoder (docs/imm.md §4, §10) on rows × h tokens, then c̄.
-    let p = r.linear(&past_embed.fc, features, rows * h, false, "pos")?;
+    let p = r.linear(&past_embed.fc, features, rows * h, "pos")?;
     let mut x = r.add_rows(p, past_embed.table, rows * h, d, (1, h), "x")?;
     if let GpuBody::Trajformer { encoder, .. } = &body {
         for layer in encoder {
@@ -466,13 +368,7 @@ pub fn record_imm(
                     .and_then(|a| a.kv.as_ref())
                     .expect("decoder layers have cross-attention");
                 let y = r.b.tensor(format!("imm.memory.{i}"), rows * h * kv.out);
-                let shape = LinearShape {
-                    rows: rows * h,
-                    inp: kv.inp,
-                    out: kv.out,
-                    relu: false,
-                };
-                linear(r.b, &shape, x, kv.w, kv.b, y).map(|()| y)
+                kv.apply(r.b, rows * h, x, y).map(|()| y)
             })
             .collect::<Result<_, _>>()?,
         GpuBody::Mlp { .. } => Vec::new(),
@@ -480,13 +376,7 @@ pub fn record_imm(
     let fused_context = match &body {
         GpuBody::Mlp { fuse_context, .. } => {
             let y = r.b.tensor("imm.fused_context", rows * d);
-            let shape = LinearShape {
-                rows,
-                inp: d,
-                out: d,
-                relu: false,
-            };
-            linear(r.b, &shape, context_mean, fuse_context.w, fuse_context.b, y)?;
+            fuse_context.apply(r.b, rows, context_mean, y)?;
             Some(y)
         }
         GpuBody::Trajformer { .. } => None,
@@ -494,13 +384,7 @@ pub fn record_imm(
     // Prior and z (docs/imm.md §5).
     r.b.scope(Some("imm.prior"));
     let prior = r.b.tensor("imm.prior", rows * 2 * nz);
-    let shape = LinearShape {
-        rows,
-        inp: d,
-        out: 2 * nz,
-        relu: false,
-    };
-    linear(r.b, &shape, context_mean, p_z_net.w, p_z_net.b, prior)?;
+    p_z_net.apply(r.b, rows, context_mean, prior)?;
     let zh = r.b.tensor("imm.zh", rows * (nz + 2));
     r.glue(
         &LATENT,
@@ -526,7 +410,7 @@ pub fn record_imm(
         let (prev, y_prev) = if pass == 0 { (zh, zh) } else { (prev, output) };
         let words = [rows as u32, len as u32, width as u32, y_len as u32];
         r.glue(&APPEND_TOKEN, words, [prev, y_prev, zh, tok], n * width)?;
-        let p = r.linear(&dec_embed.fc, tok, n, false, "pos")?;
+        let p = r.linear(&dec_embed.fc, tok, n, "pos")?;
         let x = r.add_rows(p, dec_embed.table, n, d, (1, len), "x")?;
         // Before the last pass only the newest position is fed back, so the
         // last layer and the head run for it alone (docs/imm.md §6.2).
@@ -541,7 +425,7 @@ pub fn record_imm(
                 (x, if last_only { rows } else { n })
             }
             GpuBody::Mlp { fuse_tokens, .. } => {
-                let f = r.linear(fuse_tokens, x, n, false, "fuse")?;
+                let f = r.linear(fuse_tokens, x, n, "fuse")?;
                 let ctx = fused_context.expect("built with the MLP body");
                 (r.add_rows(f, ctx, n, d, (len, rows), "fused")?, n)
             }
@@ -549,20 +433,17 @@ pub fn record_imm(
         let mut y = features;
         for (i, l) in head.iter().enumerate() {
             let role = if i % 2 == 0 { "head.a" } else { "head.b" };
-            y = r.linear(l, y, out_rows, true, role)?;
+            y = r.linear(l, y, out_rows, role)?;
         }
-        let shape = LinearShape {
-            rows: out_rows,
-            inp: out_fc.inp,
-            out: 2,
-            relu: false,
-        };
-        linear(r.b, &shape, y, out_fc.w, out_fc.b, output)?;
+        out_fc.apply(r.b, out_rows, y, output)?;
         y_len = out_rows / rows;
     }
     r.b.scope(None);
     r.b.read_back(output);
     Ok(ImmGpuTensors {
+        config: c.clone(),
+        targets: targets.max(1),
+        samples: samples.max(1),
         features,
         heading,
         eps,
@@ -576,18 +457,25 @@ pub struct PreparedCall {
     samples: usize,
 }
 
-impl ImmGpuTensors {
-    /// Uploads one call's inputs into `p`, a program holding these tensors
-    /// (recorded for `capacity` targets × `samples` samples).
-    pub fn write(
+impl GpuStep for ImmGpuTensors {
+    type Spec<'s> = ImmSpec<'s>;
+    type Input<'a> = (&'a [ImmTarget], &'a Latent<'a>);
+    type Pending = PreparedCall;
+    type Output = Vec<Trajectories>;
+    type Error = ImmError;
+
+    fn record(b: &mut ProgramBuilder, spec: ImmSpec<'_>) -> Result<Self, GpuError> {
+        record(b, spec)
+    }
+
+    /// Uploads one call's inputs: at most `targets` targets, and `latent`
+    /// must give the recorded sample count.
+    fn write(
         &self,
         p: &Program,
-        config: &ImmConfig,
-        capacity: usize,
-        samples: usize,
-        targets: &[ImmTarget],
-        latent: &Latent,
+        (targets, latent): (&[ImmTarget], &Latent),
     ) -> Result<PreparedCall, ImmError> {
+        let (config, capacity, samples) = (&self.config, self.targets, self.samples);
         let k = latent.sample_count(config);
         if k != samples || targets.len() > capacity {
             return Err(ImmError::Gpu(GpuError::Shape {
@@ -624,11 +512,14 @@ impl ImmGpuTensors {
         })
     }
 
-    /// The trajectories of a call after the program ran.
-    pub fn read(&self, p: &Program, config: &ImmConfig, call: &PreparedCall) -> Vec<Trajectories> {
+    /// The trajectories of a call after the program ran (like
+    /// [`super::ImmReference::predict`]).
+    fn read(&self, p: &Program, call: PreparedCall) -> Result<Vec<Trajectories>, ImmError> {
+        let horizon = self.config.horizon;
         let out: &[f32] = p.read(self.output);
-        let per_target = call.samples * config.horizon * 2;
-        call.prepared
+        let per_target = call.samples * horizon * 2;
+        Ok(call
+            .prepared
             .iter()
             .enumerate()
             .map(|(i, (inputs, _))| {
@@ -636,67 +527,8 @@ impl ImmGpuTensors {
                     .iter()
                     .map(|&v| f64::from(v))
                     .collect();
-                inputs.trajectories(call.samples, config.horizon, &seq)
+                inputs.trajectories(call.samples, horizon, &seq)
             })
-            .collect()
-    }
-}
-
-/// A stand-alone GPU program running the IMM for up to `targets` targets
-/// with `samples` samples each.
-pub struct ImmGpu<'g> {
-    program: Program<'g>,
-    tensors: ImmGpuTensors,
-    config: ImmConfig,
-    targets: usize,
-    samples: usize,
-}
-
-impl<'g> ImmGpu<'g> {
-    /// Builds the program for `model`.
-    pub fn new(
-        gpu: &'g Gpu,
-        model: &ImmReference,
-        targets: usize,
-        samples: usize,
-    ) -> Result<Self, ImmError> {
-        let mut b = ProgramBuilder::new(gpu);
-        let tensors = record_imm(&mut b, model, targets, samples)?;
-        Ok(Self {
-            program: b.build()?,
-            tensors,
-            config: model.config().clone(),
-            targets: targets.max(1),
-            samples: samples.max(1),
-        })
-    }
-
-    /// Predicts like [`ImmReference::predict`]; `latent` must give the
-    /// program's sample count and at most its target count.
-    pub fn predict(
-        &mut self,
-        targets: &[ImmTarget],
-        latent: &Latent,
-    ) -> Result<Vec<Trajectories>, ImmError> {
-        let prepared = self.tensors.write(
-            &self.program,
-            &self.config,
-            self.targets,
-            self.samples,
-            targets,
-            latent,
-        )?;
-        self.program.run()?;
-        Ok(self.tensors.read(&self.program, &self.config, &prepared))
-    }
-
-    /// Dispatches one call records.
-    pub fn dispatch_count(&self) -> usize {
-        self.program.dispatch_count()
-    }
-
-    /// GPU time per pass of the last call, where the adapter has timestamps.
-    pub fn profile(&self) -> Option<&Profile> {
-        self.program.profile()
+            .collect())
     }
 }
