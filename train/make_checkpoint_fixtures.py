@@ -11,7 +11,7 @@ prefix. It is saved with `torch.save`, converted with
 metadata, then one line per tensor, `DTYPE NAME [SHAPE]`, sorted by name.
 
 The full-width outputs are too large to commit (about 160 MB each), so the
-listings stand in for them: tests/checkpoint_conversion.rs checks each
+listings stand in for them: tests/model/checkpoint_conversion.rs checks each
 listing against the Rust side's own names and shapes and loads a file
 written from it with `TrajTrackModel::load`; train/tests/test_checkpoint_fixtures.py
 converts again and checks that the output still matches the listing.

@@ -2,7 +2,7 @@
 the trainer builds for the first pair (frames 0 → 1) of the first car
 tracklets of a small simulated nuScenes-preset set, with the crop range of
 the tiny Stage 1 test weights (tests/fixtures/stage1/tiny_car.safetensors),
-so that `tests/train_inference_input.rs` can check that the tracker, given
+so that `tests/model/train_inference_input.rs` can check that the tracker, given
 the same pair, builds the same input.
 
 The trainer's input is `TrainSampler.try_sample` for candidate 0 (reference

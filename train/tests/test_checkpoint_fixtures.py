@@ -1,6 +1,6 @@
 """The committed listings of tests/fixtures/convert/ are what
 convert_checkpoint.py writes today for a synthetic official checkpoint of
-every category preset (the Rust test tests/checkpoint_conversion.rs loads
+every category preset (the Rust test tests/model/checkpoint_conversion.rs loads
 files written from them)."""
 
 import sys

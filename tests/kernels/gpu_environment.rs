@@ -2,15 +2,19 @@
 //! (`trajtrack::gpu::instance_descriptor`). The environment is process-wide,
 //! so the settings are tried in child runs of this test binary.
 
-mod common;
+use crate::common;
 
 use std::process::Command;
 use wgpu::InstanceFlags;
 
 /// Variable read by the child runs.
 const INDIRECT: &str = "WGPU_VALIDATION_INDIRECT_CALL";
-/// The test the child runs execute.
-const CHILD: &str = "the_device_runs_under_the_environments_instance_flags";
+/// The test the child runs execute, by its name in this binary (the module
+/// path without the crate).
+fn child() -> String {
+    let module = module_path!().split_once("::").map_or("", |(_, m)| m);
+    format!("{module}::the_device_runs_under_the_environments_instance_flags")
+}
 
 #[test]
 fn the_device_runs_under_the_environments_instance_flags() {
@@ -28,7 +32,7 @@ fn the_device_runs_under_the_environments_instance_flags() {
 fn wgpu_validation_settings_are_taken_from_the_environment() {
     for value in ["0", "1"] {
         let out = Command::new(std::env::current_exe().unwrap())
-            .args(["--exact", CHILD, "--nocapture", "--test-threads", "1"])
+            .args(["--exact", &child(), "--nocapture", "--test-threads", "1"])
             .env(INDIRECT, value)
             .output()
             .unwrap();

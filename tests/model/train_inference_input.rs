@@ -21,9 +21,9 @@
 //! (Stage 1's outputs are not compared: with the random test weights they
 //! swing by 1e-3 relative for 5e-7 m of input difference.)
 
-mod cli_common;
-mod common;
-mod stage1_common;
+use crate::cli_common;
+use crate::common;
+use crate::stage1_common;
 
 use std::path::{Path, PathBuf};
 
@@ -45,7 +45,7 @@ const WEIGHTS: &str = concat!(
 );
 
 /// Tolerance on a kept point's box-frame coordinates, m: the GPU's f32
-/// rotation against the trainer's f64 one (as in `tests/sparse_ops.rs`).
+/// rotation against the trainer's f64 one (as in `tests/kernels/sparse_ops.rs`).
 const POINT_TOL_M: f32 = 1e-5;
 
 /// The fixture's `pairs` metadata (see train/make_input_fixture.py).

@@ -9,8 +9,8 @@
 //! `--category all` skipping categories without weights, and the progress
 //! bar (drawn on a terminal only, never with `--quiet`).
 
-mod cli_common;
-mod tracker_common;
+use crate::cli_common;
+use crate::tracker_common;
 
 use cli_common::{
     bar_on_terminal_unless_quiet, fails_with, ok, scratch as empty_scratch, shows_progress_bar,

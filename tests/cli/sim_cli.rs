@@ -3,7 +3,7 @@
 //! format or split, and simulate's progress bar shows on a terminal only
 //! without `--quiet`.
 
-mod cli_common;
+use crate::cli_common;
 
 use cli_common::{
     bar_on_terminal_unless_quiet, fails_with, ok, scratch, shows_progress_bar, text, trajtrack,

@@ -9,7 +9,7 @@ use trajtrack::data::nuscenes::{NuScenes, trajtrack_min_points, write_dataset};
 use trajtrack::data::{AnnotatedBox, Category, FrameInput, PointCloud, SceneInput};
 use trajtrack::geometry::{Box3, Pose};
 
-mod data_common;
+use crate::data_common;
 
 const FIXTURE: &str = include_str!("data_nuscenes_devkit.txt");
 

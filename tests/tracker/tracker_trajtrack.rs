@@ -4,8 +4,8 @@
 //! oversized crops, unknown ids, invalid boxes). Boxes of separate runs are
 //! compared to 1e-5 m (GPU float summation order may differ with the batch).
 
-mod common;
-mod tracker_common;
+use crate::common;
+use crate::tracker_common;
 
 use common::gpu;
 use glam::DVec3;

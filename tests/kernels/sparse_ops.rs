@@ -7,7 +7,7 @@
 //! Tolerances: features relative L2 ≤ 1e-5 (f32 sums vs f64), voxel means
 //! ≤ 1e-6, crop coordinates ≤ 1e-5 m absolute; sites and counts exact.
 
-mod common;
+use crate::common;
 
 use common::{assert_close, gpu, poison, rng, uniform};
 use rand::Rng;

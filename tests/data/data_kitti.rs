@@ -11,7 +11,7 @@ use trajtrack::data::kitti::{
 };
 use trajtrack::data::{Category, CloudSource, SceneInput};
 
-mod data_common;
+use crate::data_common;
 use data_common::{scenes, tempdir};
 
 fn angle_diff(a: f64, b: f64) -> f64 {

@@ -2,8 +2,8 @@
 //! golden fixtures from train/make_stage1_fixtures.py, small widths.
 //! Tolerance: relative L2 error ≤ 1e-4 (f32 chains in both).
 
-mod common;
-mod stage1_common;
+use crate::common;
+use crate::stage1_common;
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};

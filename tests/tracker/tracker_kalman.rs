@@ -5,8 +5,8 @@
 //!
 //! The noisy tests print their seed; `TRAJTRACK_SEED=<u64>` replays one.
 
-mod common;
-mod tracker_common;
+use crate::common;
+use crate::tracker_common;
 
 use glam::DVec3;
 use rand::Rng;

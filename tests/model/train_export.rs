@@ -5,7 +5,7 @@
 //! the Stage 1 golden step test), also for the output minus its bias; IMM max |Δ| ≤ 1e-6 m of the offsets from the
 //! newest history point (f64 vs f64, same f32 weights).
 
-mod common;
+use crate::common;
 
 use common::{assert_close, gpu};
 use glam::DVec3;

@@ -2,7 +2,7 @@
 //! inputs (seed printed; replay with TRAJTRACK_SEED), NaN-poisoned outputs,
 //! odd sizes and batch > 1. Tolerance: relative L2 error ≤ 1e-5 (f32).
 
-mod common;
+use crate::common;
 
 use common::{assert_close, gpu, poison, rng, uniform};
 use trajtrack::gpu::{GpuError, ProgramBuilder};

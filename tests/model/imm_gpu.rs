@@ -3,8 +3,8 @@
 //! selects (lavapipe on a headless box). Relative error as in
 //! `imm_reference.rs`: max coordinate error over the trajectories' extent.
 
-mod common;
-mod imm_common;
+use crate::common;
+use crate::imm_common;
 
 use common::{gpu, rng};
 use imm_common::{flatten, load, relative_error, synthetic_targets};

@@ -3,9 +3,9 @@
 //! results equal to its reference (Stage 1: the PyTorch fixture; IMM: the
 //! f64 CPU reference). Tolerance: 1e-4 relative.
 
-mod common;
-mod imm_common;
-mod stage1_common;
+use crate::common;
+use crate::imm_common;
+use crate::stage1_common;
 
 use common::{assert_close, gpu};
 use glam::DVec3;

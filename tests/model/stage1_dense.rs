@@ -2,7 +2,7 @@
 //! dense BEV tail (conv_out → fuser → head) against its CPU reference.
 //! Tolerance for the 14-layer f32 chain: relative L2 error ≤ 1e-4.
 
-mod common;
+use crate::common;
 
 use common::{assert_close, gpu, poison, rng, uniform};
 use trajtrack::gpu::ProgramBuilder;

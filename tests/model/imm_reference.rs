@@ -6,7 +6,7 @@
 //! largest |golden − origin| (the trajectory's extent), so the large global
 //! coordinates do not hide errors.
 
-mod imm_common;
+use crate::imm_common;
 
 use imm_common::{load, relative_error};
 use trajtrack::model::imm::{ImmConfig, ImmError, ImmVariant, Latent, sample_eps};

@@ -4,8 +4,8 @@
 //! tracklet per category); one progress bar per tracker on a terminal, none
 //! with `--quiet` or when stderr is not a terminal.
 
-mod cli_common;
-mod tracker_common;
+use crate::cli_common;
+use crate::tracker_common;
 
 use cli_common::shows_progress_bar;
 use std::process::Command;

@@ -1,6 +1,6 @@
 //! Tests of the device context and of shader error reporting.
 
-mod common;
+use crate::common;
 
 use trajtrack::gpu::{AdapterRequest, Dispatch, Gpu, GpuError, ProgramBuilder, Shader};
 

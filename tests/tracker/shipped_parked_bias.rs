@@ -12,7 +12,7 @@
 //! mean x +0.131 m on the KITTI preset's 93 parked pairs; it joins this test
 //! when it is retrained.)
 
-mod common;
+use crate::common;
 
 use common::gpu;
 use std::collections::BTreeMap;

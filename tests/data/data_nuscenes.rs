@@ -10,7 +10,7 @@ use trajtrack::data::nuscenes::{
 use trajtrack::data::{Category, DataError, SceneInput, total_frames};
 use trajtrack::geometry::crop_pc_axis_aligned;
 
-mod data_common;
+use crate::data_common;
 use data_common::{scenes, tempdir};
 
 const VERSION: &str = "v1.0-trainval";
