@@ -9,6 +9,10 @@
 //! features `sim` (the simulator), `render` (bird's-eye views and plots)
 //! and `cli` (the `trajtrack` binary, which turns on both) add the tools.
 
+// Every public item carries a doc comment; the test `repo` denies the
+// warning (`cargo clippy -D warnings`, `cargo doc` with `-D warnings`).
+#![warn(missing_docs)]
+
 pub mod data;
 pub mod eval;
 pub mod geometry;

@@ -102,11 +102,6 @@ impl Category {
             Category::Van | Category::Cyclist => &[],
         }
     }
-
-    /// The class a devkit category name maps to, if any.
-    pub fn from_nuscenes_name(name: &str) -> Option<Category> {
-        ALL.into_iter().find(|c| c.nuscenes_names().contains(&name))
-    }
 }
 
 impl std::fmt::Display for Category {

@@ -43,7 +43,7 @@ impl DatasetFormat {
 
     /// The split the single-object-tracking protocol evaluates: nuScenes
     /// `val`, KITTI `test` (sequences 19–20).
-    pub fn eval_split(&self) -> &'static str {
+    fn eval_split(&self) -> &'static str {
         match self {
             DatasetFormat::Kitti => "test",
             DatasetFormat::Nuscenes => "val",
@@ -157,8 +157,8 @@ impl Dataset {
     }
 
     /// The split read when none is asked for: the validation split of the
-    /// [`SIM_MANIFEST`] next to the data, else
-    /// [`DatasetFormat::eval_split`].
+    /// [`SIM_MANIFEST`] next to the data, else the format's evaluation split
+    /// (nuScenes `val`, KITTI `test`).
     pub fn default_split(&self) -> &str {
         &self.default_split
     }

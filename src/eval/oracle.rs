@@ -16,7 +16,7 @@ use crate::tracker::trajtrack::{
 use crate::tracker::{Chosen, StepOutput};
 
 /// The label of every oracle output and report.
-pub const ORACLE_LABEL: &str = "oracle (uses ground truth)";
+const ORACLE_LABEL: &str = "oracle (uses ground truth)";
 
 /// The released trigger: refine when IoU(GT, b_local) ≤ this.
 const TRIGGER: f64 = 0.5;
@@ -62,7 +62,7 @@ impl<'g> OracleTracker<'g> {
 /// The released selection for one frame: b_local unless IoU(GT, b_local)
 /// ≤ 0.5, then the first maximum of IoU(GT, ·) over [b_local, sample boxes]
 /// (each sample box is `template` moved to the sample's x, y).
-pub fn oracle_choice(
+fn oracle_choice(
     truth: &Box3,
     local: &Box3,
     template: &Box3,

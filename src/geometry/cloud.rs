@@ -94,8 +94,8 @@ impl PointCloud {
     }
 
     /// Applies a rigid transform to rows 0–2 in place, rounding the way the
-    /// nuScenes devkit does on its f32 array (see [`rotate_f32`] and
-    /// [`translate_f32`]): rotate first, then translate. Intensity is
+    /// nuScenes devkit does on its f32 array (see `rotate_f32` and
+    /// `translate_f32`): rotate first, then translate. Intensity is
     /// untouched.
     pub fn transform(&mut self, pose: &Pose) {
         let m = glam::DMat3::from_quat(pose.rotation);

@@ -104,8 +104,8 @@ pub fn pack_weights(s: &Conv2dShape, w: &[f32]) -> Vec<f32> {
 }
 
 /// Appends the convolution `y = conv(x, w) + bias` (then ReLU if asked).
-/// `w` is packed by [`pack_weights`], `bias` is [cout], `x` [batch, cin, h, w],
-/// `y` [batch, cout, ho, wo].
+/// `w` is packed by [`pack_weights`], `bias` is `[cout]`, `x` `[batch, cin, h, w]`,
+/// `y` `[batch, cout, ho, wo]`.
 pub fn conv2d(
     b: &mut ProgramBuilder,
     s: &Conv2dShape,

@@ -45,14 +45,14 @@ pub const APPEND_TOKEN: Kernel<GlueParams, 4> = Kernel::new(
     ["app_prev", "app_y", "app_zh", "app_tok"],
 );
 
-/// y[row] = x[row] + t[(row / c) % d] (a = rows, b = width).
+/// `y[row] = x[row] + t[(row / c) % d]` (a = rows, b = width).
 pub const ADD_ROWS: Kernel<GlueParams, 3> = Kernel::new(
     shader!("glue.wgsl", super::PRELUDE),
     "add_rows",
     ["add_x", "add_t", "add_y"],
 );
 
-/// LayerNorm(x[r·c + d] + u[r]) (a = rows, b = width).
+/// `LayerNorm(x[r·c + d] + u[r])` (a = rows, b = width).
 pub const ADD_LAYER_NORM: Kernel<GlueParams, 5> = Kernel::new(
     shader!("glue.wgsl", super::PRELUDE),
     "add_layer_norm",

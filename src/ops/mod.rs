@@ -1,7 +1,7 @@
 //! One host wrapper per kernel family, each with its plain CPU reference.
 //!
 //! A wrapper checks tensor sizes, fetches its (cached) pipeline and appends
-//! one step to a [`ProgramBuilder`](crate::gpu::ProgramBuilder). The `*_ref`
+//! one step to a [`ProgramBuilder`]. The `*_ref`
 //! functions compute the same result on the CPU in f64.
 
 use crate::gpu::{Dispatch, GpuError, ProgramBuilder, Shader, TensorId, WgslConst};
@@ -42,7 +42,7 @@ pub(crate) fn check_len(
 
 /// A `#[repr(C)]` struct the host writes and a WGSL struct of the same name
 /// reads: a kernel's parameters, or an element of a tensor of structs. Made
-/// by [`wgsl_struct!`], whose fields are 4-byte scalars or arrays of them, so
+/// by `wgsl_struct!`, whose fields are 4-byte scalars or arrays of them, so
 /// the struct has no padding on either side.
 pub trait WgslStruct: bytemuck::Pod {
     /// Name of the WGSL struct.

@@ -1,4 +1,4 @@
-//! Global max-pool over H×W: x[planes, area] → y[planes].
+//! Global max-pool over H×W: `x[planes, area]` → `y[planes]`.
 
 use super::{Kernel, check_len, groups};
 use crate::gpu::{Dispatch, GpuError, ProgramBuilder, TensorId};

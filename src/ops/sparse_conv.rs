@@ -177,7 +177,7 @@ pub enum ConvKind {
 /// CPU reference (f64) of a sparse conv with KRSC weights `[cout, 27, cin]`,
 /// computed from coordinates (no neighbour table): for every site o of
 /// `out_keys` (on `input.grid` for submanifold, `input.grid.strided()` for
-/// strided), Σ over active inputs i = s·o + k − 1 of W[:, k, :]·x[i], plus
+/// strided), Σ over active inputs i = s·o + k − 1 of `W[:, k, :]·x[i]`, plus
 /// bias, plus `residual` at o, then ReLU if asked.
 pub fn sparse_conv_ref(
     s: &SparseConvShape,

@@ -10,7 +10,7 @@ use tiny_skia::Pixmap;
 pub const GLYPH_HEIGHT: u32 = 7;
 
 /// Horizontal advance per character in font cells (5 wide plus 1 spacing).
-pub const ADVANCE: u32 = 6;
+const ADVANCE: u32 = 6;
 
 /// Rows top to bottom; bit 4 is the leftmost of the 5 columns.
 const GLYPHS: [(char, [u8; 7]); 50] = [

@@ -24,13 +24,6 @@ pub enum AgentKind {
     Cyclist,
 }
 
-impl AgentKind {
-    /// Whether this kind drives on the road (kinematic bicycle model).
-    pub fn is_vehicle(self) -> bool {
-        !matches!(self, AgentKind::Pedestrian)
-    }
-}
-
 /// Draws from N(mean, sd) clamped to [lo, hi].
 fn clamped_normal(rng: &mut impl Rng, mean: f64, sd: f64, lo: f64, hi: f64) -> f64 {
     // `Normal::new` only fails for a negative or non-finite sd; all callers pass constants.

@@ -18,15 +18,15 @@ pub const OUTER_LANE: f64 = 1.5 * LANE_WIDTH;
 /// Bike-lane centre offset.
 pub const BIKE_LANE: f64 = 7.5;
 /// Parking-lane centre offset.
-pub const PARKING_LANE: f64 = 9.3;
+const PARKING_LANE: f64 = 9.3;
 /// Curb offset.
-pub const CURB: f64 = 10.4;
+const CURB: f64 = 10.4;
 /// Walkable sidewalk band (offsets).
 pub const WALK_BAND: (f64, f64) = (11.5, 12.9);
 /// Offset of the tree and pole line behind the walkable band.
-pub const TREE_LINE: f64 = 13.7;
+const TREE_LINE: f64 = 13.7;
 /// Offset of the building line (façades start here or behind it).
-pub const FACADE: f64 = 14.4;
+const FACADE: f64 = 14.4;
 /// How far the side street reaches on each side of the main road.
 pub const SIDE_STREET_REACH: f64 = 90.0;
 

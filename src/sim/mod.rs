@@ -53,7 +53,7 @@ pub use difficulty::{Difficulty, DifficultyParams};
 pub use export::{OutputFormat, category, scene_input};
 pub use ground::Ground;
 pub use material::Material;
-pub use motion::{MAX_ACCEL, MAX_BRAKE, MAX_WALK_ACCEL, SIM_DT, wrap as wrap_angle};
+pub use motion::wrap as wrap_angle;
 pub use raycast::{ScanNoise, Scanner, SensorPose};
 pub use scene::{
     SimConfig, SimFrame, SimObject, SimScene, derive_seed, generate_scene, generate_scene_motion,

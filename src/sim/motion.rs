@@ -11,19 +11,19 @@ use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};
 
 /// Integration step of the motion simulation, seconds.
-pub const SIM_DT: f64 = 0.05;
+pub(super) const SIM_DT: f64 = 0.05;
 /// Maximum vehicle acceleration, m/s².
-pub const MAX_ACCEL: f64 = 2.5;
+const MAX_ACCEL: f64 = 2.5;
 /// Maximum vehicle braking, m/s².
-pub const MAX_BRAKE: f64 = 8.0;
+const MAX_BRAKE: f64 = 8.0;
 /// Maximum steering angle, radians.
 const MAX_STEER: f64 = 0.6;
 /// Maximum steering rate, radians per second.
 const MAX_STEER_RATE: f64 = 0.7;
 /// Maximum pedestrian acceleration, m/s².
-pub const MAX_WALK_ACCEL: f64 = 1.2;
+const MAX_WALK_ACCEL: f64 = 1.2;
 /// Maximum pedestrian turn rate, rad/s.
-pub const MAX_WALK_TURN: f64 = 2.0;
+const MAX_WALK_TURN: f64 = 2.0;
 
 /// Pose and speed of an agent at one instant.
 #[derive(Clone, Copy, Debug, PartialEq)]

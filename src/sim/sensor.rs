@@ -103,15 +103,6 @@ impl SensorSpec {
         }
     }
 
-    /// Unit direction of beam `beam` at azimuth step `step`, in the sensor frame.
-    pub fn ray_direction(&self, beam: usize, step: usize) -> DVec3 {
-        let azimuth = self.azimuth(step);
-        let elevation = self.beam_elevations[beam];
-        let (se, ce) = elevation.sin_cos();
-        let (sa, ca) = azimuth.sin_cos();
-        DVec3::new(ce * ca, ce * sa, se)
-    }
-
     /// Azimuth of step `step`, radians in [0, 2π).
     pub fn azimuth(&self, step: usize) -> f64 {
         std::f64::consts::TAU * step as f64 / self.azimuth_steps as f64

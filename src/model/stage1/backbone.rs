@@ -19,7 +19,7 @@ pub struct SparseLayer {
     pub cout: usize,
     /// Packed weights [27, cin, cout].
     pub w: Vec<f32>,
-    /// Bias [cout] (BN folded).
+    /// Bias `[cout]` (BN folded).
     pub b: Vec<f32>,
 }
 

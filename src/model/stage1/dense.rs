@@ -28,7 +28,7 @@ pub struct FoldedConv {
     pub stride: usize,
     /// Weights [cout, cin, k, k].
     pub w: Vec<f32>,
-    /// Bias [cout].
+    /// Bias `[cout]`.
     pub b: Vec<f32>,
 }
 
@@ -41,7 +41,7 @@ pub struct FoldedLinear {
     pub out: usize,
     /// Weights [out, in].
     pub w: Vec<f32>,
-    /// Bias [out].
+    /// Bias `[out]`.
     pub b: Vec<f32>,
     /// ReLU after the bias.
     pub relu: bool,

@@ -190,7 +190,7 @@ fn is_spconv(spec: &TensorSpec) -> bool {
 ///
 /// Each spconv weight whose stored shape fits exactly one of the two
 /// layouts tells the layout. When both fit (in = out = 3, the only case
-/// where [out,3,3,3,in] = [3,3,3,in,out]) or neither does (a wrong shape,
+/// where `[out,3,3,3,in]` = `[3,3,3,in,out]`) or neither does (a wrong shape,
 /// reported later by the check), the tensor tells nothing. The file is
 /// legacy if any tensor tells legacy, otherwise KRSC; conv_input (4 input
 /// channels) always tells. Tensors telling both layouts are an error.

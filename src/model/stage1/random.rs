@@ -37,7 +37,7 @@ fn random_tensor(spec: &TensorSpec, is_bn: bool, rng: &mut impl Rng) -> Vec<f32>
 
 impl Stage1Weights {
     /// Random weights of the right shapes for `config` (see
-    /// [`random_tensor`] for the scales of the backbone tensors and
+    /// `random_tensor` for the scales of the backbone tensors and
     /// [`DenseTailWeights::random`] for the dense tail).
     pub fn random(config: &Stage1Config, rng: &mut impl Rng) -> Self {
         let specs = stage1_tensors(config);
