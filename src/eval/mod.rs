@@ -18,6 +18,4 @@ mod thresholds;
 pub mod travel;
 
 pub use success::{CategoryScore, SuccessPrecision, frame_weighted_mean};
-pub use thresholds::{
-    NUM_THRESHOLDS, precision_thresholds, success_thresholds, torch_linspace_f32,
-};
+pub use thresholds::{NUM_THRESHOLDS, precision_thresholds, success_thresholds};

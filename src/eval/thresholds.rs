@@ -6,7 +6,7 @@ pub const NUM_THRESHOLDS: usize = 21;
 /// `torch.linspace(start, end, 21)` in float32, reproduced bit-exactly:
 /// step = (end − start)/20; value i is start + step·i for i < 10 and
 /// end − step·(20 − i) for i ≥ 10, every operation rounded to f32.
-pub fn torch_linspace_f32(start: f32, end: f32) -> [f32; NUM_THRESHOLDS] {
+fn torch_linspace_f32(start: f32, end: f32) -> [f32; NUM_THRESHOLDS] {
     let steps = NUM_THRESHOLDS;
     let step = (end - start) / (steps - 1) as f32;
     let halfway = steps / 2;

@@ -19,7 +19,7 @@ pub enum IouMode {
 
 /// The bird's-eye-view footprint of `b`: its bottom corners (x, y) in ring
 /// order [2, 3, 7, 6].
-pub fn bev_polygon(b: &Box3) -> [Point2<f64>; 4] {
+fn bev_polygon(b: &Box3) -> [Point2<f64>; 4] {
     let c = b.corners();
     BOTTOM_CORNERS.map(|k| Point2::new(c[k].x, c[k].y))
 }
@@ -78,7 +78,7 @@ fn shoelace_area(ring: &[Point2<f64>]) -> f64 {
 }
 
 /// Overlap of the boxes' vertical intervals under `mode`.
-pub fn vertical_overlap(a: &Box3, b: &Box3, mode: IouMode) -> f64 {
+fn vertical_overlap(a: &Box3, b: &Box3, mode: IouMode) -> f64 {
     let (a_lo, a_hi, b_lo, b_hi) = match mode {
         IouMode::Open3dSot => (
             a.center.z - a.h(),

@@ -17,9 +17,7 @@ pub use cloud::PointCloud;
 pub use crop::{
     CropRange, count_points_in_box, crop_pc_axis_aligned, crop_pc_in_range, points_in_box,
 };
-pub use iou::{
-    IouMode, bev_intersection_area, bev_polygon, center_distance, iou_3d, vertical_overlap,
-};
+pub use iou::{IouMode, bev_intersection_area, center_distance, iou_3d};
 pub use pose::Pose;
 
 /// Invalid geometric input.

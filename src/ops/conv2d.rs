@@ -6,7 +6,7 @@ use crate::gpu::{Dispatch, GpuError, ProgramBuilder, TensorId};
 use crate::shader;
 
 /// Output pixels per workgroup, along x: the tile `shaders/conv2d.wgsl` is
-/// generated for (by `tests/conv2d_wgsl.rs`, which fails when the file differs).
+/// generated for (by `tests/kernels/conv2d_wgsl.rs`, which fails when the file differs).
 pub const TILE_X: usize = 8;
 /// Most lanes per workgroup; each lane owns 4 output channels.
 const MAX_LANES: usize = 64;

@@ -90,7 +90,7 @@ pub mod voxelize;
 /// One kernel entry point as the host calls it: its shader, its parameter
 /// struct `P` (bound at binding 0) and the `N` storage buffers it binds at
 /// bindings 1..=N, named as the WGSL declares them.
-/// `tests/kernel_contract.rs` checks all three against the WGSL.
+/// `tests/kernels/kernel_contract.rs` checks all three against the WGSL.
 #[derive(Debug)]
 pub struct Kernel<P, const N: usize> {
     /// The WGSL file.
@@ -146,7 +146,7 @@ impl<P: WgslStruct, const N: usize> Kernel<P, N> {
         Ok(())
     }
 
-    /// The contract `tests/kernel_contract.rs` checks.
+    /// The contract `tests/kernels/kernel_contract.rs` checks.
     pub fn contract(&self) -> Contract {
         Contract {
             shader: self.shader,

@@ -7,7 +7,7 @@
 use tiny_skia::Pixmap;
 
 /// Glyph height in font cells.
-pub const GLYPH_HEIGHT: u32 = 7;
+pub(super) const GLYPH_HEIGHT: u32 = 7;
 
 /// Horizontal advance per character in font cells (5 wide plus 1 spacing).
 const ADVANCE: u32 = 6;

@@ -55,9 +55,7 @@ pub use ground::Ground;
 pub use material::Material;
 pub use motion::wrap as wrap_angle;
 pub use raycast::{ScanNoise, Scanner, SensorPose};
-pub use scene::{
-    SimConfig, SimFrame, SimObject, SimScene, derive_seed, generate_scene, generate_scene_motion,
-};
+pub use scene::{SimConfig, SimFrame, SimObject, SimScene, generate_scene, generate_scene_motion};
 pub use sensor::{SensorPreset, SensorSpec};
 pub use shapes::{Hit, Prepared, Primitive, STATIC_OWNER, Shape};
 pub use tracklets::scene_tracklets;

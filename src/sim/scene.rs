@@ -73,7 +73,7 @@ impl SimScene {
 }
 
 /// SplitMix64: derives independent 64-bit seeds from (seed, index).
-pub fn derive_seed(seed: u64, index: u64) -> u64 {
+fn derive_seed(seed: u64, index: u64) -> u64 {
     let mut z = seed
         ^ index
             .wrapping_mul(0x9E37_79B9_7F4A_7C15)

@@ -29,25 +29,33 @@ fn target_dir() -> PathBuf {
     PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("cargo-checks")
 }
 
-/// Runs cargo on this package, offline (the dependencies are already
-/// here), with `env` added to its environment.
-fn cargo(args: &[&str], env: &[(&str, &str)]) -> Output {
-    Command::new(env!("CARGO"))
-        .args(args)
-        .arg("--offline")
-        .envs(env.iter().copied())
+/// Runs `cargo <command>` on this package, offline (the dependencies are
+/// already here), with `env` added to its environment; `args` go to the
+/// command and `tool_args` after `--` (to the tool that cargo runs).
+fn cargo(command: &str, args: &[&str], tool_args: &[&str], env: &[(&str, &str)]) -> Output {
+    let mut cmd = Command::new(env!("CARGO"));
+    cmd.arg(command).args(args).arg("--offline");
+    if !tool_args.is_empty() {
+        cmd.arg("--").args(tool_args);
+    }
+    cmd.envs(env.iter().copied())
         .current_dir(env!("CARGO_MANIFEST_DIR"))
         .output()
         .expect("cargo runs")
 }
 
-/// [`cargo`] with the shared target folder.
-fn cargo_in_target(args: &[&str], env: &[(&str, &str)]) -> Output {
+/// [`cargo`] in the shared target folder.
+fn cargo_in_target(
+    command: &str,
+    args: &[&str],
+    tool_args: &[&str],
+    env: &[(&str, &str)],
+) -> Output {
     let target = target_dir();
     let target = target.to_str().expect("UTF-8 target path");
     let mut all = args.to_vec();
     all.extend(["--target-dir", target]);
-    cargo(&all, env)
+    cargo(command, &all, tool_args, env)
 }
 
 fn assert_success(what: &str, out: &Output) {
@@ -61,8 +69,8 @@ fn assert_success(what: &str, out: &Output) {
 #[test]
 fn dependency_tree_holds_no_tool_crate() {
     let out = cargo(
+        "tree",
         &[
-            "tree",
             "--no-default-features",
             "-e",
             "normal",
@@ -71,6 +79,7 @@ fn dependency_tree_holds_no_tool_crate() {
             "--format",
             "{p}",
         ],
+        &[],
         &[],
     );
     assert_success("cargo tree", &out);
@@ -89,13 +98,13 @@ fn dependency_tree_holds_no_tool_crate() {
 
 #[test]
 fn library_compiles_alone() {
-    let out = cargo_in_target(&["check", "--lib", "--no-default-features"], &[]);
+    let out = cargo_in_target("check", &["--lib", "--no-default-features"], &[], &[]);
     assert_success("cargo check --lib --no-default-features", &out);
 }
 
 #[test]
 fn clippy_is_clean_on_all_targets() {
-    let out = cargo_in_target(&["clippy", "--all-targets", "--", "-D", "warnings"], &[]);
+    let out = cargo_in_target("clippy", &["--all-targets"], &["-D", "warnings"], &[]);
     assert_success("cargo clippy --all-targets -- -D warnings", &out);
 }
 
@@ -104,7 +113,9 @@ fn docs_build_without_warnings() {
     // `missing_docs` (turned on in src/lib.rs) is a warning, denied here as
     // rustdoc's own lints (broken intra-doc links, bare URLs) are.
     let out = cargo_in_target(
-        &["doc", "--no-deps", "--lib"],
+        "doc",
+        &["--no-deps", "--lib"],
+        &[],
         &[("RUSTDOCFLAGS", "-D warnings")],
     );
     assert_success("cargo doc --no-deps --lib (RUSTDOCFLAGS=-D warnings)", &out);

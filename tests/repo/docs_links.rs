@@ -206,7 +206,7 @@ fn problems(root: &Path) -> Vec<String> {
     for d in SCANNED {
         walk(&root.join(d), &mut files);
     }
-    let me = root.join("tests").join("docs_links.rs");
+    let me = root.join(file!());
     let mut found = Vec::new();
     for p in files.iter().filter(|p| **p != me) {
         let Ok(text) = fs::read_to_string(p) else {

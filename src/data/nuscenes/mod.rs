@@ -8,5 +8,5 @@ mod writer;
 
 pub use reader::NuScenes;
 pub use splits::{SPLIT_NAMES, split_scenes, trajtrack_min_points};
-pub use tables::{Annotation, InstanceEntry, LIDAR_CHANNEL, LidarFrame, NuScenesIndex, TABLES};
+pub use tables::{Annotation, InstanceEntry, LidarFrame, NuScenesIndex, TABLES};
 pub use writer::{DEVKIT_TABLES, write_dataset};

@@ -23,7 +23,7 @@ pub const TABLES: [&str; 9] = [
 ];
 
 /// The LiDAR channel of the protocol.
-pub const LIDAR_CHANNEL: &str = "LIDAR_TOP";
+pub(super) const LIDAR_CHANNEL: &str = "LIDAR_TOP";
 
 #[derive(Deserialize)]
 struct SceneRec {
@@ -211,7 +211,7 @@ impl NuScenesIndex {
 
     /// Indexes the tables from their bytes: `tables[i]` holds the path (for
     /// errors) and content of [`TABLES`]`[i]`. This is the fuzzing entry.
-    fn from_tables(tables: [(&Path, &[u8]); 9]) -> Result<Self, DataError> {
+    pub fn from_tables(tables: [(&Path, &[u8]); 9]) -> Result<Self, DataError> {
         let parse_at = |i: usize| tables[i];
         let (p, b) = parse_at(0);
         let scenes = by_token(parse_table::<SceneRec>(b, p)?, "scene", |r| &r.token)?;
