@@ -23,7 +23,7 @@ pub enum Dispatch {
 }
 
 /// What one run of a program records, per run: the numbers a change to a
-/// model's steps shows in review (`tests/dispatch_count.rs` pins them for
+/// model's steps shows in review (`tests/kernels/dispatch_count.rs` pins them for
 /// the tracker's frame).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct DispatchCounts {

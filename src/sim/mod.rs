@@ -53,11 +53,9 @@ pub use difficulty::{Difficulty, DifficultyParams};
 pub use export::{OutputFormat, category, scene_input};
 pub use ground::Ground;
 pub use material::Material;
-pub use motion::{MAX_ACCEL, MAX_BRAKE, MAX_WALK_ACCEL, SIM_DT, wrap as wrap_angle};
+pub use motion::wrap as wrap_angle;
 pub use raycast::{ScanNoise, Scanner, SensorPose};
-pub use scene::{
-    SimConfig, SimFrame, SimObject, SimScene, derive_seed, generate_scene, generate_scene_motion,
-};
+pub use scene::{SimConfig, SimFrame, SimObject, SimScene, generate_scene, generate_scene_motion};
 pub use sensor::{SensorPreset, SensorSpec};
 pub use shapes::{Hit, Prepared, Primitive, STATIC_OWNER, Shape};
 pub use tracklets::scene_tracklets;

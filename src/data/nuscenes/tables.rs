@@ -23,7 +23,7 @@ pub const TABLES: [&str; 9] = [
 ];
 
 /// The LiDAR channel of the protocol.
-pub const LIDAR_CHANNEL: &str = "LIDAR_TOP";
+pub(super) const LIDAR_CHANNEL: &str = "LIDAR_TOP";
 
 #[derive(Deserialize)]
 struct SceneRec {

@@ -62,7 +62,7 @@ impl<R: Rng> ParamSource<f32> for RandomSource<'_, R> {
 
 impl Stage1Weights {
     /// Random weights of the right shapes for `config` (see
-    /// [`random_tensor`] for the scales of the backbone tensors and
+    /// `random_tensor` for the scales of the backbone tensors and
     /// [`DenseTailWeights::random`] for the dense tail).
     pub fn random(config: &Stage1Config, rng: &mut impl Rng) -> Self {
         let mut src = RandomSource {

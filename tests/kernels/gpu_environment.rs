@@ -2,15 +2,19 @@
 //! (`trajtrack::gpu::instance_descriptor`). The environment is process-wide,
 //! so the settings are tried in child runs of this test binary.
 
-mod common;
+use crate::common;
 
 use std::process::Command;
 use wgpu::{Backends, InstanceFlags};
 
 /// Variable read by the child runs.
 const INDIRECT: &str = "WGPU_VALIDATION_INDIRECT_CALL";
-/// The test the child runs execute.
-const CHILD: &str = "the_device_runs_under_the_environments_instance_flags";
+/// The test the child runs execute, by its name in this binary (the module
+/// path without the crate).
+fn child() -> String {
+    let module = module_path!().split_once("::").map_or("", |(_, m)| m);
+    format!("{module}::the_device_runs_under_the_environments_instance_flags")
+}
 
 #[test]
 fn the_device_runs_under_the_environments_instance_flags() {
@@ -34,13 +38,13 @@ fn dx12_usable() -> bool {
 #[test]
 fn wgpu_validation_settings_are_taken_from_the_environment() {
     for value in [None, Some("0"), Some("1")] {
-        let mut child = Command::new(std::env::current_exe().unwrap());
-        child.args(["--exact", CHILD, "--nocapture", "--test-threads", "1"]);
+        let mut child_run = Command::new(std::env::current_exe().unwrap());
+        child_run.args(["--exact", &child(), "--nocapture", "--test-threads", "1"]);
         match value {
-            Some(v) => child.env(INDIRECT, v),
-            None => child.env_remove(INDIRECT),
+            Some(v) => child_run.env(INDIRECT, v),
+            None => child_run.env_remove(INDIRECT),
         };
-        let out = child.output().unwrap();
+        let out = child_run.output().unwrap();
         let stdout = String::from_utf8_lossy(&out.stdout);
         assert!(
             out.status.success() && stdout.contains("1 passed"),

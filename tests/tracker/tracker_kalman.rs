@@ -8,7 +8,7 @@
 //! a surface: a regular grid would let ICP lock onto a shift of one grid
 //! step.
 
-mod common;
+use crate::common;
 
 use glam::DVec3;
 use rand::Rng;

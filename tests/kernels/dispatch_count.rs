@@ -6,7 +6,7 @@
 //! which is what lets trajtrack skip wgpu's validation dispatch before each
 //! (`trajtrack::gpu::instance_descriptor`), and timestamps are opt-in.
 
-mod common;
+use crate::common;
 
 use common::{gpu, rng};
 use rand::Rng;
