@@ -18,7 +18,7 @@ pub struct Conv2d {
     pub stride: usize,
     /// Weights [cout, cin, k, k].
     pub w: Vec<f32>,
-    /// Bias [cout].
+    /// Bias `[cout]`.
     pub b: Vec<f32>,
     /// ReLU after the bias.
     pub relu: bool,
@@ -62,7 +62,7 @@ impl Conv2d {
 pub struct Conv2dTensors {
     /// Packed weights.
     pub w: TensorId,
-    /// Bias [cout].
+    /// Bias `[cout]`.
     pub b: TensorId,
     /// The shape it was recorded for.
     pub shape: Conv2dShape,

@@ -34,14 +34,14 @@ pub struct Linear<T = f32> {
     pub out: usize,
     /// Weights [out, inp].
     pub w: Vec<T>,
-    /// Bias [out].
+    /// Bias `[out]`.
     pub b: Vec<T>,
     /// ReLU after the bias.
     pub relu: bool,
 }
 
 impl<T: Param> Linear<T> {
-    /// Loads `{prefix}.weight` [out, inp] and `{prefix}.bias` [out].
+    /// Loads `{prefix}.weight` `[out, inp]` and `{prefix}.bias` `[out]`.
     pub fn load<E>(
         src: &mut impl ParamSource<T, Error = E>,
         prefix: &str,
@@ -134,7 +134,7 @@ impl Linear<f64> {
 pub struct LinearTensors {
     /// Weights [out, inp].
     pub w: TensorId,
-    /// Bias [out].
+    /// Bias `[out]`.
     pub b: TensorId,
     /// Input features.
     pub inp: usize,

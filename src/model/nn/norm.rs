@@ -11,14 +11,14 @@ const LAYER_NORM_EPS: f64 = 1e-5;
 /// `LayerNorm(d)`.
 #[derive(Clone, Debug)]
 pub struct LayerNorm<T = f64> {
-    /// γ [d].
+    /// γ `[d]`.
     pub w: Vec<T>,
-    /// β [d].
+    /// β `[d]`.
     pub b: Vec<T>,
 }
 
 impl<T: Param> LayerNorm<T> {
-    /// Loads `{prefix}.weight` and `{prefix}.bias`, both [d].
+    /// Loads `{prefix}.weight` and `{prefix}.bias`, both `[d]`.
     pub fn load<E>(
         src: &mut impl ParamSource<T, Error = E>,
         prefix: &str,
@@ -59,8 +59,8 @@ impl LayerNorm<f64> {
 /// A [`LayerNorm`] recorded into a program: γ and β.
 #[derive(Clone, Copy, Debug)]
 pub struct LayerNormTensors {
-    /// γ [d].
+    /// γ `[d]`.
     pub w: TensorId,
-    /// β [d].
+    /// β `[d]`.
     pub b: TensorId,
 }

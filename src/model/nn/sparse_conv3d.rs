@@ -16,7 +16,7 @@ pub struct SparseConv3d {
     pub cout: usize,
     /// Weights KRSC [cout, 27, cin].
     pub w: Vec<f32>,
-    /// Bias [cout].
+    /// Bias `[cout]`.
     pub b: Vec<f32>,
     /// ReLU last (after the bias and any residual).
     pub relu: bool,
@@ -64,7 +64,7 @@ impl SparseConv3d {
 pub struct SparseConv3dTensors {
     /// Packed weights [27, cin, cout rounded up to 4].
     pub w: TensorId,
-    /// Bias [cout].
+    /// Bias `[cout]`.
     pub b: TensorId,
     /// The kernel's shape.
     pub shape: SparseConvShape,
