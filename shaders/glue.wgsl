@@ -60,9 +60,18 @@ fn latent(@builtin(global_invocation_id) gid: vec3<u32>) {
 
 // append_token: tok[r, j] (len rows of `width` per r) copies prev[r, j]
 // for j < len − 1; row len − 1 is [y[r, y_len − 1] (2), zh[r] (width − 2)],
-// with position (0, 0) when len = 1; y holds y_len rows per r.
-// a = rows, b = len, c = width, d = y_len.
-@group(0) @binding(0) var<storage, read> pa: Params;
+// with position (0, 0) when there is no previous token (has_prev = 0, len =
+// 1: prev and y are the program's placeholder and never read); y holds
+// y_len rows per r.
+struct Append {
+    rows: u32,
+    len: u32,
+    width: u32,
+    y_len: u32,
+    has_prev: u32,
+}
+
+@group(0) @binding(0) var<storage, read> pa: Append;
 @group(0) @binding(1) var<storage, read> app_prev: array<f32>;
 @group(0) @binding(2) var<storage, read> app_y: array<f32>;
 @group(0) @binding(3) var<storage, read> app_zh: array<f32>;
@@ -70,24 +79,24 @@ fn latent(@builtin(global_invocation_id) gid: vec3<u32>) {
 
 @compute @workgroup_size(64)
 fn append_token(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let len = pa.b;
-    let width = pa.c;
+    let len = pa.len;
+    let width = pa.width;
     let i = gid.x;
-    if i >= pa.a * len * width {
+    if i >= pa.rows * len * width {
         return;
     }
     let c = i % width;
     let j = (i / width) % len;
     let r = i / (width * len);
     let prev_len = len - 1u;
-    if j < prev_len {
+    if pa.has_prev != 0u && j < prev_len {
         app_tok[i] = app_prev[(r * prev_len + j) * width + c];
     } else if c >= 2u {
         app_tok[i] = app_zh[r * (width - 2u) + c - 2u];
-    } else if len == 1u {
+    } else if pa.has_prev == 0u {
         app_tok[i] = 0.0;
     } else {
-        app_tok[i] = app_y[(r * pa.d + pa.d - 1u) * 2u + c];
+        app_tok[i] = app_y[(r * pa.y_len + pa.y_len - 1u) * 2u + c];
     }
 }
 

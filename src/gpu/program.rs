@@ -73,6 +73,7 @@ pub struct ProgramBuilder<'g> {
     steps: Vec<StepDesc>,
     readback: Vec<TensorId>,
     scope: Option<&'static str>,
+    absent: Option<TensorId>,
 }
 
 impl<'g> ProgramBuilder<'g> {
@@ -84,6 +85,7 @@ impl<'g> ProgramBuilder<'g> {
             steps: Vec::new(),
             readback: Vec::new(),
             scope: None,
+            absent: None,
         }
     }
 
@@ -123,6 +125,24 @@ impl<'g> ProgramBuilder<'g> {
             init: Some(bytes),
         });
         TensorId(self.tensors.len() - 1)
+    }
+
+    /// The program's one placeholder tensor (1 element, zero), bound in a
+    /// kernel's optional input slot when the step has no such input; the
+    /// kernel's parameters then say so and its shader never reads it.
+    /// Declared on first use.
+    pub fn absent(&mut self) -> TensorId {
+        if let Some(t) = self.absent {
+            return t;
+        }
+        let t = self.constant("absent", &[0u32]);
+        self.absent = Some(t);
+        t
+    }
+
+    /// Whether `t` is the placeholder of [`ProgramBuilder::absent`].
+    pub fn is_absent(&self, t: TensorId) -> bool {
+        self.absent == Some(t)
     }
 
     /// Number of elements of a declared tensor.

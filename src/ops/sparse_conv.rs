@@ -9,7 +9,7 @@
 //! is dispatched indirectly from the output set's GPU-side count.
 
 use super::sparse::{ActiveSet, MAX_GROUPS, SparseGrid, SparseRef, TAPS};
-use super::{Kernel, check_len, groups};
+use super::{Kernel, Optional, check_len, groups};
 use crate::gpu::{Dispatch, GpuError, ProgramBuilder, TensorId};
 use crate::shader;
 use std::collections::HashMap;
@@ -33,12 +33,17 @@ wgsl_struct! {
     }
 }
 
-/// `sparse_conv.wgsl`'s conv (override `LANES`, `WIDE`).
+/// `sparse_conv.wgsl`'s conv (override `LANES`, `WIDE`); the residual
+/// `res` is optional, flagged by `residual`.
 pub const SPARSE_CONV: Kernel<SparseConvParams, 7> = Kernel::new(
     shader!("sparse_conv.wgsl", super::PRELUDE),
     "conv",
     ["x", "wt", "bias", "nbr", "count", "y", "res"],
-);
+)
+.with_optional(&[Optional {
+    tensor: "res",
+    flag: "residual",
+}]);
 
 wgsl_struct! {
     /// Parameters of the dense BEV scatter (`sparse_conv.wgsl`).
@@ -160,8 +165,8 @@ pub fn sparse_conv(
         relu: s.relu as u32,
         residual: residual.is_some() as u32,
     };
-    // Without a residual the bias fills its binding (read-only, never read).
-    let bind = [x, w, bias, nbr, out.count, y, residual.unwrap_or(bias)];
+    let res = residual.unwrap_or_else(|| b.absent());
+    let bind = [x, w, bias, nbr, out.count, y, res];
     SPARSE_CONV.step(b, "sparse_conv", &constants, &p, bind, out.per_tile())
 }
 

@@ -1,14 +1,18 @@
 //! The kernel contract (docs/gpu-runtime.md §5.1): every WGSL file parsed
 //! with naga, every entry point checked against the host's [`Kernel`]:
 //! the parameter struct at binding 0 (name, size, every field's offset),
-//! then exactly the tensors the host binds at 1..=N, by name. A file's entry
-//! points and the host's kernels must be the same set. No GPU needed.
+//! then exactly the tensors the host binds at 1..=N, by name, and its
+//! optional inputs: each flagged by a `u32` parameter that every function
+//! reading the input reads too, and bound by the rule
+//! [`Contract::check_bindings`] enforces at every step (the placeholder
+//! when absent, a tensor bound in no other slot when present). A file's
+//! entry points and the host's kernels must be the same set. No GPU needed.
 
 use naga::valid::{Capabilities, ValidationFlags, Validator};
-use naga::{AddressSpace, Expression, Literal, Module, TypeInner};
+use naga::{AddressSpace, Expression, Function, Handle, Literal, Module, ScalarKind, TypeInner};
 use std::collections::BTreeMap;
 use trajtrack::gpu::{Shader, WgslConst};
-use trajtrack::ops::{Contract, PRELUDE, WgslStruct};
+use trajtrack::ops::{BindingFault, Contract, PRELUDE, WgslStruct};
 use trajtrack::ops::{
     attention, conv2d, elementwise, glue, indirect, layer_norm, linear, pool, softmax, sparse,
     sparse_conv, voxelize,
@@ -124,8 +128,163 @@ fn check_shader(contracts: &[Contract]) -> Module {
                 "{at}: binding {b} is a tensor (a runtime-sized array)"
             );
         }
+        let global = |name: &str| {
+            let found = module
+                .global_variables
+                .iter()
+                .find(|(_, g)| g.name.as_deref() == Some(name) && g.binding.is_some());
+            found.map(|(h, _)| h).unwrap()
+        };
+        check_flags_read(&module, c, &at, global);
+        check_binding_rule(c, &at);
     }
     module
+}
+
+/// Fails unless every optional input of `c` has a `u32` flag in the
+/// parameter struct, and every function of the module that reads the
+/// input reads the flag too.
+fn check_flags_read(
+    module: &Module,
+    c: &Contract,
+    at: &str,
+    global: impl Fn(&str) -> Handle<naga::GlobalVariable>,
+) {
+    let params = global(
+        module
+            .global_variables
+            .iter()
+            .find(|(_, g)| {
+                g.binding.as_ref().is_some_and(|b| b.binding == 0)
+                    && module.types[g.ty].name.as_deref() == Some(c.params)
+            })
+            .and_then(|(_, g)| g.name.as_deref())
+            .unwrap(),
+    );
+    let TypeInner::Struct { members, .. } = &module.types[module.global_variables[params].ty].inner
+    else {
+        panic!("{at}: the parameters are not a struct");
+    };
+    let functions: Vec<&Function> = module
+        .functions
+        .iter()
+        .map(|(_, f)| f)
+        .chain(module.entry_points.iter().map(|e| &e.function))
+        .collect();
+    for opt in c.optional {
+        assert!(
+            c.tensors.contains(&opt.tensor),
+            "{at}: optional input {} is not one of its tensors",
+            opt.tensor
+        );
+        let index = members
+            .iter()
+            .position(|m| m.name.as_deref() == Some(opt.flag))
+            .unwrap_or_else(|| panic!("{at}: no parameter {} flags {}", opt.flag, opt.tensor));
+        let TypeInner::Scalar(s) = module.types[members[index].ty].inner else {
+            panic!("{at}: flag {} is not a scalar", opt.flag);
+        };
+        assert!(
+            s.kind == ScalarKind::Uint && s.width == 4,
+            "{at}: flag {} is not a u32",
+            opt.flag
+        );
+        let input = global(opt.tensor);
+        let mut readers = 0;
+        for f in functions.iter().filter(|f| {
+            f.expressions
+                .iter()
+                .any(|(_, e)| matches!(e, Expression::GlobalVariable(h) if *h == input))
+        }) {
+            readers += 1;
+            let reads_flag = f.expressions.iter().any(|(_, e)| match *e {
+                Expression::AccessIndex { base, index: i } => {
+                    i as usize == index
+                        && matches!(f.expressions[base], Expression::GlobalVariable(h) if h == params)
+                }
+                _ => false,
+            });
+            assert!(
+                reads_flag,
+                "{at}: a function reading optional {} does not read its flag {}",
+                opt.tensor, opt.flag
+            );
+        }
+        assert!(readers > 0, "{at}: optional {} is never read", opt.tensor);
+    }
+}
+
+/// Binds `c`'s slots to distinct stand-in tensors (0 is the placeholder)
+/// and checks [`Contract::check_bindings`]: all present passes; a required
+/// slot on the placeholder fails; an optional slot flagged present fails on
+/// the placeholder or on a tensor bound in another slot, and flagged absent
+/// passes only on the placeholder.
+fn check_binding_rule(c: &Contract, at: &str) {
+    let n = c.tensors.len();
+    let is_absent = |t: usize| t == 0;
+    let flag_at = |flag: &str| c.fields.iter().find(|&&(f, _)| f == flag).unwrap().1;
+    let with_flags = |on: bool| {
+        let mut p = vec![0u8; c.params_size];
+        for opt in c.optional {
+            let at = flag_at(opt.flag);
+            p[at..at + 4].copy_from_slice(&u32::from(on).to_ne_bytes());
+        }
+        p
+    };
+    let distinct: Vec<usize> = (1..=n).collect();
+    let present = with_flags(true);
+    let check = |p: &[u8], t: &[usize]| c.check_bindings(p, t, is_absent);
+    assert_eq!(check(&present, &distinct), Ok(()), "{at}: all present");
+    let optional = |i: usize| c.optional.iter().find(|o| o.tensor == c.tensors[i]);
+    for i in 0..n {
+        let mut t = distinct.clone();
+        let name = c.tensors[i];
+        let Some(opt) = optional(i) else {
+            t[i] = 0;
+            let want = Err(BindingFault::RequiredAbsent { slot: i, name });
+            assert_eq!(check(&present, &t), want, "{at}: {name} on the placeholder");
+            continue;
+        };
+        t[i] = 0;
+        let want = Err(BindingFault::PresentAbsent { slot: i, name });
+        assert_eq!(
+            check(&present, &t),
+            want,
+            "{at}: {name} present on the placeholder"
+        );
+        for j in (0..n).filter(|&j| j != i) {
+            let mut t = distinct.clone();
+            t[i] = t[j];
+            let first = i.min(j);
+            let (slot, other) = (first, i + j - first);
+            let fault = check(&present, &t);
+            let aliased = |slot: usize, other: usize| {
+                Err(BindingFault::Aliased {
+                    slot,
+                    name: c.tensors[slot],
+                    other: c.tensors[other],
+                })
+            };
+            assert!(
+                fault == aliased(slot, other) || fault == aliased(i, j),
+                "{at}: {name} present on {}'s tensor: {fault:?}",
+                c.tensors[j]
+            );
+        }
+        // Absent: every slot this flag covers on the placeholder passes;
+        // this one on a tensor fails.
+        let mut p = present.clone();
+        let f = flag_at(opt.flag);
+        p[f..f + 4].fill(0);
+        let mut t = distinct.clone();
+        for k in (0..n).filter(|&k| optional(k).is_some_and(|o| o.flag == opt.flag)) {
+            t[k] = 0;
+        }
+        assert_eq!(check(&p, &t), Ok(()), "{at}: {name} absent");
+        t[i] = distinct[i];
+        let want = Err(BindingFault::AbsentBound { slot: i, name });
+        assert_eq!(check(&p, &t), want, "{at}: {name} absent but bound");
+    }
 }
 
 /// The prelude as naga reads it: every constant with its Rust value, bit
@@ -160,6 +319,25 @@ fn prelude_constants_read_back_exactly() {
             (a, b) => assert_eq!(a, b),
         }
     }
+}
+
+/// The kernels known to take an optional input declare it: the sparse
+/// conv's residual and the fed-back token's previous tokens and output.
+#[test]
+fn optional_inputs_declared() {
+    let declared = |c: Contract| {
+        let mut v: Vec<(&str, &str)> = c.optional.iter().map(|o| (o.tensor, o.flag)).collect();
+        v.sort_unstable();
+        v
+    };
+    assert_eq!(
+        declared(sparse_conv::SPARSE_CONV.contract()),
+        [("res", "residual")]
+    );
+    assert_eq!(
+        declared(glue::APPEND_TOKEN.contract()),
+        [("app_prev", "has_prev"), ("app_y", "has_prev")]
+    );
 }
 
 #[test]

@@ -25,7 +25,9 @@ use crate::gpu::{Dispatch, GpuError, Program, ProgramBuilder, TensorId};
 use crate::model::nn::{AttentionTensors, LayerNormTensors, Linear, LinearTensors};
 use crate::model::step::GpuStep;
 use crate::ops::attention::{AttentionShape, View, attention};
-use crate::ops::glue::{ADD_LAYER_NORM, ADD_ROWS, APPEND_TOKEN, GlueParams, LATENT, MEAN_ROWS};
+use crate::ops::glue::{
+    ADD_LAYER_NORM, ADD_ROWS, GlueParams, LATENT, MEAN_ROWS, PrevTokens, append_token,
+};
 use crate::ops::{Kernel, groups};
 
 /// The host-written inputs and the output of one IMM call on the GPU,
@@ -407,9 +409,13 @@ fn record(b: &mut ProgramBuilder, spec: ImmSpec<'_>) -> Result<ImmGpuTensors, Gp
         let len = pass + 1;
         let n = rows * len;
         let (prev, tok) = (tokens[(pass + 1) % 2], tokens[pass % 2]);
-        let (prev, y_prev) = if pass == 0 { (zh, zh) } else { (prev, output) };
-        let words = [rows as u32, len as u32, width as u32, y_len as u32];
-        r.glue(&APPEND_TOKEN, words, [prev, y_prev, zh, tok], n * width)?;
+        let prev = (pass > 0).then_some(PrevTokens {
+            tokens: prev,
+            len: pass,
+            y: output,
+            y_len,
+        });
+        append_token(r.b, (rows, width), prev, zh, tok)?;
         let p = r.linear(&dec_embed.fc, tok, n, "pos")?;
         let x = r.add_rows(p, dec_embed.table, n, d, (1, len), "x")?;
         // Before the last pass only the newest position is fed back, so the
