@@ -137,10 +137,24 @@ impl Axis {
 /// The points of `cloud` inside `b` scaled by `scale` and more than
 /// `ground_clearance` above its bottom face.
 fn object_points(b: &Box3, cloud: &PointCloud, scale: f64, ground_clearance: f64) -> Vec<DVec3> {
+    points_in(
+        b,
+        (0..cloud.len()).map(|i| cloud.xyz(i)),
+        scale,
+        ground_clearance,
+    )
+}
+
+/// [`object_points`] over any points, in their order.
+fn points_in(
+    b: &Box3,
+    points: impl Iterator<Item = DVec3>,
+    scale: f64,
+    ground_clearance: f64,
+) -> Vec<DVec3> {
     let half = b.size * (0.5 * scale);
     let floor = ground_clearance - 0.5 * b.h();
-    (0..cloud.len())
-        .map(|i| cloud.xyz(i))
+    points
         .filter(|&p| {
             let l = b.to_local(p);
             l.x.abs() <= half.x && l.y.abs() <= half.y && l.z.abs() <= half.z && l.z > floor
@@ -274,8 +288,13 @@ impl KalmanTarget {
                 |s| 2 * s.matched >= s.used && s.t.truncate().length() < cfg.still_shift,
             )
         });
-        self.held_points =
-            object_points(&self.template, cloud, cfg.gate_scale, cfg.ground_clearance);
+        // The gated box lies inside the search box: its points are a subset.
+        self.held_points = points_in(
+            &self.template,
+            search.into_iter(),
+            cfg.gate_scale,
+            cfg.ground_clearance,
+        );
         still
     }
 
