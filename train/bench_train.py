@@ -1,7 +1,7 @@
 """Training throughput of `train.py`: samples/s and where a step's time goes
 (a benchmark, not a test).
 
-    python train/bench_train.py --data DIR [DIR ...] --category car --steps 30
+    python train/bench_train.py --data DIR [DIR ...] --category car --steps 30 [--preload]
 
 Runs `--steps` optimizer steps of the trainer's own loop pieces (sampler,
 collate, forward, backward, optimizer) on one thread and prints the mean
@@ -34,6 +34,8 @@ def main(argv=None) -> dict:
     p.add_argument("--steps", type=int, default=30)
     p.add_argument("--warmup", type=int, default=3)
     p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--preload", action="store_true",
+                   help="read every cloud before timing: the steady state of a long run, whose clouds are all in memory")
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
@@ -42,6 +44,9 @@ def main(argv=None) -> dict:
     tracklets, store = pool_datasets([load_dataset(d, args.category, "train") for d in args.data])
     sampler = TrainSampler(tracklets, store, s1cfg.point_cloud_range, seed=0)
     source = train.OnlineBatches(sampler, s1cfg, args.batch_size)
+    if args.preload:
+        for cloud in {c for t in tracklets for c in t.clouds}:
+            store.get(cloud)
     model = train.TrajTrackTrain(s1cfg, imm_cfg)
     optim = torch.optim.AdamW(train.param_groups(model, 1e-5), lr=1e-3)
     model.train()

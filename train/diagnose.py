@@ -25,8 +25,8 @@ import torch
 from safetensors.torch import load_file
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from trajtrack_ref.data import load_dataset  # noqa: E402
-from trajtrack_ref.stage1 import Stage1, Stage1Config, crop_in_range  # noqa: E402
+from trajtrack_ref.data import crop_window, load_dataset  # noqa: E402
+from trajtrack_ref.stage1 import Stage1, Stage1Config  # noqa: E402
 from train import voxel_batch  # noqa: E402
 
 #: Motion bins of the current GT step, metres per frame.
@@ -54,11 +54,11 @@ def pairs(tracklets, store, rng_box, max_pairs: int, seed: int):
     for i in order:
         tr, t = all_pairs[i]
         ref, cur = tr.boxes[t - 1], tr.boxes[t]
-        this_pts = crop_in_range(store.get(tr.clouds[t]), ref.center, ref.yaw, rng_box)
+        this_pts = crop_window(store.cell_cloud(tr.clouds[t]), ref.center, ref.yaw, rng_box)
         n = 0 if len(this_pts) == 1 and not this_pts.any() else len(this_pts)
         if n <= 5:
             continue
-        prev_pts = crop_in_range(store.get(tr.clouds[t - 1]), ref.center, ref.yaw, rng_box)
+        prev_pts = crop_window(store.cell_cloud(tr.clouds[t - 1]), ref.center, ref.yaw, rng_box)
         label = ref.to_local(cur.center)
         yield prev_pts, this_pts, ref.wlh.astype(np.float32), label, float(np.linalg.norm(cur.center[:2] - ref.center[:2])), n
 

@@ -34,6 +34,11 @@ def test_simulated_kitti_loads_and_samples(tmp_path):
     assert tracklets and all(t.token.startswith("0000:") for t in tracklets)
     cloud = store.get(tracklets[0].clouds[0])
     assert cloud.shape[1] == 4 and len(cloud) > 100
+    # One entry per scan however many tracklets see it (one per tracklet
+    # frame held a copy of the scan per car and grew the trainer to 19 GB).
+    scans = {c for t in tracklets for c in t.clouds}
+    assert len(store.entries) == len(scans) == len({e[0] for e in store.entries})
+    assert sum(len(t.clouds) for t in tracklets) > len(scans)
     sampler = TrainSampler(tracklets, store, preset("lite-car").point_cloud_range, seed=0)
     sample = sampler[0]
     assert len(sample["this_points"]) > 5

@@ -13,7 +13,9 @@
   `ImmConfig::window` (online: the history ends before frame t, future index
   `future_index` is frame t).
 
-Every cloud is parsed once and kept in memory (float32, global frame).
+Every cloud is parsed once and kept in memory (float32, global frame),
+grouped by ground cells (`CellCloud`), so that a crop transforms only the
+points under its window instead of the whole sweep.
 """
 
 from __future__ import annotations
@@ -28,6 +30,9 @@ import numpy as np
 
 from .imm import METRES_PER_IMM_UNIT
 from .stage1 import crop_in_range
+
+#: Side of the ground cells (m) that `CellCloud` groups a sweep's points by.
+CELL_M = 4.0
 
 #: nuScenes category names per tracking class (docs/data-and-metrics.md §3.4).
 CATEGORIES = {
@@ -87,15 +92,77 @@ class Tracklet:
     clouds: List[int]
 
 
+class CellCloud:
+    """A cloud's points grouped by `CELL_M` × `CELL_M` ground cells.
+
+    `near` returns, in their original order, the points of every cell that
+    meets a square around a centre: a superset of any window that fits in
+    the square, so a crop of `near`'s points equals the crop of the whole
+    cloud, row for row (`crop_window`)."""
+
+    def __init__(self, points: np.ndarray):
+        cells = np.floor(points[:, :2].astype(np.float64) / CELL_M).astype(np.int64)
+        self.lo = cells.min(0) if len(cells) else np.zeros(2, np.int64)
+        cells -= self.lo
+        self.rows = int(cells[:, 1].max()) + 1 if len(cells) else 1
+        key = cells[:, 0] * self.rows + cells[:, 1]
+        order = np.argsort(key, kind="stable")
+        self.points = points[order]
+        self.original = order.astype(np.int32)  # each sorted point's row in the original cloud
+        self.keys, self.starts = np.unique(key[order], return_index=True)
+        self.starts = np.append(self.starts, len(order))
+
+    def __len__(self) -> int:
+        return len(self.points)
+
+    def all(self) -> np.ndarray:
+        """Every point, in the original order."""
+        out = np.empty_like(self.points)
+        out[self.original] = self.points
+        return out
+
+    def near(self, center, half: float) -> np.ndarray:
+        """The points of the cells that meet the square of half side `half`
+        (m) around `center`'s xy, in their original order."""
+        x0, y0 = (math.floor((center[k] - half) / CELL_M) - int(self.lo[k]) for k in (0, 1))
+        x1, y1 = (math.floor((center[k] + half) / CELL_M) - int(self.lo[k]) for k in (0, 1))
+        y0, y1 = max(y0, 0), min(y1, self.rows - 1)
+        spans = []
+        if y0 <= y1:
+            for x in range(max(x0, 0), x1 + 1):
+                a, b = np.searchsorted(self.keys, [x * self.rows + y0, x * self.rows + y1 + 1])
+                if a < b:
+                    spans.append(np.arange(self.starts[a], self.starts[b]))
+        if not spans:
+            return self.points[:0]
+        rows = np.concatenate(spans)
+        return self.points[rows[np.argsort(self.original[rows], kind="stable")]]
+
+
+def window_half_extent(point_range) -> float:
+    """Half side of the ground square around a box centre that holds the
+    box-frame window `point_range` at any yaw (its farthest corner), plus
+    1 cm for the float32 rounding of the crop's transform."""
+    x = max(abs(point_range[0]), abs(point_range[3]))
+    y = max(abs(point_range[1]), abs(point_range[4]))
+    return math.hypot(x, y) + 0.01
+
+
+def crop_window(cloud: CellCloud, center, yaw: float, point_range) -> np.ndarray:
+    """`crop_in_range` of the whole cloud, reading only the cells under the window."""
+    return crop_in_range(cloud.near(center, window_half_extent(point_range)), center, yaw, point_range)
+
+
 class CloudStore:
-    """Point clouds (x, y, z, intensity) parsed on first use and kept: nuScenes
-    LIDAR_TOP key frames moved to the global frame, KITTI velodyne scans as
-    they are."""
+    """Point clouds (x, y, z, intensity) parsed on first use and kept as
+    `CellCloud`s: nuScenes LIDAR_TOP key frames moved to the global frame,
+    KITTI velodyne scans as they are."""
 
     def __init__(self, root: Path):
         self.root = root
         self.entries: List[tuple] = []  # (filename, columns, R_cs, t_cs, R_ego, t_ego)
-        self.cache: Dict[int, np.ndarray] = {}
+        self.cache: Dict[int, CellCloud] = {}
+        self.velodyne: Dict[str, int] = {}  # KITTI scan file → its entry
 
     def add(self, filename: str, cs: dict, ego: dict) -> int:
         """A nuScenes `.pcd.bin` (5 columns) with its sensor→ego→global poses."""
@@ -104,17 +171,26 @@ class CloudStore:
         return len(self.entries) - 1
 
     def add_velodyne(self, filename: str) -> int:
-        """A KITTI velodyne `.bin` (4 columns), kept in its own frame."""
-        eye, zero = np.eye(3), np.zeros(3)
-        self.entries.append((filename, 4, eye, zero, eye, zero))
-        return len(self.entries) - 1
+        """A KITTI velodyne `.bin` (4 columns), kept in its own frame: one
+        entry per scan, however many tracklets see it."""
+        index = self.velodyne.get(filename)
+        if index is None:
+            eye, zero = np.eye(3), np.zeros(3)
+            self.entries.append((filename, 4, eye, zero, eye, zero))
+            index = self.velodyne[filename] = len(self.entries) - 1
+        return index
+
+    def cell_cloud(self, index: int) -> CellCloud:
+        """Cloud `index`, read on first use."""
+        cloud = self.cache.get(index)
+        if cloud is None:
+            cloud = CellCloud(self._read(index))
+            self.cache[index] = cloud
+        return cloud
 
     def get(self, index: int) -> np.ndarray:
-        pts = self.cache.get(index)
-        if pts is None:
-            pts = self._read(index)
-            self.cache[index] = pts
-        return pts
+        """Cloud `index`'s points (N×4), in file order."""
+        return self.cell_cloud(index).all()
 
     def _read(self, index: int) -> np.ndarray:
         filename, columns, r_cs, t_cs, r_ego, t_ego = self.entries[index]
@@ -293,9 +369,14 @@ class PooledStore:
         self.stores = stores
         self.offsets = np.cumsum([0] + [len(s.entries) for s in stores])
 
-    def get(self, index: int) -> np.ndarray:
+    def cell_cloud(self, index: int) -> CellCloud:
+        """Cloud `index` of the pooled index space."""
         k = int(np.searchsorted(self.offsets, index, side="right") - 1)
-        return self.stores[k].get(index - int(self.offsets[k]))
+        return self.stores[k].cell_cloud(index - int(self.offsets[k]))
+
+    def get(self, index: int) -> np.ndarray:
+        """Cloud `index`'s points (N×4), in file order."""
+        return self.cell_cloud(index).all()
 
 
 def pool_datasets(datasets):
@@ -370,10 +451,10 @@ class TrainSampler:
             ref = prev_gt.offset(o[0], o[1], o[2], 5.0 * o[3])
             n = rng.standard_normal(3)
             base = ref.offset(0.3 * n[0], 0.1 * n[1], 0.1 * n[2], 0.0)
-        this_pts = crop_in_range(self.store.get(tr.clouds[this]), base.center, base.yaw, self.range)
+        this_pts = crop_window(self.store.cell_cloud(tr.clouds[this]), base.center, base.yaw, self.range)
         if not self._count(this_pts) > self.search_thr:
             return None
-        prev_pts = crop_in_range(self.store.get(tr.clouds[prev]), ref.center, ref.yaw, self.range)
+        prev_pts = crop_window(self.store.cell_cloud(tr.clouds[prev]), ref.center, ref.yaw, self.range)
         label = base.to_local(this_gt.center)
         if self.flip and rng.random() < 0.5:
             prev_pts = prev_pts * np.array([1, -1, 1, 1], np.float32)

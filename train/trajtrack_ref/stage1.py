@@ -263,14 +263,17 @@ def voxelize(points: np.ndarray, cfg: Stage1Config):
     idx = np.floor((pts[:, :3] - lo) / vs).astype(np.int64)
     ok = np.all((idx >= 0) & (idx < dims), axis=1)
     pts, idx = pts[ok], idx[ok]
-    zyx = idx[:, ::-1]
-    uniq, inverse = np.unique(zyx, axis=0, return_inverse=True)
+    # One integer key per voxel, (z, y, x) lexicographic: np.unique sorts
+    # them in that order, as it would the coordinate rows, only faster.
+    key = (idx[:, 2] * dims[1] + idx[:, 1]) * dims[0] + idx[:, 0]
+    uniq, inverse = np.unique(key, return_inverse=True)
     inverse = inverse.reshape(-1)
-    sums = np.zeros((len(uniq), 4), dtype=np.float64)
-    np.add.at(sums, inverse, pts.astype(np.float64))
     counts = np.bincount(inverse, minlength=len(uniq)).astype(np.float64)
+    wide = pts.astype(np.float64)
+    sums = np.stack([np.bincount(inverse, weights=wide[:, k], minlength=len(uniq)) for k in range(4)], axis=1)
     feats = (sums / counts[:, None]).astype(np.float32)
-    return feats, uniq.astype(np.int32)
+    zyx = np.stack([uniq // (dims[1] * dims[0]), uniq // dims[0] % dims[1], uniq % dims[0]], axis=1)
+    return feats, zyx.astype(np.int32)
 
 
 def crop_in_range(points: np.ndarray, center, yaw: float, rng) -> np.ndarray:
