@@ -224,6 +224,16 @@ def main(argv=None) -> dict:
             out = args.export or args.into
             write_into(imm, args.into, out, result["training"])
             print(f"wrote the IMM into {out}", flush=True)
+    if args.into and not args.trajectories:
+        # Copy a shipped file's IMM (`--weights`), config and training record
+        # into a Stage 1 file, e.g. after Stage 1 trained alone from it.
+        if not args.weights:
+            raise SystemExit("--into needs --trajectories (train) or --weights (copy)")
+        with safe_open(str(args.weights), "pt") as f:
+            record = json.loads(f.metadata().get("imm_training", "{}"))
+        out = args.export or args.into
+        write_into(imm, args.into, out, record)
+        print(f"wrote the IMM of {args.weights} into {out}", flush=True)
     for path in args.evaluate or []:
         tr = read_trajectories([path], args.category)
         w = windows(tr, imm.cfg, imm.cfg.alignment["current_future_index"])

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from safetensors import safe_open
 from safetensors.torch import load_file
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -69,6 +70,15 @@ def test_train_write_into_and_evaluate(trajectories, tmp_path):
     assert imm.cfg.alignment["current_future_index"] == 0
     ev = result["evaluation"][0]
     assert ev["windows"] > 0 and ev["cv_ade_m"] > 0 and np.isfinite(ev["mean_ade_m"])
+    # Without --trajectories, --weights' IMM, config and record are copied
+    # into a Stage 1 file as they are (Stage 1 trained alone from a shipped file).
+    copied = tmp_path / "copied.safetensors"
+    train_imm.main(["--weights", str(out), "--into", str(stage1_file), "--export", str(copied)])
+    got = load_file(str(copied))
+    assert got.keys() == after.keys()
+    assert all(torch.equal(got[k], after[k]) for k in got)
+    with safe_open(str(copied), "pt") as f, safe_open(str(out), "pt") as g:
+        assert f.metadata() == g.metadata()
     # Resuming continues the step count.
     again = train_imm.main(["--trajectories", str(trajectories), "--category", "car", "--max-steps", "14",
                             "--batch-size", "32", "--checkpoint", str(tmp_path / "imm.pt"), "--resume"])
