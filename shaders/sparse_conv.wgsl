@@ -17,12 +17,15 @@
 // channel a lane loads the 8 sites' activations and its 4 (8) weights and
 // does 32 (64) multiply-adds: lavapipe issues every storage load inside a
 // loop lane by lane, so loads per multiply-add is what sets its speed.
-// Offsets no site of the tile has are skipped.
+// Offsets no site of the tile has are skipped. This is the lavapipe
+// variant (`conv`); `conv_tiled` below is the one for hardware adapters
+// (ops::variant).
 
 override LANES: u32 = 16u;
 // Two quads (8 channels) per lane, for wide layers that still fill the lanes.
 override WIDE: bool = false;
-// NONE and CONV_TILE (sites per tile) come from the prelude (ops::PRELUDE).
+// NONE, CONV_TILE (sites per tile) and the tiled variant's TILED_* come
+// from the prelude (ops::PRELUDE).
 
 struct Params {
     cin: u32,
@@ -202,6 +205,148 @@ fn conv(
                 }
             }
         }
+    }
+}
+
+// ---- the tiled variant, for hardware adapters (docs/gpu-runtime.md §5.3) ----
+//
+// The same sums as `conv`, in the same order (k = 0..26 over the offsets
+// some site of the tile has, then ci = 0..cin−1, one invocation per
+// output), on a different schedule: a workgroup of TILED_LANES lanes owns a
+// tile of TILED_SITES consecutive output sites. It reads the tile's 27 rows
+// of the neighbour table once into workgroup memory, then, per offset and
+// per chunk of TILED_K input channels, stages the gathered activations
+// [sites × TILED_K] and the weights [TILED_K × channel tile] in workgroup
+// memory, where every lane reads them. Lanes form QUADS columns (a quad
+// of output channels each) × TILED_LANES / QUADS rows; a lane sums its quad
+// for the sites row, row + rows, … of the tile (TILED_SITES·QUADS /
+// TILED_LANES sites). Layers wider than TILED_QUADS quads take their
+// channels in several channel tiles.
+
+// Quads of output channels per channel tile: a power of two, 2..TILED_QUADS.
+override QUADS: u32 = 8u;
+// Input channels per staged chunk.
+const TILED_K: u32 = 8u;
+
+// Input row offset (site · cin) of each tile site's neighbour k at
+// [k · TILED_SITES + j], NONE for no neighbour or past the last site.
+var<workgroup> tl_rows: array<u32, 27u * TILED_SITES>;
+// Whether some site of the tile has neighbour k, per k.
+var<workgroup> tl_used: array<u32, 27>;
+// The offsets some site has, ascending, and how many.
+var<workgroup> tl_taps: array<u32, 27>;
+var<workgroup> tl_ntaps: u32;
+// Activations [TILED_SITES, TILED_K] and weights [TILED_K, QUADS] of one chunk.
+var<workgroup> tl_x: array<f32, TILED_SITES * TILED_K>;
+var<workgroup> tl_w: array<vec4<f32>, TILED_K * TILED_QUADS>;
+
+// Reads the neighbour rows of the tile at o0 (valid sites) into tl_rows and
+// returns the number of offsets some site has, listed in tl_taps (uniform).
+fn stage_tile(l: u32, o0: u32, valid: u32) -> u32 {
+    for (var e = l; e < 27u * TILED_SITES; e += TILED_LANES) {
+        let j = e % TILED_SITES;
+        var r = NONE;
+        if j < valid {
+            let nb = nbr[(e / TILED_SITES) * p.out_cap + o0 + j];
+            if nb != NONE {
+                r = nb * p.cin;
+            }
+        }
+        tl_rows[e] = r;
+    }
+    workgroupBarrier();
+    if l < 27u {
+        var used = 0u;
+        for (var j = 0u; j < TILED_SITES; j++) {
+            used |= u32(tl_rows[l * TILED_SITES + j] != NONE);
+        }
+        tl_used[l] = used;
+    }
+    workgroupBarrier();
+    if l == 0u {
+        var t = 0u;
+        for (var k = 0u; k < 27u; k++) {
+            if tl_used[k] != 0u {
+                tl_taps[t] = k;
+                t++;
+            }
+        }
+        tl_ntaps = t;
+    }
+    return workgroupUniformLoad(&tl_ntaps);
+}
+
+// Stages input channels ci0 .. ci0 + TILED_K − 1 of offset k: the tile's
+// activations (0 for no neighbour or past cin) and the weights of quads
+// c0 .. c0 + QUADS − 1 (0 past cin or cout).
+fn stage_chunk(l: u32, k: u32, ci0: u32, c0: u32) {
+    let cq = (p.cout + 3u) / 4u;
+    for (var e = l; e < TILED_SITES * TILED_K; e += TILED_LANES) {
+        let r = tl_rows[k * TILED_SITES + e / TILED_K];
+        let ci = ci0 + e % TILED_K;
+        var v = 0.0;
+        if r != NONE && ci < p.cin {
+            v = x[r + ci];
+        }
+        tl_x[e] = v;
+    }
+    for (var e = l; e < TILED_K * QUADS; e += TILED_LANES) {
+        let ci = ci0 + e / QUADS;
+        let q = c0 + e % QUADS;
+        var v = vec4<f32>(0.0);
+        if ci < p.cin && q < cq {
+            v = wt[(k * p.cin + ci) * cq + q];
+        }
+        tl_w[e] = v;
+    }
+}
+
+@compute @workgroup_size(TILED_LANES)
+fn conv_tiled(
+    @builtin(local_invocation_id) lid: vec3<u32>,
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(num_workgroups) groups: vec3<u32>,
+) {
+    let l = lid.x;
+    let n = count[0];
+    let cq = (p.cout + 3u) / 4u;
+    let col = l % QUADS;
+    let row = l / QUADS;
+    let rows = TILED_LANES / QUADS;
+    let per_lane = TILED_SITES / rows;
+    // Workgroup g takes tiles g, g + groups, … (more tiles than one dispatch holds).
+    for (var o0 = wid.x * TILED_SITES; o0 < n; o0 += groups.x * TILED_SITES) {
+        let valid = min(n - o0, TILED_SITES);
+        let taps = stage_tile(l, o0, valid);
+        for (var c0 = 0u; c0 < cq; c0 += QUADS) {
+            var acc: array<vec4<f32>, TILED_SITES * TILED_QUADS / TILED_LANES>;
+            for (var t = 0u; t < taps; t++) {
+                let k = tl_taps[t];
+                for (var ci0 = 0u; ci0 < p.cin; ci0 += TILED_K) {
+                    stage_chunk(l, k, ci0, c0);
+                    workgroupBarrier();
+                    let chunk = min(TILED_K, p.cin - ci0);
+                    for (var c = 0u; c < chunk; c++) {
+                        let wv = tl_w[c * QUADS + col];
+                        for (var s = 0u; s < per_lane; s++) {
+                            acc[s] += wv * tl_x[(row + s * rows) * TILED_K + c];
+                        }
+                    }
+                    workgroupBarrier();
+                }
+            }
+            let q = c0 + col;
+            if q < cq {
+                for (var s = 0u; s < per_lane; s++) {
+                    let j = row + s * rows;
+                    if j < valid {
+                        store4(o0 + j, q, acc[s], residual4(o0 + j, q));
+                    }
+                }
+            }
+        }
+        // tl_rows and tl_taps are rewritten for the next tile.
+        workgroupBarrier();
     }
 }
 

@@ -1,6 +1,7 @@
 //! The device context: adapter choice, device creation and limits.
 
 use super::GpuError;
+use crate::ops::variant::{FAMILIES, KernelChoice, KernelVariant};
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 
@@ -15,6 +16,12 @@ pub const ADAPTER_ENV: &str = "TRAJTRACK_ADAPTER";
 /// Environment variable that turns GPU timestamps on
 /// ([`AdapterRequest::profile`]): any value but "0" or empty.
 pub const PROFILE_ENV: &str = "TRAJTRACK_PROFILE";
+
+/// Environment variable that forces the kernel variant
+/// ([`AdapterRequest::kernels`]): `lavapipe` or `tiled`; unset or empty
+/// chooses by the adapter's device type. Another value makes [`Gpu::new`]
+/// fail with [`GpuError::Setting`].
+pub const KERNELS_ENV: &str = "TRAJTRACK_KERNELS";
 
 /// The instance settings for `backends`: wgpu's defaults for this build,
 /// less wgpu's indirect-dispatch validation where it is safe to skip (see
@@ -79,22 +86,34 @@ pub struct AdapterRequest {
     /// adapter can ([`Gpu::timestamps`]). Off by default: a tracker frame
     /// (439 dispatches) would write 440 of them.
     pub profile: bool,
+    /// How the kernel variant is chosen ([`Gpu::kernel_variant`]); by default by
+    /// the adapter's device type.
+    pub kernels: KernelChoice,
 }
 
 impl AdapterRequest {
-    /// The request described by `TRAJTRACK_ADAPTER`, `WGPU_BACKEND` and
-    /// `TRAJTRACK_PROFILE` ([`PROFILE_ENV`]).
+    /// The request described by `TRAJTRACK_ADAPTER`, `WGPU_BACKEND`,
+    /// `TRAJTRACK_PROFILE` ([`PROFILE_ENV`]) and `TRAJTRACK_KERNELS`
+    /// ([`KERNELS_ENV`]; a value that names no variant is kept and
+    /// reported by [`Gpu::new`]).
     pub fn from_env() -> Self {
+        let kernels = std::env::var(KERNELS_ENV).ok();
         Self {
             name_contains: std::env::var(ADAPTER_ENV).ok().filter(|s| !s.is_empty()),
             backends: wgpu::Backends::from_env(),
             profile: std::env::var(PROFILE_ENV).is_ok_and(|v| !v.is_empty() && v != "0"),
+            kernels: KernelChoice::from_setting(kernels.as_deref()),
         }
     }
 
     /// This request with timestamps on (`profile`) or off.
     pub fn with_profile(self, profile: bool) -> Self {
         Self { profile, ..self }
+    }
+
+    /// This request with the kernel variant chosen by `kernels`.
+    pub fn with_kernels(self, kernels: KernelChoice) -> Self {
+        Self { kernels, ..self }
     }
 }
 
@@ -113,6 +132,9 @@ pub struct Gpu {
     /// Whether programs on this device write per-step timestamps: asked
     /// for ([`AdapterRequest::profile`]) and supported inside compute passes.
     pub timestamps: bool,
+    /// The kernel variant the families that have variants record
+    /// (`ops::variant`), chosen when the device was opened.
+    pub kernel_variant: KernelVariant,
     /// Compiled pipelines by shader file, entry point and constants.
     pub(super) kernels: Mutex<HashMap<String, wgpu::ComputePipeline>>,
     /// The first wgpu error no error scope caught since it was last taken
@@ -181,8 +203,16 @@ impl Gpu {
             Some(w) => format!("name contains `{w}`"),
             None => format!("best device type available ({:?})", info.device_type),
         };
+        let (kernel_variant, why_variant) =
+            request
+                .kernels
+                .resolve(info.device_type)
+                .map_err(|e| GpuError::Setting {
+                    variable: KERNELS_ENV,
+                    message: e.to_string(),
+                })?;
         log::info!(
-            "GPU adapter: {} ({:?}, {:?}, driver {} {}); chosen because {reason}; instance flags {instance_flags:?}",
+            "GPU adapter: {} ({:?}, {:?}, driver {} {}); chosen because {reason}; instance flags {instance_flags:?}; kernels {kernel_variant} ({why_variant})",
             info.name,
             info.device_type,
             info.backend,
@@ -222,6 +252,7 @@ impl Gpu {
             reason,
             instance_flags,
             timestamps,
+            kernel_variant,
             kernels: Mutex::default(),
             uncaptured,
         })
@@ -247,15 +278,19 @@ impl Gpu {
             .contains(wgpu::InstanceFlags::VALIDATION_INDIRECT_CALL)
     }
 
-    /// One line naming the adapter, for reports next to every number.
+    /// One line naming the adapter and the kernel variant, for reports
+    /// next to every number: `name (type, backend, driver), kernels
+    /// variant (families that have variants)`.
     pub fn describe(&self) -> String {
         format!(
-            "{} ({:?}, {:?}, {} {})",
+            "{} ({:?}, {:?}, {} {}), kernels {} ({})",
             self.info.name,
             self.info.device_type,
             self.info.backend,
             self.info.driver,
-            self.info.driver_info
+            self.info.driver_info,
+            self.kernel_variant,
+            FAMILIES.join(", ")
         )
     }
 }

@@ -14,6 +14,15 @@ pub enum GpuError {
         /// Human-readable list of the adapters and filters that were tried.
         tried: String,
     },
+    /// A setting (an environment variable, or the request field it fills)
+    /// has a value trajtrack does not know.
+    #[error("{variable}: {message}")]
+    Setting {
+        /// The environment variable.
+        variable: &'static str,
+        /// What is wrong with the value, and what is expected.
+        message: String,
+    },
     /// The adapter refused to create a device.
     #[error("adapter `{adapter}` refused to create a device: {source}")]
     RequestDevice {

@@ -13,6 +13,9 @@ pub const PRELUDE: &[WgslConst] = &[
     WgslConst::U32("NONE", sparse::NONE),
     WgslConst::U32("CHUNK", sparse::CHUNK as u32),
     WgslConst::U32("CONV_TILE", sparse::CONV_TILE as u32),
+    WgslConst::U32("TILED_SITES", sparse::TILED_SITES as u32),
+    WgslConst::U32("TILED_LANES", sparse::TILED_LANES as u32),
+    WgslConst::U32("TILED_QUADS", sparse::TILED_QUADS as u32),
     WgslConst::U32("SITE_GROUP", sparse::SITE_GROUP as u32),
     WgslConst::U32("MAX_HEAD_DIM", attention::MAX_HEAD_DIM as u32),
     WgslConst::U32("ACC_WORDS", voxelize::ACC_WORDS as u32),
@@ -85,6 +88,7 @@ pub mod pool;
 pub mod softmax;
 pub mod sparse;
 pub mod sparse_conv;
+pub mod variant;
 pub mod voxelize;
 
 /// One kernel entry point as the host calls it: its shader, its parameter

@@ -7,8 +7,14 @@
 //! for submanifold convs (one per stage, shared by its layers) and
 //! [`strided_set`](super::sparse::strided_set) for the strided ones. The conv
 //! is dispatched indirectly from the output set's GPU-side count.
+//!
+//! The conv has two variants (`ops::variant`, docs/gpu-runtime.md §5.3),
+//! recorded by the device's [`KernelVariant`]: [`SPARSE_CONV`] for lavapipe
+//! and [`SPARSE_CONV_TILED`] for hardware adapters. Both sum every output
+//! in the same order, so they agree to rounding.
 
-use super::sparse::{ActiveSet, MAX_GROUPS, SparseGrid, SparseRef, TAPS};
+use super::sparse::{ActiveSet, MAX_GROUPS, SparseGrid, SparseRef, TAPS, TILED_QUADS};
+use super::variant::KernelVariant;
 use super::{Kernel, Optional, check_len, groups};
 use crate::gpu::{Dispatch, GpuError, ProgramBuilder, TensorId};
 use crate::shader;
@@ -18,7 +24,7 @@ use std::collections::HashMap;
 const MAX_LANES: usize = 64;
 
 wgsl_struct! {
-    /// Parameters of `sparse_conv.wgsl`'s `conv`.
+    /// Parameters of `sparse_conv.wgsl`'s `conv` and `conv_tiled`.
     pub struct SparseConvParams as "Params" {
         /// Input channels.
         pub cin: u32,
@@ -40,10 +46,22 @@ pub const SPARSE_CONV: Kernel<SparseConvParams, 7> = Kernel::new(
     "conv",
     ["x", "wt", "bias", "nbr", "count", "y", "res"],
 )
-.with_optional(&[Optional {
+.with_optional(RESIDUAL);
+
+/// The conv's optional residual `res`, flagged by `residual`.
+const RESIDUAL: &[Optional] = &[Optional {
     tensor: "res",
     flag: "residual",
-}]);
+}];
+
+/// `sparse_conv.wgsl`'s tiled conv for hardware adapters (override
+/// `QUADS`), with the bindings and parameters of [`SPARSE_CONV`].
+pub const SPARSE_CONV_TILED: Kernel<SparseConvParams, 7> = Kernel::new(
+    shader!("sparse_conv.wgsl", super::PRELUDE),
+    "conv_tiled",
+    ["x", "wt", "bias", "nbr", "count", "y", "res"],
+)
+.with_optional(RESIDUAL);
 
 wgsl_struct! {
     /// Parameters of the dense BEV scatter (`sparse_conv.wgsl`).
@@ -150,11 +168,6 @@ pub fn sparse_conv(
     check_len(b, bias, s.cout, "sparse conv bias")?;
     check_len(b, nbr, TAPS * out.cap, "neighbour table")?;
     check_len(b, y, out.cap * s.cout, "sparse conv output")?;
-    // Two quads per lane once that still leaves 8 lanes (a full lavapipe vector).
-    let quads = s.cout.div_ceil(4);
-    let wide = quads >= 16;
-    let lanes = quads.div_ceil(if wide { 2 } else { 1 }).min(MAX_LANES);
-    let constants = [("LANES", lanes as f64), ("WIDE", f64::from(u8::from(wide)))];
     if let Some(r) = residual {
         check_len(b, r, out.cap * s.cout, "sparse conv residual")?;
     }
@@ -167,7 +180,22 @@ pub fn sparse_conv(
     };
     let res = residual.unwrap_or_else(|| b.absent());
     let bind = [x, w, bias, nbr, out.count, y, res];
-    SPARSE_CONV.step(b, "sparse_conv", &constants, &p, bind, out.per_tile())
+    let quads = s.cout.div_ceil(4);
+    match b.gpu().kernel_variant {
+        KernelVariant::Lavapipe => {
+            // Two quads per lane once that still leaves 8 lanes (a full lavapipe vector).
+            let wide = quads >= 16;
+            let lanes = quads.div_ceil(if wide { 2 } else { 1 }).min(MAX_LANES);
+            let constants = [("LANES", lanes as f64), ("WIDE", f64::from(u8::from(wide)))];
+            SPARSE_CONV.step(b, "sparse_conv", &constants, &p, bind, out.per_tile())
+        }
+        KernelVariant::Tiled => {
+            // Channel tiles of a power of two quads, 2..=TILED_QUADS.
+            let tile = quads.next_power_of_two().clamp(2, TILED_QUADS);
+            let constants = [("QUADS", tile as f64)];
+            SPARSE_CONV_TILED.step(b, "sparse_conv", &constants, &p, bind, out.per_tile())
+        }
+    }
 }
 
 /// How the output sites of a reference conv relate to its input sites.

@@ -330,10 +330,9 @@ fn optional_inputs_declared() {
         v.sort_unstable();
         v
     };
-    assert_eq!(
-        declared(sparse_conv::SPARSE_CONV.contract()),
-        [("res", "residual")]
-    );
+    for conv in [sparse_conv::SPARSE_CONV, sparse_conv::SPARSE_CONV_TILED] {
+        assert_eq!(declared(conv.contract()), [("res", "residual")]);
+    }
     assert_eq!(
         declared(glue::APPEND_TOKEN.contract()),
         [("app_prev", "has_prev"), ("app_y", "has_prev")]
@@ -395,6 +394,7 @@ fn softmax_wgsl() {
 fn sparse_conv_wgsl() {
     check_shader(&[
         sparse_conv::SPARSE_CONV.contract(),
+        sparse_conv::SPARSE_CONV_TILED.contract(),
         sparse_conv::BEV_ZERO.contract(),
         sparse_conv::BEV_SCATTER.contract(),
     ]);

@@ -12,5 +12,6 @@ mod dispatch_count;
 mod gpu_environment;
 mod gpu_runtime;
 mod kernel_contract;
+mod kernel_variants;
 mod ops;
 mod sparse_ops;

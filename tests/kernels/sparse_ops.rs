@@ -9,11 +9,12 @@
 
 use crate::common;
 
+use crate::kernel_variants::variant_gpu;
 use common::{assert_close, gpu, poison, rng, uniform};
 use rand::Rng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
-use trajtrack::gpu::{Program, ProgramBuilder, TensorId};
+use trajtrack::gpu::{Gpu, Program, ProgramBuilder, TensorId};
 use trajtrack::ops::sparse::{
     ActiveSet, SparseGrid, SparseRef, TAPS, strided_set, strided_set_ref, strided_table_ref,
     subm_table, subm_table_ref,
@@ -22,6 +23,7 @@ use trajtrack::ops::sparse_conv::{
     ConvKind, SparseConvShape, pack_weights, sparse_conv, sparse_conv_ref, to_dense_bev,
     to_dense_bev_ref,
 };
+use trajtrack::ops::variant::KernelVariant;
 use trajtrack::ops::voxelize::{
     CropItem, CropShape, Cropped, NONE, VoxelGrid, Voxels, crop, crop_ref, voxelize, voxelize_ref,
 };
@@ -668,11 +670,13 @@ struct ConvRun {
     y: TensorId,
 }
 
-/// Builds and runs one conv over the sites `keys` with features `x`:
-/// submanifold when `strided_cap` is `None`, else k3 s2 p1 into a set of
-/// that capacity. The output is NaN-poisoned before the run.
+/// Builds and runs one conv over the sites `keys` with features `x` on
+/// `gpu` (its kernel variant): submanifold when `strided_cap` is `None`,
+/// else k3 s2 p1 into a set of that capacity. The output is NaN-poisoned
+/// before the run.
 #[allow(clippy::too_many_arguments)]
 fn run_conv(
+    gpu: &'static Gpu,
     grid: SparseGrid,
     keys: &[u32],
     s: &SparseConvShape,
@@ -683,7 +687,7 @@ fn run_conv(
     strided_cap: Option<usize>,
 ) -> ConvRun {
     let cap = keys.len() + 1;
-    let mut b = ProgramBuilder::new(gpu());
+    let mut b = ProgramBuilder::new(gpu);
     let si = SiteInput::new(&mut b, "s0", grid, keys, cap);
     let (set, nbr) = match strided_cap {
         None => (
@@ -742,7 +746,7 @@ fn subm_conv_matches_references() {
         let w = uniform(&mut r, cout * TAPS * cin);
         let bias = uniform(&mut r, cout);
         let rows_in = residual.then_some(&res_rows[..]);
-        let mut run = run_conv(grid, &keys, &s, &x, &w, &bias, rows_in, None);
+        let mut run = run_conv(gpu(), grid, &keys, &s, &x, &w, &bias, rows_in, None);
         let (p, set) = (&run.p, run.set);
         assert_eq!(&p.read::<u32>(set.keys)[..n], &keys[..], "active set");
         let table = table_rows(p, run.nbr, set.cap, n);
@@ -794,7 +798,7 @@ fn subm_conv_covers_more_tiles_than_one_dispatch() {
     let (input, x) = random_features(&mut r, grid, &keys, s.cin);
     let w = uniform(&mut r, s.cout * TAPS * s.cin);
     let bias = uniform(&mut r, s.cout);
-    let run = run_conv(grid, &keys, &s, &x, &w, &bias, None, None);
+    let run = run_conv(gpu(), grid, &keys, &s, &x, &w, &bias, None, None);
     assert_eq!(run.p.read::<u32>(run.set.count)[0] as usize, keys.len());
     let reference = sparse_conv_ref(&s, ConvKind::Submanifold, &input, &keys, &w, &bias, None);
     assert_close(
@@ -805,15 +809,22 @@ fn subm_conv_covers_more_tiles_than_one_dispatch() {
     );
 }
 
+/// A grid of `batch` items of [d, h, w].
+const fn grid(batch: usize, d: usize, h: usize, w: usize) -> SparseGrid {
+    SparseGrid { batch, d, h, w }
+}
+
+/// Strided conv cases: grid, density of active input sites, cin, cout.
+const STRIDED_CASES: [(SparseGrid, f64, usize, usize); 3] = [
+    (grid(2, 5, 8, 9), 0.15, 6, 13),
+    (grid(3, 6, 7, 4), 0.3, 16, 32),
+    (grid(2, 21, 32, 32), 0.01, 4, 8),
+];
+
 #[test]
 fn strided_conv_matches_references() {
     let mut r = rng("strided conv");
-    let grid = |batch, d, h, w| SparseGrid { batch, d, h, w };
-    for (grid, density, cin, cout) in [
-        (grid(2, 5, 8, 9), 0.15, 6, 13),
-        (grid(3, 6, 7, 4), 0.3, 16, 32),
-        (grid(2, 21, 32, 32), 0.01, 4, 8),
-    ] {
+    for (grid, density, cin, cout) in STRIDED_CASES {
         let keys = random_keys(&mut r, &grid, density);
         let out_keys = strided_set_ref(&grid, &keys);
         let m = out_keys.len();
@@ -825,7 +836,7 @@ fn strided_conv_matches_references() {
         let (input, x) = random_features(&mut r, grid, &keys, cin);
         let w = uniform(&mut r, cout * TAPS * cin);
         let bias = vec![0.0; cout];
-        let run = run_conv(grid, &keys, &s, &x, &w, &bias, None, Some(m + 7));
+        let run = run_conv(gpu(), grid, &keys, &s, &x, &w, &bias, None, Some(m + 7));
         let (p, set) = (&run.p, run.set);
         assert_eq!(
             p.read::<u32>(set.count),
@@ -879,7 +890,7 @@ fn strided_overflow_sets_the_flag_and_stays_in_bounds() {
     let (input, x) = random_features(&mut r, grid, &keys, 3);
     let w = uniform(&mut r, 5 * TAPS * 3);
     let bias = uniform(&mut r, 5);
-    let run = run_conv(grid, &keys, &s, &x, &w, &bias, None, Some(out_cap));
+    let run = run_conv(gpu(), grid, &keys, &s, &x, &w, &bias, None, Some(out_cap));
     let (p, set) = (&run.p, run.set);
     let total = out_keys.len() as u32;
     assert_eq!(p.read::<u32>(set.count), &[out_cap as u32, total, 1, 0]);
@@ -892,6 +903,129 @@ fn strided_overflow_sets_the_flag_and_stays_in_bounds() {
         &flatten(&reference),
         TOL,
     );
+}
+
+// ---- sparse conv variants (docs/gpu-runtime.md §5.3) ---------------------------
+
+/// Relative L2 tolerance between the variants' outputs: the same sums in
+/// the same order, so they differ only where a compiler fuses a
+/// multiply-add in one and not the other.
+const VARIANT_TOL: f64 = 1e-5;
+
+/// Runs one conv (as [`run_conv`]) under every kernel variant: each
+/// output (NaN-poisoned before each run) matches the f64 reference within
+/// [`TOL`] and is bitwise the same on a second run; the tiled output
+/// matches the lavapipe one within [`VARIANT_TOL`].
+#[allow(clippy::too_many_arguments)]
+fn conv_by_variants(
+    what: &str,
+    grid: SparseGrid,
+    keys: &[u32],
+    s: &SparseConvShape,
+    (input, x): (&SparseRef, &[f32]),
+    (krsc, bias): (&[f32], &[f32]),
+    residual: Option<(&SparseRef, &[f32])>,
+    strided_cap: Option<usize>,
+) {
+    let (kind, out_keys) = match strided_cap {
+        None => (ConvKind::Submanifold, keys.to_vec()),
+        Some(_) => (ConvKind::Strided, strided_set_ref(&grid, keys)),
+    };
+    let res = residual.map(|r| r.0);
+    let reference = sparse_conv_ref(s, kind, input, &out_keys, krsc, bias, res);
+    let mut outs = Vec::new();
+    for v in KernelVariant::ALL {
+        let rows_in = residual.map(|r| r.1);
+        let mut run = run_conv(
+            variant_gpu(v),
+            grid,
+            keys,
+            s,
+            x,
+            krsc,
+            bias,
+            rows_in,
+            strided_cap,
+        );
+        let n = out_keys.len();
+        assert_eq!(
+            &run.p.read::<u32>(run.set.keys)[..n],
+            &out_keys[..],
+            "{what}, {v}: sites"
+        );
+        let out = rows(&run.p, &run.set, run.y, s.cout);
+        let at = format!("{what} {s:?}, {n} sites, {v}");
+        assert_close(
+            &format!("{at} vs reference"),
+            &out,
+            &flatten(&reference),
+            TOL,
+        );
+        run.p.write(run.y, &poison(run.set.cap * s.cout)).unwrap();
+        run.p.run().unwrap();
+        let again = rows(&run.p, &run.set, run.y, s.cout);
+        let same = out
+            .iter()
+            .zip(&again)
+            .all(|(a, b)| a.to_bits() == b.to_bits());
+        assert!(same, "{at}: second run differs");
+        outs.push(out);
+    }
+    let lavapipe: Vec<f64> = outs[0].iter().map(|&v| v as f64).collect();
+    assert_close(
+        &format!("{what} {s:?}, tiled vs lavapipe"),
+        &outs[1],
+        &lavapipe,
+        VARIANT_TOL,
+    );
+}
+
+#[test]
+fn subm_conv_variants_match_the_reference_and_each_other() {
+    let mut r = rng("subm conv variants");
+    // Odd site counts (several 64-site tiles, the last one partial), batch
+    // 3 and 2; channels below, at and above one staged chunk (8) and one
+    // channel tile (32 quads), odd ones included.
+    for (grid, density, cin, cout, relu, residual) in [
+        (grid(3, 5, 7, 9), 0.25, 4, 16, true, false),
+        (grid(3, 5, 7, 9), 0.25, 5, 11, true, true),
+        (grid(3, 5, 7, 9), 0.25, 3, 130, false, false),
+        (grid(3, 5, 7, 9), 0.25, 13, 37, true, true),
+        (grid(3, 5, 7, 9), 0.25, 6, 3, false, true),
+        (grid(2, 21, 32, 32), 0.03, 8, 8, true, false),
+        (grid(2, 11, 16, 16), 0.1, 32, 32, true, true),
+    ] {
+        let keys = random_keys(&mut r, &grid, density);
+        let s = SparseConvShape { cin, cout, relu };
+        let (input, x) = random_features(&mut r, grid, &keys, cin);
+        let (res, res_rows) = random_features(&mut r, grid, &keys, cout);
+        let w = uniform(&mut r, cout * TAPS * cin);
+        let bias = uniform(&mut r, cout);
+        let residual = residual.then_some((&res, &res_rows[..]));
+        let (x, w) = ((&input, &x[..]), (&w[..], &bias[..]));
+        conv_by_variants("subm", grid, &keys, &s, x, w, residual, None);
+    }
+}
+
+#[test]
+fn strided_conv_variants_match_the_reference_and_each_other() {
+    let mut r = rng("strided conv variants");
+    let wide = (grid(2, 11, 16, 16), 0.2, 9, 70);
+    for (grid, density, cin, cout) in STRIDED_CASES.into_iter().chain([wide]) {
+        let keys = random_keys(&mut r, &grid, density);
+        let (input, x) = random_features(&mut r, grid, &keys, cin);
+        let w = uniform(&mut r, cout * TAPS * cin);
+        let bias = uniform(&mut r, cout);
+        // ReLU on for even cin, off for odd.
+        let s = SparseConvShape {
+            relu: cin % 2 == 0,
+            cin,
+            cout,
+        };
+        let cap = strided_set_ref(&grid, &keys).len() + 7;
+        let (x, w) = ((&input, &x[..]), (&w[..], &bias[..]));
+        conv_by_variants("strided", grid, &keys, &s, x, w, None, Some(cap));
+    }
 }
 
 #[test]

@@ -14,8 +14,9 @@ use rand::Rng;
 use safetensors::tensor::TensorView;
 use safetensors::{Dtype, SafeTensors};
 use stage1_common::{clouds, dense_fixture, fixture, fixture_paths, io_tensor};
+use std::sync::OnceLock;
 use trajtrack::geometry::{Box3, PointCloud};
-use trajtrack::gpu::ProgramBuilder;
+use trajtrack::gpu::{AdapterRequest, Gpu, ProgramBuilder};
 use trajtrack::model::stage1::backbone::{capacities, sparse_backbone};
 use trajtrack::model::stage1::config::Stage1Config;
 use trajtrack::model::stage1::dense::dense_tail;
@@ -25,6 +26,7 @@ use trajtrack::model::stage1::program::{Stage1Spec, Stage1Tensors};
 use trajtrack::model::step::Standalone;
 use trajtrack::model::weights::{TensorSelection, TensorSpec, WeightFile, WeightsError};
 use trajtrack::ops::sparse::SparseGrid;
+use trajtrack::ops::variant::{KernelChoice, KernelVariant};
 use trajtrack::ops::voxelize::{CropItem, CropShape, VoxelGrid, crop, voxelize};
 
 #[test]
@@ -76,9 +78,28 @@ struct StageOutput {
     features: Vec<f32>,
 }
 
+/// The test device (`common::gpu`'s adapter, timestamps on) with the
+/// tiled kernel variant forced through the request (docs/gpu-runtime.md
+/// §5.3), for the golden comparisons under that variant.
+fn tiled_gpu() -> &'static Gpu {
+    static GPU: OnceLock<Gpu> = OnceLock::new();
+    GPU.get_or_init(|| {
+        let request = AdapterRequest::from_env()
+            .with_profile(true)
+            .with_kernels(KernelChoice::Forced(KernelVariant::Tiled));
+        let gpu = Gpu::new(&request).unwrap_or_else(|e| panic!("no GPU adapter: {e}"));
+        eprintln!("adapter: {}", gpu.describe());
+        gpu
+    })
+}
+
 /// The GPU BEV map [2, C·D, 16, 16] and every sparse stage's output for
-/// the fixture's two crops under `w`.
-fn backbone_outputs(w: &Stage1Weights, io: &WeightFile) -> (Vec<f32>, Vec<StageOutput>) {
+/// the fixture's two crops under `w`, on `gpu`.
+fn backbone_outputs(
+    gpu: &'static Gpu,
+    w: &Stage1Weights,
+    io: &WeightFile,
+) -> (Vec<f32>, Vec<StageOutput>) {
     // The fixture's crops are already in the reference box frame, so the GPU
     // crop uses the identity box; then voxelize → backbone → dense BEV.
     let cfg = &w.config;
@@ -95,7 +116,7 @@ fn backbone_outputs(w: &Stage1Weights, io: &WeightFile) -> (Vec<f32>, Vec<StageO
         CropItem::new([0.0; 3], identity, 0, n.0 as u32),
         CropItem::new([0.0; 3], identity, n.0 as u32, n.1 as u32),
     ];
-    let mut b = ProgramBuilder::new(gpu());
+    let mut b = ProgramBuilder::new(gpu);
     let tc = b.constant("cloud", &cloud);
     let ti = b.constant("items", &items);
     let shape = CropShape {
@@ -135,7 +156,7 @@ fn backbone_outputs(w: &Stage1Weights, io: &WeightFile) -> (Vec<f32>, Vec<StageO
 
 /// The GPU BEV map of the fixture's two crops under `w`.
 fn backbone_bev(w: &Stage1Weights, io: &WeightFile) -> Vec<f32> {
-    backbone_outputs(w, io).0
+    backbone_outputs(gpu(), w, io).0
 }
 
 /// Prints max |out − ref| / max |ref|, the per-layer figure of the report.
@@ -186,11 +207,20 @@ fn rows_in_spconv_order(io: &WeightFile, name: &str, stage: &StageOutput, c: usi
 
 #[test]
 fn every_sparse_stage_matches_pytorch_spconv_reference() {
-    // The same active sites (b, z, y, x) as spconv and the same features
-    // site by site, for each stage; then the dense BEV of the last stage.
+    sparse_stages_match_spconv(gpu());
+}
+
+#[test]
+fn every_sparse_stage_matches_spconv_with_tiled_kernels() {
+    sparse_stages_match_spconv(tiled_gpu());
+}
+
+/// The same active sites (b, z, y, x) as spconv and the same features
+/// site by site, for each stage; then the dense BEV of the last stage.
+fn sparse_stages_match_spconv(gpu: &'static Gpu) {
     let (w, io) = fixture();
     let cfg = &w.config;
-    let (bev, stages) = backbone_outputs(&w, &io);
+    let (bev, stages) = backbone_outputs(gpu, &w, &io);
     for (k, (stage, &c)) in stages.iter().zip(&cfg.backbone_channels[1..]).enumerate() {
         let name = format!("sparse.conv{}", k + 1);
         let rows = rows_in_spconv_order(&io, &name, stage, c);
@@ -223,15 +253,24 @@ fn a_stage1_file_missing_tensors_reports_them_all() {
 
 #[test]
 fn a_whole_stage1_step_matches_the_reference_and_moves_the_box() {
-    // Put the fixture's box-frame crops back into a global frame around a
-    // reference box; the program must crop them back, run both stages of
-    // the network in one submit and apply c + R·(dx, dy, dz).
+    whole_step_matches_the_reference(gpu());
+}
+
+#[test]
+fn a_whole_stage1_step_matches_the_reference_with_tiled_kernels() {
+    whole_step_matches_the_reference(tiled_gpu());
+}
+
+/// Puts the fixture's box-frame crops back into a global frame around a
+/// reference box; the program on `gpu` must crop them back, run both
+/// stages of the network in one submit and apply c + R·(dx, dy, dz).
+fn whole_step_matches_the_reference(gpu: &'static Gpu) {
     let (w, io) = fixture();
     let reference = Box3::new(DVec3::new(20.0, 5.0, 0.8), DVec3::new(1.9, 4.5, 1.6), 0.4);
     let (prev, this) = clouds(&io);
     let (prev, this) = (to_global(&reference, prev), to_global(&reference, this));
     // 4096 rows: both targets' crops of both frames, shared.
-    let mut step = Standalone::<Stage1Tensors>::new(gpu(), Stage1Spec::new(&w, 2, 4096)).unwrap();
+    let mut step = Standalone::<Stage1Tensors>::new(gpu, Stage1Spec::new(&w, 2, 4096)).unwrap();
     // Two targets with the same box: batching must not mix them.
     let out = step
         .run_clouds(&prev, &this, &[reference, reference])

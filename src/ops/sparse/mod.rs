@@ -19,6 +19,7 @@ pub use reference::{
     SparseRef, active_set_ref, strided_set_ref, strided_table_ref, subm_table_ref,
 };
 
+use super::variant::KernelVariant;
 use super::{Kernel, check_len, groups, indirect::dispatch_args};
 use crate::gpu::{Dispatch, GpuError, ProgramBuilder, TensorId};
 use crate::shader;
@@ -29,9 +30,18 @@ use crate::shader;
 pub const NONE: u32 = u32::MAX;
 /// Number of kernel offsets of a 3×3×3 convolution.
 pub const TAPS: usize = 27;
-/// Output sites per workgroup of the sparse convolution (`CONV_TILE` of the
-/// WGSL prelude).
+/// Output sites per workgroup of the lavapipe sparse convolution
+/// (`CONV_TILE` of the WGSL prelude).
 pub const CONV_TILE: usize = 8;
+/// Output sites per workgroup of the tiled sparse convolution
+/// (`TILED_SITES` of the WGSL prelude).
+pub const TILED_SITES: usize = 64;
+/// Invocations per workgroup of the tiled sparse convolution
+/// (`TILED_LANES` of the WGSL prelude).
+pub const TILED_LANES: usize = 128;
+/// Most quads of output channels of one channel tile of the tiled sparse
+/// convolution (`TILED_QUADS` of the WGSL prelude).
+pub const TILED_QUADS: usize = 32;
 /// Invocations per workgroup of the per-site kernels (`SITE_GROUP` of the
 /// WGSL prelude).
 pub const SITE_GROUP: usize = 64;
@@ -215,7 +225,7 @@ pub struct ActiveSet {
     pub count: TensorId,
     /// Indirect arguments: one invocation per site, [`SITE_GROUP`] per workgroup.
     pub site_args: TensorId,
-    /// Indirect arguments: [`CONV_TILE`] sites per workgroup, capped at one dispatch.
+    /// Indirect arguments: [`conv_tile`] sites per workgroup, capped at one dispatch.
     pub tile_args: TensorId,
 }
 
@@ -256,8 +266,9 @@ impl ActiveSet {
         }
     }
 
-    /// Dispatch with one workgroup per [`CONV_TILE`] active sites, at most
-    /// 65,535 workgroups (kernels stride over the remaining tiles).
+    /// Dispatch with one workgroup per [`conv_tile`] active sites (of the
+    /// device's kernel variant), at most 65,535 workgroups (kernels stride
+    /// over the remaining tiles).
     pub fn per_tile(&self) -> Dispatch {
         Dispatch::Indirect {
             args: self.tile_args,
@@ -310,14 +321,18 @@ impl ActiveSet {
             SITE_GROUP,
             cap_groups(SITE_GROUP),
         )?;
-        dispatch_args(
-            b,
-            self.count,
-            self.tile_args,
-            CONV_TILE,
-            cap_groups(CONV_TILE),
-        )?;
+        let tile = conv_tile(b.gpu().kernel_variant);
+        dispatch_args(b, self.count, self.tile_args, tile, cap_groups(tile))?;
         Ok(())
+    }
+}
+
+/// Output sites per workgroup of the sparse conv of `variant`: what
+/// [`ActiveSet::per_tile`] dispatches.
+pub fn conv_tile(variant: KernelVariant) -> usize {
+    match variant {
+        KernelVariant::Lavapipe => CONV_TILE,
+        KernelVariant::Tiled => TILED_SITES,
     }
 }
 

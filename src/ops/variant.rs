@@ -1,0 +1,123 @@
+//! Kernel variants: a kernel family may offer more than one implementation
+//! of the same op, each tuned for a kind of adapter, with the same result up
+//! to float rounding (docs/gpu-runtime.md §5.3).
+//!
+//! A device runs one [`KernelVariant`], chosen when it is opened
+//! ([`Gpu::kernel_variant`](crate::gpu::Gpu::kernel_variant)) from the adapter's device
+//! type ([`KernelVariant::for_device_type`]) unless the request forces one
+//! ([`KernelChoice`], `TRAJTRACK_KERNELS`). A family with variants reads
+//! the device's variant when it records a step
+//! ([`ProgramBuilder::gpu`](crate::gpu::ProgramBuilder::gpu)) and appends
+//! that variant's kernel; a family with one implementation ignores it.
+//! Families with variants: [`FAMILIES`].
+
+use std::fmt;
+use std::str::FromStr;
+
+/// The families that offer more than one variant (the others run the same
+/// kernels under every variant).
+pub const FAMILIES: &[&str] = &["sparse_conv"];
+
+/// One implementation of the kernel families that have variants.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum KernelVariant {
+    /// Tuned for Mesa's software adapter (lavapipe): few lanes, each
+    /// keeping many sums in registers, loads per multiply-add kept low.
+    Lavapipe,
+    /// Tuned for hardware adapters: workgroups of many lanes sharing
+    /// tiles staged in workgroup memory.
+    Tiled,
+}
+
+impl KernelVariant {
+    /// Every variant, in the order their names are listed.
+    pub const ALL: [KernelVariant; 2] = [Self::Lavapipe, Self::Tiled];
+
+    /// The variant's name, as `TRAJTRACK_KERNELS` spells it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Lavapipe => "lavapipe",
+            Self::Tiled => "tiled",
+        }
+    }
+
+    /// The variant for an adapter of device type `t`: [`Tiled`](Self::Tiled)
+    /// on discrete, integrated and virtual GPUs, [`Lavapipe`](Self::Lavapipe)
+    /// on the CPU (software) adapter and on adapters of unknown type.
+    pub fn for_device_type(t: wgpu::DeviceType) -> Self {
+        match t {
+            wgpu::DeviceType::DiscreteGpu
+            | wgpu::DeviceType::IntegratedGpu
+            | wgpu::DeviceType::VirtualGpu => Self::Tiled,
+            wgpu::DeviceType::Cpu | wgpu::DeviceType::Other => Self::Lavapipe,
+        }
+    }
+}
+
+impl fmt::Display for KernelVariant {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// A name that is no [`KernelVariant`]'s.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("`{value}` names no kernel variant (expected one of: lavapipe, tiled)")]
+pub struct UnknownVariant {
+    /// The name as given.
+    pub value: String,
+}
+
+impl FromStr for KernelVariant {
+    type Err = UnknownVariant;
+
+    /// Parses a variant's [`name`](Self::name), ignoring case and
+    /// surrounding blanks.
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        let wanted = s.trim().to_ascii_lowercase();
+        Self::ALL
+            .into_iter()
+            .find(|v| v.name() == wanted)
+            .ok_or_else(|| UnknownVariant {
+                value: s.to_string(),
+            })
+    }
+}
+
+/// How a device's kernel variant is chosen
+/// ([`AdapterRequest::kernels`](crate::gpu::AdapterRequest::kernels)).
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub enum KernelChoice {
+    /// By the adapter's device type ([`KernelVariant::for_device_type`]).
+    #[default]
+    ByDeviceType,
+    /// This variant, whatever the adapter.
+    Forced(KernelVariant),
+    /// A setting that names no variant; opening the device fails with it
+    /// (`GpuError::Setting`).
+    Unknown(UnknownVariant),
+}
+
+impl KernelChoice {
+    /// The choice a setting spells: unset or blank is
+    /// [`ByDeviceType`](Self::ByDeviceType), a variant's name forces it,
+    /// anything else is [`Unknown`](Self::Unknown).
+    pub fn from_setting(value: Option<&str>) -> Self {
+        match value.filter(|v| !v.trim().is_empty()) {
+            None => Self::ByDeviceType,
+            Some(v) => v.parse().map_or_else(Self::Unknown, Self::Forced),
+        }
+    }
+
+    /// The variant for an adapter of device type `t`, and why.
+    pub fn resolve(&self, t: wgpu::DeviceType) -> Result<(KernelVariant, String), UnknownVariant> {
+        match self {
+            Self::ByDeviceType => Ok((
+                KernelVariant::for_device_type(t),
+                format!("by device type ({t:?})"),
+            )),
+            Self::Forced(v) => Ok((*v, "forced".to_string())),
+            Self::Unknown(e) => Err(e.clone()),
+        }
+    }
+}
