@@ -79,8 +79,8 @@ struct StageOutput {
 }
 
 /// The test device (`common::gpu`'s adapter, timestamps on) with the
-/// tiled kernel variant forced through the request (docs/gpu-runtime.md
-/// §5.3), for the golden comparisons under that variant.
+/// tiled kernel variant forced through the request
+/// (docs/gpu-runtime.md §5.3), for the golden comparisons under it.
 fn tiled_gpu() -> &'static Gpu {
     static GPU: OnceLock<Gpu> = OnceLock::new();
     GPU.get_or_init(|| {
