@@ -112,3 +112,8 @@ fn check(weights: &str, preset: SensorPreset) {
 fn nuscenes_car_predicts_no_motion_for_parked_cars() {
     check("lite-car.safetensors", SensorPreset::Nuscenes);
 }
+
+#[test]
+fn kitti_car_predicts_no_motion_for_parked_cars() {
+    check("lite-kitti-car.safetensors", SensorPreset::Kitti);
+}
