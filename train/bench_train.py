@@ -46,7 +46,7 @@ def main(argv=None) -> dict:
     source = train.OnlineBatches(sampler, s1cfg, args.batch_size)
     if args.preload:
         for cloud in {c for t in tracklets for c in t.clouds}:
-            store.get(cloud)
+            store.cell_cloud(cloud)
     model = train.TrajTrackTrain(s1cfg, imm_cfg)
     optim = torch.optim.AdamW(train.param_groups(model, 1e-5), lr=1e-3)
     model.train()

@@ -112,9 +112,6 @@ class CellCloud:
         self.keys, self.starts = np.unique(key[order], return_index=True)
         self.starts = np.append(self.starts, len(order))
 
-    def __len__(self) -> int:
-        return len(self.points)
-
     def all(self) -> np.ndarray:
         """Every point, in the original order."""
         out = np.empty_like(self.points)
