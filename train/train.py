@@ -216,6 +216,8 @@ def parse_args(argv=None):
     p.add_argument("--export", type=Path, default=None)
     p.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
     p.add_argument("--threads", type=int, default=1, help="torch threads (spconv CPU needs 1)")
+    p.add_argument("--reverse", type=float, default=0.0,
+                   help="share of Stage 1 pairs run backwards in time (0: the released sampler)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--log-every", type=int, default=10)
     p.add_argument("--log-file", type=Path, default=None, help="append JSON lines of the losses here")
@@ -243,7 +245,7 @@ def main(argv=None) -> dict:
     sampler = TrainSampler(tracklets, store, s1cfg.point_cloud_range, history_len=imm_cfg.history_len,
                            horizon=imm_cfg.horizon,
                            current_future_index=imm_cfg.alignment["current_future_index"],
-                           seed=args.seed * 1000 + rank)
+                           reverse=args.reverse, seed=args.seed * 1000 + rank)
     if len(sampler) == 0:
         raise SystemExit(f"no {args.category} tracklets in {args.data} split {args.split}")
     model = TrajTrackTrain(s1cfg, imm_cfg).to(device)

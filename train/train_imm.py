@@ -16,7 +16,9 @@ alignment (from frame 7 on, the history ends at t − 4), 0 ends the history
 at t − 1 so that the first future step is frame t (the online default).
 
 Losses and optimiser are `train.py`'s (mse + one-to-one KL clipped at 2 +
-best-of-K; AdamW 1e-3). `--resume` continues from `--checkpoint`.
+best-of-K; AdamW 1e-3), plus by default the prior-mean loss
+(`--mean-weight`, `IMM.prior_mean_loss`): b_global is the prior-mean
+decode, which the released losses never train directly. `--resume` continues from `--checkpoint`.
 `--evaluate` prints, per file, the prior-mean ADE/FDE over the 12 steps,
 best-of-K ADE/FDE, constant velocity's, and the error at the step that
 targets frame t (what b_global is made of), in metres.
@@ -148,6 +150,16 @@ def write_into(imm: IMM, into: Path, out: Path, record: dict) -> None:
     tmp.replace(out)
 
 
+def save_checkpoint(path: Path, imm: IMM, optim, state: dict, run_s: float) -> None:
+    """Model, optimizer and counters (`elapsed_s` including this run's
+    `run_s` so far), written atomically."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    torch.save({"model": imm.state_dict(), "optimizer": optim.state_dict(),
+                "state": {**state, "elapsed_s": state["elapsed_s"] + run_s}}, tmp)
+    tmp.replace(path)
+
+
 def main(argv=None) -> dict:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--trajectories", nargs="+", type=Path, help="training JSON lines")
@@ -160,9 +172,13 @@ def main(argv=None) -> dict:
     p.add_argument("--max-minutes", type=float, default=10.0)
     p.add_argument("--max-steps", type=int, default=None)
     p.add_argument("--checkpoint", type=Path)
+    p.add_argument("--checkpoint-minutes", type=float, default=5.0,
+                   help="also write --checkpoint this often during the run")
     p.add_argument("--resume", action="store_true")
     p.add_argument("--into", type=Path, help="Stage 1 weight file the IMM is written into")
     p.add_argument("--export", type=Path, help="output file (default: --into)")
+    p.add_argument("--mean-weight", type=float, default=1.0,
+                   help="weight of the prior-mean loss (0: the released losses only)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--log-every", type=int, default=50)
@@ -189,6 +205,7 @@ def main(argv=None) -> dict:
             print(f"resumed {args.checkpoint} at step {state['step']}", flush=True)
         rng = np.random.default_rng(args.seed + state["step"])
         start = time.time()
+        saved = start
         sums, count = {}, 0
         imm.train()
         while args.max_steps is None or state["step"] < args.max_steps:
@@ -198,6 +215,9 @@ def main(argv=None) -> dict:
             hist, heading, fut, mask = tensors(w, idx)
             losses = imm.losses(hist, heading, fut, mask, sample_k=imm.cfg.num_samples)
             total = losses["mse_loss"] + losses["kld_loss"] + losses["sample_loss"]
+            if args.mean_weight > 0:
+                losses["mean_loss"] = imm.prior_mean_loss(hist, heading, fut, mask)
+                total = total + args.mean_weight * losses["mean_loss"]
             optim.zero_grad(set_to_none=True)
             total.backward()
             torch.nn.utils.clip_grad_norm_(imm.parameters(), 35.0)
@@ -207,17 +227,20 @@ def main(argv=None) -> dict:
             for k, v in losses.items():
                 sums[k] = sums.get(k, 0.0) + float(v.detach())
             count += 1
+            if args.checkpoint and time.time() - saved > 60 * args.checkpoint_minutes:
+                save_checkpoint(args.checkpoint, imm, optim, state, time.time() - start)
+                saved = time.time()
             if state["step"] % args.log_every == 0:
                 el = state["elapsed_s"] + time.time() - start
                 print(f"step {state['step']} {el / 60:5.1f} min | "
                       + " ".join(f"{k} {v / count:.4f}" for k, v in sums.items()), flush=True)
                 sums, count = {}, 0
-        state["elapsed_s"] += time.time() - start
         if args.checkpoint:
-            args.checkpoint.parent.mkdir(parents=True, exist_ok=True)
-            torch.save({"model": imm.state_dict(), "optimizer": optim.state_dict(), "state": state}, args.checkpoint)
+            save_checkpoint(args.checkpoint, imm, optim, state, time.time() - start)
+        state["elapsed_s"] += time.time() - start
         result["training"] = {"category": args.category, "files": [str(x) for x in args.trajectories],
                               "trajectories": len(tr), "windows": n, "batch_size": args.batch_size,
+                              "mean_weight": args.mean_weight,
                               **state}
         print(json.dumps(result["training"]), flush=True)
         if args.into:

@@ -125,3 +125,65 @@ def test_kld_is_all_pairs():
         for j in range(3)
     )
     assert torch.allclose(kl.sum(), manual)
+
+
+def test_decode_gradients_match_a_graph_through_every_pass():
+    # decode() runs the passes before the last without autograd: their
+    # outputs enter the next pass detached, so the gradients are the same
+    # as with the whole loop recorded (a copy of the plain loop below).
+    model = small_model().train()
+    pre, heading = inputs(3)
+    fut = pre[:, -1:] + torch.cumsum(torch.full((3, 12, 2), 0.1), dim=1)
+    mask = torch.ones(3, 12, dtype=torch.bool)
+
+    def grads():
+        model.zero_grad()
+        torch.manual_seed(5)
+        losses = model.losses(pre, heading, fut, mask, sample_k=3)
+        sum(losses.values()).backward()
+        return {n: p.grad.clone() for n, p in model.named_parameters() if p.grad is not None}
+
+    fast = grads()
+    dec = model.decoder
+
+    def plain_decode(data, z, sample_num):
+        b = z.shape[0]
+        sn_last = data["pre_motion_scene_norm"][:, -1:].unsqueeze(2).expand(-1, -1, sample_num, -1)
+        z_in = z.reshape(b, 1, sample_num, z.shape[-1])
+        hv = data["heading_vec"].unsqueeze(1).expand(-1, sample_num, -1).unsqueeze(1)
+        dec_in = torch.cat([sn_last, z_in, hv], dim=-1)
+        for _ in range(dec.cfg.horizon):
+            seq_out = dec.head(dec.body(data, dec.pos_encoder(dec.input_fc(dec_in)), sample_num)) + sn_last
+            dec_in = torch.cat([dec_in, torch.cat([seq_out[:, -1:].detach(), z_in, hv], dim=-1)], dim=1)
+        return seq_out
+
+    dec.decode = plain_decode
+    try:
+        slow = grads()
+    finally:
+        del dec.decode
+    assert fast.keys() == slow.keys() and fast
+    for n in fast:
+        assert torch.allclose(fast[n], slow[n], rtol=1e-5, atol=1e-7), n
+
+
+def test_prior_mean_loss_is_the_prior_mean_decode_error_and_trains_it():
+    model = small_model()
+    pre, heading = inputs(4)
+    fut = pre[:, -1:] + torch.cumsum(torch.full((4, 12, 2), 0.1), dim=1)
+    mask = torch.ones(4, 12, dtype=torch.bool)
+    mask[0, 7:] = False
+    with torch.no_grad():
+        mean = model.infer(pre, heading, sample_num=1, use_mean=True)[:, 0]
+        want = ((mean - fut) * mask.unsqueeze(-1)).pow(2).sum() / 4
+        got = model.prior_mean_loss(pre, heading, fut, mask)
+    assert torch.allclose(got, want, rtol=1e-6)
+    # Twenty Adam steps on it alone lower it (a loss that reached no
+    # parameter, or the wrong sign, would not).
+    opt = torch.optim.Adam(model.parameters(), lr=1e-2)
+    for _ in range(20):
+        opt.zero_grad()
+        model.prior_mean_loss(pre, heading, fut, mask).backward()
+        opt.step()
+    with torch.no_grad():
+        assert model.prior_mean_loss(pre, heading, fut, mask) < 0.5 * got

@@ -69,6 +69,32 @@ def test_reader_and_sampler(sim):
     np.testing.assert_allclose(s["box_label"], tr.boxes[prev].to_local(tr.boxes[this].center), atol=1e-5)
 
 
+def test_reverse_runs_the_pair_backwards(sim):
+    # --reverse 1: candidate 0 of frame t ≥ 1 is the pair t → t − 1, its
+    # label the GT motion back in frame t's box frame, its crops the other
+    # way round; with 0 the released pair t − 1 → t.
+    tracklets, store = load_nuscenes(sim, "pedestrian", "train")
+    cfg = preset("lite-pedestrian")
+    forward = TrainSampler(tracklets, store, cfg.point_cloud_range, flip=False, seed=1)
+    backward = TrainSampler(tracklets, store, cfg.point_cloud_range, flip=False, reverse=1.0, seed=1)
+    checked = 0
+    for a in range(len(forward) // 4):
+        tr, this, _ = forward.locate(4 * a)
+        if this == 0:
+            continue
+        f, b = forward.try_sample(4 * a), backward.try_sample(4 * a)
+        if f is None or b is None:
+            continue
+        moved = tr.boxes[this - 1].to_local(tr.boxes[this].center)
+        np.testing.assert_allclose(f["box_label"], moved, atol=1e-5)
+        np.testing.assert_allclose(b["box_label"], tr.boxes[this].to_local(tr.boxes[this - 1].center), atol=1e-5)
+        if np.linalg.norm(moved[:2]) > 0.3:
+            assert b["box_label"][:2] @ f["box_label"][:2] < 0  # backwards
+            assert not np.array_equal(b["this_points"], f["this_points"])
+        checked += 1
+    assert checked >= 5
+
+
 def test_imm_window_matches_the_rust_rule():
     # ImmConfig::window, H = 4, current_future_index = 3 (src/model/imm/config.rs).
     assert imm_window(1, 4, 3) == ([0, 0, 0, 0], 0)

@@ -61,6 +61,7 @@ def test_train_write_into_and_evaluate(trajectories, tmp_path):
                              "--checkpoint", str(tmp_path / "imm.pt"), "--into", str(stage1_file),
                              "--export", str(out), "--evaluate", str(trajectories)])
     assert result["training"]["step"] == 12
+    assert result["training"]["mean_weight"] == 1.0  # the prior-mean loss is on by default
     before, after = load_file(str(stage1_file)), load_file(str(out))
     assert before.keys() == after.keys()
     for k in before:
@@ -83,3 +84,26 @@ def test_train_write_into_and_evaluate(trajectories, tmp_path):
     again = train_imm.main(["--trajectories", str(trajectories), "--category", "car", "--max-steps", "14",
                             "--batch-size", "32", "--checkpoint", str(tmp_path / "imm.pt"), "--resume"])
     assert again["training"]["step"] == 14
+
+
+def test_checkpoint_is_written_during_the_run(trajectories, tmp_path, monkeypatch):
+    # --checkpoint-minutes 0: a checkpoint after every step, not only at the
+    # end, so a killed run resumes near where it stopped. The run is "killed"
+    # by making the final save fail; the periodic saves must still be there.
+    saves = []
+    real = train_imm.save_checkpoint
+
+    def counting(path, imm, optim, state, run_s):
+        saves.append(state["step"])
+        if state["step"] == 5 and len(saves) > 5:
+            raise KeyboardInterrupt  # the end-of-run save of step 5
+        real(path, imm, optim, state, run_s)
+
+    monkeypatch.setattr(train_imm, "save_checkpoint", counting)
+    ck = tmp_path / "imm.pt"
+    with pytest.raises(KeyboardInterrupt):
+        train_imm.main(["--trajectories", str(trajectories), "--category", "car", "--max-steps", "5",
+                        "--batch-size", "16", "--checkpoint", str(ck), "--checkpoint-minutes", "0"])
+    assert saves[:4] == [1, 2, 3, 4]
+    state = torch.load(ck, weights_only=False)["state"]
+    assert state["step"] >= 4 and state["elapsed_s"] > 0

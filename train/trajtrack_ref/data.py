@@ -408,13 +408,15 @@ class TrainSampler:
 
     def __init__(self, tracklets: List[Tracklet], store: CloudStore, point_range, *,
                  history_len: int = 4, horizon: int = 12, current_future_index: int = 3,
-                 num_candidates: int = 4, search_thr: int = 5, flip: bool = True, seed: int = 0):
+                 num_candidates: int = 4, search_thr: int = 5, flip: bool = True, reverse: float = 0.0,
+                 seed: int = 0):
         self.tracklets = [t for t in tracklets if t.boxes]
         self.store = store
         self.range = list(point_range)
         self.history_len, self.horizon = history_len, horizon
         self.current_future_index = current_future_index
         self.num_candidates, self.search_thr, self.flip = num_candidates, search_thr, flip
+        self.reverse = reverse
         lengths = np.array([len(t.boxes) for t in self.tracklets], dtype=np.int64)
         self.starts = np.concatenate([[0], np.cumsum(lengths)])
         self.rng = np.random.default_rng(seed)
@@ -439,7 +441,14 @@ class TrainSampler:
         tr, this, cand = self.locate(index)
         prev = max(this - 1, 0)
         rng = self.rng
-        prev_gt, this_gt = tr.boxes[prev], tr.boxes[this]
+        # Time reversal (`reverse`, not in the released sampler): the pair
+        # runs backwards, frame t as "previous" and t − 1 as "current", so
+        # motion along the heading is as often backwards as forwards. No
+        # draw when it is off, so the released stream of samples is kept.
+        src, dst = prev, this
+        if self.reverse > 0 and this > 0 and rng.random() < self.reverse:
+            src, dst = this, prev
+        prev_gt, this_gt = tr.boxes[src], tr.boxes[dst]
         if cand == 0:
             ref = prev_gt
             base = ref
@@ -448,10 +457,10 @@ class TrainSampler:
             ref = prev_gt.offset(o[0], o[1], o[2], 5.0 * o[3])
             n = rng.standard_normal(3)
             base = ref.offset(0.3 * n[0], 0.1 * n[1], 0.1 * n[2], 0.0)
-        this_pts = crop_window(self.store.cell_cloud(tr.clouds[this]), base.center, base.yaw, self.range)
+        this_pts = crop_window(self.store.cell_cloud(tr.clouds[dst]), base.center, base.yaw, self.range)
         if not self._count(this_pts) > self.search_thr:
             return None
-        prev_pts = crop_window(self.store.cell_cloud(tr.clouds[prev]), ref.center, ref.yaw, self.range)
+        prev_pts = crop_window(self.store.cell_cloud(tr.clouds[src]), ref.center, ref.yaw, self.range)
         label = base.to_local(this_gt.center)
         if self.flip and rng.random() < 0.5:
             prev_pts = prev_pts * np.array([1, -1, 1, 1], np.float32)

@@ -385,11 +385,17 @@ class DecoderModules(nn.Module):
         heading = data["heading_vec"].unsqueeze(1).expand(-1, sample_num, -1).unsqueeze(1)
         dec_in = torch.cat([sn_last, z_in, heading], dim=-1)
         seq_out = None
-        for _ in range(self.cfg.horizon):
-            tokens = self.pos_encoder(self.input_fc(dec_in))
-            seq_out = self.head(self.body(data, tokens, sample_num)) + sn_last
-            out_in = seq_out[:, -1:].clone().detach()
-            dec_in = torch.cat([dec_in, torch.cat([out_in, z_in, heading], dim=-1)], dim=1)
+        # Each pass's output enters the next detached, so only the last pass
+        # carries a gradient: the earlier ones run without autograd (the same
+        # arithmetic and random draws, without recording graphs no backward uses).
+        for step in range(self.cfg.horizon):
+            last = step == self.cfg.horizon - 1
+            with torch.set_grad_enabled(last and torch.is_grad_enabled()):
+                tokens = self.pos_encoder(self.input_fc(dec_in))
+                seq_out = self.head(self.body(data, tokens, sample_num)) + sn_last
+            if not last:
+                out_in = seq_out[:, -1:].detach()
+                dec_in = torch.cat([dec_in, torch.cat([out_in, z_in, heading], dim=-1)], dim=1)
         return seq_out
 
 
@@ -486,6 +492,17 @@ class IMM(nn.Module):
         elif kl_pairing != "one_to_one":
             raise ValueError(f"unknown kl_pairing {kl_pairing!r}")
         return out
+
+    def prior_mean_loss(self, pre_motion, heading, fut_motion, fut_mask):
+        """Masked squared error of the prior-mean trajectory (z = μ of p(z), the
+        decode `prior-mean` b_global uses), summed over steps and axes and
+        averaged over the batch like `mse_loss`. Not in the released recipe,
+        which trains only the posterior decode and the best of K prior samples;
+        `train_imm.py --mean-weight` adds it (docs/deviations.md)."""
+        from .losses import masked_squared_error  # losses.py does not import this module
+
+        mean = self.infer(pre_motion, heading, sample_num=1, use_mean=True)[:, 0]
+        return masked_squared_error(fut_motion, fut_mask, mean)
 
     def inference_state_dict(self):
         """The state dict under the official `imm.*` names."""

@@ -94,6 +94,14 @@ def gaussian_kl(mu_q, logvar_q, mu_p, logvar_p):
     return 0.5 * (term1 * term1 + term2 * term2) - 0.5 - torch.log(term2)
 
 
+def masked_squared_error(fut_motion, fut_mask, motion):
+    """Squared error of `motion` [B,T,2] against `fut_motion` over the valid
+    steps of `fut_mask` [B,T], summed over steps and axes, averaged over B
+    (the released `mse` loss)."""
+    mask = fut_mask.to(fut_motion.dtype).unsqueeze(-1)
+    return ((fut_motion - motion) * mask).pow(2).sum() / fut_motion.shape[0]
+
+
 def imm_losses(fut_motion, fut_mask, train_motion, infer_motion, q, p):
     """IMM losses (docs/imm.md §8.3, weights 1) with the one-to-one KL (docs/deviations.md §3).
 
@@ -104,7 +112,7 @@ def imm_losses(fut_motion, fut_mask, train_motion, infer_motion, q, p):
     """
     b = fut_motion.shape[0]
     mask = fut_mask.to(fut_motion.dtype).unsqueeze(-1)
-    mse = ((fut_motion - train_motion) * mask).pow(2).sum() / b
+    mse = masked_squared_error(fut_motion, fut_mask, train_motion)
     kl = gaussian_kl(q.mu.reshape(b, -1), q.logvar.reshape(b, -1), p.mu.reshape(b, -1), p.logvar.reshape(b, -1))
     kld = (kl.sum() / b).clamp_min(KLD_MIN_CLIP)
     diff = (infer_motion - fut_motion.unsqueeze(1)) * mask.unsqueeze(1)
