@@ -10,7 +10,9 @@
 #      (ALLOW_SOFTWARE=1 runs anyway and labels the table so);
 #   3. runs `trajtrack bench` for full and lite at batch 1 and 64 (one JSON
 #      per run, each under its own time limit), timestamps off, then each
-#      once more with --profile (FRAMES/4 frames) for the GPU time per pass;
+#      once more with --profile (FRAMES/4 frames) for the GPU time per pass,
+#      under each kernel variant of $VARIANTS (TRAJTRACK_KERNELS; default
+#      tiled,lavapipe: the hardware kernels, then the software-tuned ones);
 #   4. runs the PyTorch reference (train/bench_trajtrack.py --device cuda)
 #      on the same GPU if torch with CUDA is importable;
 #   5. runs a steady-state soak (lite, batch 1, $SOAK frames) and prints its
@@ -22,7 +24,7 @@
 # WGPU_VALIDATION_INDIRECT_CALL=1 (wgpu's check before each indirect dispatch,
 # which trajtrack skips off DX12: see README "Benchmarks").
 # Usage: benches/gpu.sh [OUT_DIR]   (env: FRAMES, WARMUP, BATCH, SOAK, PYTHON,
-#        BUILD_TIMEOUT, ALLOW_SOFTWARE)
+#        BUILD_TIMEOUT, ALLOW_SOFTWARE, VARIANTS)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 OUT_DIR=${1:-${OUT:-target/gpu-bench}}
@@ -33,6 +35,7 @@ SOAK=${SOAK:-10000}
 PYTHON=${PYTHON:-python3}
 BUILD_TIMEOUT=${BUILD_TIMEOUT:-1800}
 ALLOW_SOFTWARE=${ALLOW_SOFTWARE:-0}
+VARIANTS=${VARIANTS:-tiled,lavapipe}
 BIN=${CARGO_TARGET_DIR:-target}/release/trajtrack
 mkdir -p "$OUT_DIR"
 nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader 2>/dev/null | sed 's/^/gpu: /'
@@ -79,7 +82,7 @@ fi
 # Gpu::describe: NAME (DEVICE TYPE, BACKEND, DRIVER DRIVER-INFO)
 adapter=$(sed -n 's/^ *"adapter": *"\(.*\)",*$/\1/p' "$OUT_DIR/probe.json" | head -1)
 echo "adapter: $adapter"
-echo "driver: $(echo "$adapter" | sed -n 's/.*([A-Za-z]*, [A-Za-z0-9]*, \(.*\))$/\1/p')"
+echo "driver: $(echo "$adapter" | sed 's/), kernels .*$/)/' | sed -n 's/.*([A-Za-z]*, [A-Za-z0-9]*, \(.*\))$/\1/p')"
 label=""
 case "$adapter" in
   *"(Cpu,"*|*llvmpipe*|*lavapipe*|*SwiftShader*)
@@ -92,16 +95,19 @@ case "$adapter" in
 esac
 
 PROFILE_FRAMES=$(( FRAMES / 4 > 0 ? FRAMES / 4 : 1 ))
-echo "== trajtrack bench (full, lite; batch $BATCH; $WARMUP + $FRAMES frames, then $PROFILE_FRAMES with --profile)"
+echo "== trajtrack bench (kernels $VARIANTS; full, lite; batch $BATCH; $WARMUP + $FRAMES frames, then $PROFILE_FRAMES with --profile)"
 rm -f "$OUT_DIR"/trajtrack-*.json "$OUT_DIR"/profile-*.json
-for config in full lite; do
-  for b in ${BATCH//,/ }; do
-    for run in trajtrack profile; do
-      if [ "$run" = profile ]; then extra=(--profile); frames=$PROFILE_FRAMES; else extra=(); frames=$FRAMES; fi
-      timeout 45 "$BIN" bench --config "$config" --batch "$b" --frames "$frames" --warmup "$WARMUP" \
-        "${extra[@]}" --json >"$OUT_DIR/$run-$config-$b.json" 2>"$OUT_DIR/$run-$config-$b.log" \
-        || { tail -3 "$OUT_DIR/$run-$config-$b.log"; echo "trajtrack bench $config batch $b ${extra[*]} failed or timed out"; \
-             rm -f "$OUT_DIR/$run-$config-$b.json"; }
+for kernels in ${VARIANTS//,/ }; do
+  for config in full lite; do
+    for b in ${BATCH//,/ }; do
+      for run in trajtrack profile; do
+        if [ "$run" = profile ]; then extra=(--profile); frames=$PROFILE_FRAMES; else extra=(); frames=$FRAMES; fi
+        name="$run-$kernels-$config-$b"
+        TRAJTRACK_KERNELS=$kernels timeout 45 "$BIN" bench --config "$config" --batch "$b" --frames "$frames" \
+          --warmup "$WARMUP" "${extra[@]}" --json >"$OUT_DIR/$name.json" 2>"$OUT_DIR/$name.log" \
+          || { tail -3 "$OUT_DIR/$name.log"; echo "trajtrack bench $kernels $config batch $b ${extra[*]} failed or timed out"; \
+               rm -f "$OUT_DIR/$name.json"; }
+      done
     done
   done
 done
@@ -122,7 +128,7 @@ timeout 60 "$BIN" bench --soak "$SOAK" --batch 1 --warmup "$WARMUP" \
   || { tail -2 "$OUT_DIR/soak.log"; echo "soak failed or timed out (last sample above)"; }
 
 "$PYTHON" - "$OUT_DIR" "$label" <<'PY' || cat "$OUT_DIR"/trajtrack-*.json
-import json, sys, os
+import json, os, re, sys
 d, label = sys.argv[1], sys.argv[2]
 def load(name):
     p = os.path.join(d, name)
@@ -130,38 +136,42 @@ def load(name):
 def configs(prefix):
     runs = [load(f) for f in sorted(os.listdir(d)) if f.startswith(prefix) and f.endswith(".json")]
     runs = [r for r in runs if r]
+    for r in runs:
+        m = re.search(r"kernels (\w+)", r["adapter"])
+        for c in r["configs"]:
+            c["kernels"] = m.group(1) if m else "?"
     return runs, [c for r in runs for c in r["configs"]]
 runs, timed = configs("trajtrack-")
 if not runs:
     sys.exit("no trajtrack result")
 rust = dict(runs[0], configs=timed)
-profiled = {(c["name"], c["batch"]): c for c in configs("profile-")[1]}
+profiled = {(c["kernels"], c["name"], c["batch"]): c for c in configs("profile-")[1]}
 torch = load("torch.json")
 ref = {(c["name"], c["batch"]): c for c in (torch or {}).get("configs", [])}
 print(f"trajtrack on {rust['adapter']}{label}")
 if torch:
     print(f"reference: {torch['adapter']}")
-print(f"{'model':<5} {'batch':>5} {'median ms':>9} {'p99 ms':>8} {'frames/s':>9} {'target-fr/s':>11} "
+print(f"{'kernels':<8} {'model':<5} {'batch':>5} {'median ms':>9} {'p99 ms':>8} {'frames/s':>9} {'target-fr/s':>11} "
       f"{'GFLOP/s':>8} {'GPU MB':>7} {'torch fr/s':>10} {'speed-up':>8}")
 for c in rust["configs"]:
     t = ref.get((c["name"], c["batch"]))
     tf = f"{t['fps']:10.1f}" if t else f"{'-':>10}"
     sp = f"{c['fps'] / t['fps']:7.2f}x" if t else f"{'-':>8}"
-    print(f"{c['name']:<5} {c['batch']:>5} {c['latency_ms']['median']:9.3f} {c['latency_ms']['p99']:8.3f} "
+    print(f"{c['kernels']:<8} {c['name']:<5} {c['batch']:>5} {c['latency_ms']['median']:9.3f} {c['latency_ms']['p99']:8.3f} "
           f"{c['fps']:9.1f} {c['target_fps']:11.1f} {c['gflops']:8.1f} {c['gpu_bytes'] / 1e6:7.1f} {tf} {sp}")
 print(f"per frame (wgpu validates indirect dispatches: {rust['indirect_validation']}):")
 for c in rust["configs"]:
     n, h = c["dispatches"], c["host_ms"]
-    print(f"  {c['name']} b{c['batch']}: {n['per_frame']} dispatches ({n['indirect']} indirect) "
+    print(f"  {c['kernels']} {c['name']} b{c['batch']}: {n['per_frame']} dispatches ({n['indirect']} indirect) "
           f"+ {n['wgpu_validation']} wgpu validation, {n['pipelines']} pipelines; "
           f"host record {h['record']:.3f} ms, submit {h['submit']:.3f} ms")
 for c in rust["configs"]:
-    p = profiled.get((c["name"], c["batch"]))
+    p = profiled.get((c["kernels"], c["name"], c["batch"]))
     if p and p["gpu_ms"] is not None:
         parts = ", ".join(f"{k} {v:.3f}" for k, v in p["passes_ms"].items())
-        print(f"  {c['name']} b{c['batch']} GPU ms (--profile, {p['frames']} frames): {p['gpu_ms']:.3f} = {parts}; "
+        print(f"  {c['kernels']} {c['name']} b{c['batch']} GPU ms (--profile, {p['frames']} frames): {p['gpu_ms']:.3f} = {parts}; "
               f"frame {p['latency_ms']['median']:.3f} ms with timestamps")
     else:
-        print(f"  {c['name']} b{c['batch']} GPU ms: no timestamps")
+        print(f"  {c['kernels']} {c['name']} b{c['batch']} GPU ms: no timestamps")
 print("targets (issue 8): full b1 >= 1000 frames/s; b64 >= 20000 target-frames/s")
 PY

@@ -18,8 +18,11 @@ pub const PRELUDE: &[WgslConst] = &[
     WgslConst::U32("TILED_QUADS", sparse::TILED_QUADS as u32),
     WgslConst::U32("SITE_GROUP", sparse::SITE_GROUP as u32),
     WgslConst::U32("MAX_HEAD_DIM", attention::MAX_HEAD_DIM as u32),
+    WgslConst::U32("MAX_HEAD_PAIRS", attention::MAX_HEAD_DIM.div_ceil(2) as u32),
     WgslConst::U32("ACC_WORDS", voxelize::ACC_WORDS as u32),
     WgslConst::F32("LN_EPS", glue::LN_EPS),
+    WgslConst::U32("IMM_LANES", imm::LANES as u32),
+    WgslConst::U32("IMM_RECORDS", imm::RECORDS_PER_LAYER as u32),
 ];
 
 /// Workgroups needed to cover `n` items, `per` per workgroup.
@@ -81,6 +84,7 @@ pub mod attention;
 pub mod conv2d;
 pub mod elementwise;
 pub mod glue;
+pub mod imm;
 pub mod indirect;
 pub mod layer_norm;
 pub mod linear;

@@ -6,6 +6,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::sync::OnceLock;
 use trajtrack::gpu::{AdapterRequest, Gpu};
+use trajtrack::ops::variant::{KernelChoice, KernelVariant};
 
 /// Environment variable that replays a test's random inputs.
 pub const SEED_ENV: &str = "TRAJTRACK_SEED";
@@ -18,6 +19,22 @@ pub fn gpu() -> &'static Gpu {
         let request = AdapterRequest::from_env().with_profile(true);
         let gpu =
             Gpu::new(&request).unwrap_or_else(|e| panic!("no GPU adapter for the tests: {e}"));
+        eprintln!("adapter: {}", gpu.describe());
+        gpu
+    })
+}
+
+/// A device of this test binary (the adapter [`gpu`] would take,
+/// timestamps on) whose kernel variant is forced to `v`; one per variant.
+/// The choice goes through the request, never the process environment.
+pub fn variant_gpu(v: KernelVariant) -> &'static Gpu {
+    static GPUS: [OnceLock<Gpu>; 2] = [OnceLock::new(), OnceLock::new()];
+    let at = KernelVariant::ALL.iter().position(|&a| a == v).unwrap();
+    GPUS[at].get_or_init(|| {
+        let request = AdapterRequest::from_env()
+            .with_profile(true)
+            .with_kernels(KernelChoice::Forced(v));
+        let gpu = Gpu::new(&request).unwrap_or_else(|e| panic!("no GPU adapter for {v}: {e}"));
         eprintln!("adapter: {}", gpu.describe());
         gpu
     })

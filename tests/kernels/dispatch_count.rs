@@ -8,21 +8,36 @@
 
 use crate::common;
 
-use common::{gpu, rng};
+use common::{gpu, rng, variant_gpu};
 use rand::Rng;
 use trajtrack::gpu::{AdapterRequest, Gpu, GpuError, ProgramBuilder};
 use trajtrack::model::imm::ImmConfig;
 use trajtrack::model::stage1::Stage1Config;
 use trajtrack::ops::indirect::{dispatch_args, dispatch_args_ref};
+use trajtrack::ops::variant::KernelVariant;
 use trajtrack::tracker::trajtrack::{TrajTrackBatch, TrajTrackConfig, TrajTrackModel};
 
-/// (configuration, batch, dispatches, indirect, pipelines) per frame.
+/// (configuration, batch, dispatches, indirect, pipelines) per frame with
+/// the `lavapipe` kernels: Stage 1's 82 and the unfused IMM's 357.
 const PINNED: [(&str, usize, usize, usize, usize); 4] = [
     ("lite", 1, 439, 33, 35),
     ("lite", 8, 439, 33, 35),
     ("full", 1, 439, 33, 33),
     ("full", 8, 439, 33, 33),
 ];
+
+/// The same with the `tiled` kernels on a hardware adapter: Stage 1's 82
+/// and the fused IMM's one (`ops::imm`).
+const PINNED_TILED: [(&str, usize, usize, usize, usize); 4] = [
+    ("lite", 1, 83, 33, 30),
+    ("lite", 8, 83, 33, 30),
+    ("full", 1, 83, 33, 28),
+    ("full", 8, 83, 33, 28),
+];
+
+/// Extra IMM dispatches of the `tiled` kernels on a software adapter
+/// (`ops::imm::dispatch_plan`: llvmpipe's loop cap), lite and full.
+const SOFTWARE_SPLIT: [(&str, usize); 2] = [("lite", 1), ("full", 7)];
 
 /// Random weights of the bench's `lite` and `full` configurations.
 fn model(name: &str) -> TrajTrackModel {
@@ -35,33 +50,50 @@ fn model(name: &str) -> TrajTrackModel {
 
 #[test]
 fn frame_program_counts_are_pinned() {
-    let gpu = gpu();
     let mut failures = Vec::new();
-    for (name, batch, dispatches, indirect, pipelines) in PINNED {
-        let config = TrajTrackConfig {
-            capacity: batch,
-            ..TrajTrackConfig::default()
+    for v in KernelVariant::ALL {
+        let gpu = variant_gpu(v);
+        let software = gpu.info.device_type == wgpu::DeviceType::Cpu;
+        let pins = match v {
+            KernelVariant::Lavapipe => PINNED,
+            KernelVariant::Tiled => PINNED_TILED,
         };
-        let tracker = TrajTrackBatch::new(gpu, &model(name), config).unwrap();
-        let c = tracker.dispatch_counts();
-        println!(
-            "{name} batch {batch}: {} dispatches, {} indirect, {} pipelines, {} wgpu validation, {} timestamp writes",
-            c.dispatches, c.indirect, c.pipelines, c.wgpu_validation, c.timestamp_writes
-        );
-        if (c.dispatches, c.indirect, c.pipelines) != (dispatches, indirect, pipelines) {
-            failures.push(format!(
-                "{name} batch {batch}: ({}, {}, {}), pinned ({dispatches}, {indirect}, {pipelines})",
-                c.dispatches, c.indirect, c.pipelines
-            ));
+        for (name, batch, dispatches, indirect, pipelines) in pins {
+            let split = SOFTWARE_SPLIT
+                .iter()
+                .find(|(n, _)| *n == name)
+                .map_or(0, |s| s.1);
+            let dispatches = dispatches
+                + if software && v == KernelVariant::Tiled {
+                    split
+                } else {
+                    0
+                };
+            let config = TrajTrackConfig {
+                capacity: batch,
+                ..TrajTrackConfig::default()
+            };
+            let tracker = TrajTrackBatch::new(gpu, &model(name), config).unwrap();
+            let c = tracker.dispatch_counts();
+            println!(
+                "{v} {name} batch {batch}: {} dispatches, {} indirect, {} pipelines, {} wgpu validation, {} timestamp writes",
+                c.dispatches, c.indirect, c.pipelines, c.wgpu_validation, c.timestamp_writes
+            );
+            if (c.dispatches, c.indirect, c.pipelines) != (dispatches, indirect, pipelines) {
+                failures.push(format!(
+                    "{v} {name} batch {batch}: ({}, {}, {}), pinned ({dispatches}, {indirect}, {pipelines})",
+                    c.dispatches, c.indirect, c.pipelines
+                ));
+            }
+            let validation = if gpu.validates_indirect() {
+                indirect
+            } else {
+                0
+            };
+            assert_eq!(c.wgpu_validation, validation, "{v} {name} batch {batch}");
+            let stamps = if gpu.timestamps { c.dispatches + 1 } else { 0 };
+            assert_eq!(c.timestamp_writes, stamps, "{v} {name} batch {batch}");
         }
-        let validation = if gpu.validates_indirect() {
-            indirect
-        } else {
-            0
-        };
-        assert_eq!(c.wgpu_validation, validation, "{name} batch {batch}");
-        let stamps = if gpu.timestamps { c.dispatches + 1 } else { 0 };
-        assert_eq!(c.timestamp_writes, stamps, "{name} batch {batch}");
     }
     assert!(
         failures.is_empty(),

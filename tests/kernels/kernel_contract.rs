@@ -14,7 +14,7 @@ use std::collections::BTreeMap;
 use trajtrack::gpu::{Shader, WgslConst};
 use trajtrack::ops::{BindingFault, Contract, PRELUDE, WgslStruct};
 use trajtrack::ops::{
-    attention, conv2d, elementwise, glue, indirect, layer_norm, linear, pool, softmax, sparse,
+    attention, conv2d, elementwise, glue, imm, indirect, layer_norm, linear, pool, softmax, sparse,
     sparse_conv, voxelize,
 };
 
@@ -371,6 +371,13 @@ fn glue_wgsl() {
 }
 
 #[test]
+fn imm_wgsl() {
+    let module = check_shader(&[imm::IMM.contract()]);
+    // The records tensor is an array of Lin: the host's records, field by field.
+    check_struct_array::<imm::Lin>(&module, "lin");
+}
+
+#[test]
 fn layer_norm_wgsl() {
     check_shader(&[layer_norm::LAYER_NORM.contract()]);
 }
@@ -425,14 +432,20 @@ fn voxelize_wgsl() {
         voxelize::MEAN.contract(),
     ]);
     // The items tensor is an array of CropItem: the host's items, field by field.
-    check_struct::<voxelize::CropItem>(&module);
-    let items = module
+    check_struct_array::<voxelize::CropItem>(&module, "cr_items");
+}
+
+/// Checks `T` against its WGSL struct and that the global `name` is an
+/// array of it with the host's element size as its stride.
+fn check_struct_array<T: WgslStruct>(module: &Module, name: &str) {
+    check_struct::<T>(module);
+    let array = module
         .global_variables
         .iter()
-        .find(|(_, g)| g.name.as_deref() == Some("cr_items"))
+        .find(|(_, g)| g.name.as_deref() == Some(name))
         .map(|(_, g)| &module.types[g.ty].inner);
-    let Some(TypeInner::Array { stride, .. }) = items else {
-        panic!("cr_items is not an array");
+    let Some(TypeInner::Array { stride, .. }) = array else {
+        panic!("{name} is not an array");
     };
-    assert_eq!(*stride as usize, std::mem::size_of::<voxelize::CropItem>());
+    assert_eq!(*stride as usize, std::mem::size_of::<T>());
 }

@@ -1,28 +1,12 @@
 //! Kernel variants (docs/gpu-runtime.md §5.3): how a device's variant is
 //! chosen (by device type, forced by the request, `TRAJTRACK_KERNELS`
 //! spelled), that a bad setting is a typed error, and that the device
-//! reports its variant. The devices with a forced variant live here for
-//! the variant tests of the other modules (`sparse_ops`).
+//! reports its variant. The devices with a forced variant are
+//! `common::variant_gpu`.
 
-use std::sync::OnceLock;
+use crate::common::variant_gpu;
 use trajtrack::gpu::{AdapterRequest, Gpu, GpuError, KERNELS_ENV};
 use trajtrack::ops::variant::{FAMILIES, KernelChoice, KernelVariant, UnknownVariant};
-
-/// A device of this test binary (the adapter `common::gpu` would take,
-/// timestamps on) whose kernel variant is forced to `v`; one per variant.
-/// The choice goes through the request, never the process environment.
-pub fn variant_gpu(v: KernelVariant) -> &'static Gpu {
-    static GPUS: [OnceLock<Gpu>; 2] = [OnceLock::new(), OnceLock::new()];
-    let at = KernelVariant::ALL.iter().position(|&a| a == v).unwrap();
-    GPUS[at].get_or_init(|| {
-        let request = AdapterRequest::from_env()
-            .with_profile(true)
-            .with_kernels(KernelChoice::Forced(v));
-        let gpu = Gpu::new(&request).unwrap_or_else(|e| panic!("no GPU adapter for {v}: {e}"));
-        eprintln!("adapter: {}", gpu.describe());
-        gpu
-    })
-}
 
 #[test]
 fn settings_spell_the_variants() {

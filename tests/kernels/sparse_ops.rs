@@ -9,7 +9,7 @@
 
 use crate::common;
 
-use crate::kernel_variants::variant_gpu;
+use crate::common::variant_gpu;
 use common::{assert_close, gpu, poison, rng, uniform};
 use rand::Rng;
 use rand::seq::SliceRandom;

@@ -1,86 +1,95 @@
-//! The IMM's WGSL passes against the f64 CPU reference (and, through the
-//! fixtures, against PyTorch), on whatever adapter `TRAJTRACK_ADAPTER`
-//! selects (lavapipe on a headless box). Relative error as in
-//! `imm_reference.rs`: max coordinate error over the trajectories' extent.
+//! The IMM on the GPU against the f64 CPU reference (and, through the
+//! fixtures, against PyTorch), in both kernel variants: the unfused kernels
+//! (`lavapipe`) and the fused one (`tiled`, `ops::imm`), on whatever
+//! adapter `TRAJTRACK_ADAPTER` selects (lavapipe on a headless box).
+//! Relative error as in `imm_reference.rs`: max coordinate error over the
+//! trajectories' extent.
 
 use crate::common;
 use crate::imm_common;
 
-use common::{gpu, rng};
+use common::{poison, rng, variant_gpu};
 use imm_common::{flatten, load, relative_error, synthetic_targets};
 use trajtrack::model::imm::{
-    ImmConfig, ImmError, ImmGpuTensors, ImmReference, ImmSpec, ImmVariant, ImmWeights, Latent,
+    HistoryAlignment, ImmConfig, ImmError, ImmGpuTensors, ImmReference, ImmSpec, ImmVariant,
+    ImmWeights, Latent,
 };
 use trajtrack::model::step::Standalone;
+use trajtrack::ops::variant::KernelVariant;
 
 /// f32 GPU against the f64 reference.
 const TOLERANCE: f64 = 1e-4;
 
 #[test]
 fn gpu_matches_reference_and_pytorch_on_fixtures() {
-    for variant in ["trajformer", "mlp"] {
-        let f = load(variant);
-        let k = f.model.config().num_samples;
-        let latent = Latent::Injected {
-            eps: &f.eps,
-            samples: k,
-        };
-        let mut imm =
-            Standalone::<ImmGpuTensors>::new(gpu(), spec(f.model.weights(), f.targets.len(), k))
-                .unwrap();
-        let out = imm.run((&f.targets, &latent)).unwrap();
-        let cpu = f.model.predict(&f.targets, &latent).unwrap();
-        let vs_cpu = relative_error(&out, &flatten(&cpu));
-        let vs_torch = relative_error(&out, &f.expected_f32);
-        println!(
-            "{variant}: GPU vs CPU {vs_cpu:.2e}, vs torch f32 {vs_torch:.2e}, {} dispatches",
-            imm.dispatch_count()
-        );
-        assert!(vs_cpu <= TOLERANCE, "{variant}: GPU vs CPU {vs_cpu:.3e}");
-        assert!(
-            vs_torch <= TOLERANCE,
-            "{variant}: GPU vs torch {vs_torch:.3e}"
-        );
+    for v in KernelVariant::ALL {
+        for variant in ["trajformer", "mlp"] {
+            let f = load(variant);
+            let k = f.model.config().num_samples;
+            let latent = Latent::Injected {
+                eps: &f.eps,
+                samples: k,
+            };
+            let spec = spec(f.model.weights(), f.targets.len(), k);
+            let mut imm = Standalone::<ImmGpuTensors>::new(variant_gpu(v), spec).unwrap();
+            let out = imm.run((&f.targets, &latent)).unwrap();
+            let cpu = f.model.predict(&f.targets, &latent).unwrap();
+            let vs_cpu = relative_error(&out, &flatten(&cpu));
+            let vs_torch = relative_error(&out, &f.expected_f32);
+            println!(
+                "{v} {variant}: GPU vs CPU {vs_cpu:.2e}, vs torch f32 {vs_torch:.2e}, {} dispatches",
+                imm.dispatch_count()
+            );
+            assert!(
+                vs_cpu <= TOLERANCE,
+                "{v} {variant}: GPU vs CPU {vs_cpu:.3e}"
+            );
+            assert!(
+                vs_torch <= TOLERANCE,
+                "{v} {variant}: GPU vs torch {vs_torch:.3e}"
+            );
+        }
     }
 }
 
 #[test]
 fn gpu_batch_equals_each_target_alone() {
-    for variant in ["trajformer", "mlp"] {
-        let f = load(variant);
-        let k = f.model.config().num_samples;
-        let per_target = k * f.model.config().nz;
-        let mut batch_imm =
-            Standalone::<ImmGpuTensors>::new(gpu(), spec(f.model.weights(), f.targets.len(), k))
+    for v in KernelVariant::ALL {
+        for variant in ["trajformer", "mlp"] {
+            let f = load(variant);
+            let k = f.model.config().num_samples;
+            let per_target = k * f.model.config().nz;
+            let spec_all = spec(f.model.weights(), f.targets.len(), k);
+            let mut batch_imm = Standalone::<ImmGpuTensors>::new(variant_gpu(v), spec_all).unwrap();
+            let latent = Latent::Injected {
+                eps: &f.eps,
+                samples: k,
+            };
+            let batch = batch_imm.run((&f.targets, &latent)).unwrap();
+            let spec_one = spec(f.model.weights(), 1, k);
+            let mut one_imm = Standalone::<ImmGpuTensors>::new(variant_gpu(v), spec_one).unwrap();
+            for (i, target) in f.targets.iter().enumerate() {
+                let eps = &f.eps[i * per_target..(i + 1) * per_target];
+                let alone = one_imm
+                    .run((
+                        std::slice::from_ref(target),
+                        &Latent::Injected { eps, samples: k },
+                    ))
+                    .unwrap();
+                let err = relative_error(&alone, &flatten(&batch[i..i + 1]));
+                assert!(
+                    err <= 1e-6,
+                    "{v} {variant}: target {i} alone vs batch {err:.3e}"
+                );
+            }
+            // Fewer targets than the program holds is fine; more is an error.
+            let first = batch_imm
+                .run((&f.targets[..1], &latent_prefix(&f.eps, per_target, k)))
                 .unwrap();
-        let latent = Latent::Injected {
-            eps: &f.eps,
-            samples: k,
-        };
-        let batch = batch_imm.run((&f.targets, &latent)).unwrap();
-        let mut one_imm =
-            Standalone::<ImmGpuTensors>::new(gpu(), spec(f.model.weights(), 1, k)).unwrap();
-        for (i, target) in f.targets.iter().enumerate() {
-            let eps = &f.eps[i * per_target..(i + 1) * per_target];
-            let alone = one_imm
-                .run((
-                    std::slice::from_ref(target),
-                    &Latent::Injected { eps, samples: k },
-                ))
-                .unwrap();
-            let err = relative_error(&alone, &flatten(&batch[i..i + 1]));
-            assert!(
-                err <= 1e-6,
-                "{variant}: target {i} alone vs batch {err:.3e}"
-            );
+            assert_eq!(first[0], batch[0]);
+            let too_many = one_imm.run((&f.targets, &latent));
+            assert!(matches!(too_many, Err(ImmError::Gpu(_))));
         }
-        // Fewer targets than the program holds is fine; more is an error.
-        let first = batch_imm
-            .run((&f.targets[..1], &latent_prefix(&f.eps, per_target, k)))
-            .unwrap();
-        assert_eq!(first[0], batch[0]);
-        let too_many = one_imm.run((&f.targets, &latent));
-        assert!(matches!(too_many, Err(ImmError::Gpu(_))));
     }
 }
 
@@ -101,51 +110,115 @@ fn latent_prefix(eps: &[f64], per_target: usize, samples: usize) -> Latent<'_> {
 
 #[test]
 fn gpu_prior_mean_is_deterministic() {
-    let f = load("trajformer");
-    let mut imm =
-        Standalone::<ImmGpuTensors>::new(gpu(), spec(f.model.weights(), f.targets.len(), 1))
-            .unwrap();
-    let a = imm.run((&f.targets, &Latent::PriorMean)).unwrap();
-    let b = imm.run((&f.targets, &Latent::PriorMean)).unwrap();
-    assert_eq!(a, b, "z = mean must give identical runs");
-    let err = relative_error(&a, &f.expected_mean_f64);
-    assert!(err <= TOLERANCE, "mean vs torch {err:.3e}");
-    assert!(matches!(
-        imm.run((&f.targets, &Latent::Sampled)),
-        Err(ImmError::Gpu(_))
-    ));
+    for v in KernelVariant::ALL {
+        let f = load("trajformer");
+        let spec = spec(f.model.weights(), f.targets.len(), 1);
+        let mut imm = Standalone::<ImmGpuTensors>::new(variant_gpu(v), spec).unwrap();
+        let a = imm.run((&f.targets, &Latent::PriorMean)).unwrap();
+        let b = imm.run((&f.targets, &Latent::PriorMean)).unwrap();
+        assert_eq!(a, b, "{v}: z = mean must give identical runs");
+        let err = relative_error(&a, &f.expected_mean_f64);
+        assert!(err <= TOLERANCE, "{v}: mean vs torch {err:.3e}");
+        assert!(matches!(
+            imm.run((&f.targets, &Latent::Sampled)),
+            Err(ImmError::Gpu(_))
+        ));
+    }
+}
+
+/// Runs `config` with random weights on `targets` targets in variant `v`,
+/// the output poisoned with NaN first, and returns the error against the
+/// f64 reference and the dispatch count.
+fn against_reference(
+    v: KernelVariant,
+    config: &ImmConfig,
+    targets: usize,
+    name: &str,
+) -> (f64, usize) {
+    let weights = ImmWeights::random(config.clone(), &mut rng(name)).unwrap();
+    let batch = synthetic_targets(targets, config.history_len);
+    let spec = spec(&weights, batch.len(), config.num_samples);
+    let mut imm = Standalone::<ImmGpuTensors>::new(variant_gpu(v), spec).unwrap();
+    let step = imm.step();
+    let (output, words) = (
+        step.output,
+        step.targets * step.samples * config.horizon * 2,
+    );
+    imm.program().write(output, &poison(words)).unwrap();
+    let out = imm.run((&batch, &Latent::Sampled)).unwrap();
+    // `relative_error` takes maxima, which pass a NaN by: check it here.
+    for t in &out {
+        for k in 0..t.samples {
+            for s in 0..t.horizon {
+                let p = t.position(k, s).unwrap();
+                assert!(
+                    p.iter().all(|x| x.is_finite()),
+                    "{v} {name}: {p:?} at {k}, {s}"
+                );
+            }
+        }
+    }
+    let cpu = ImmReference::new(weights)
+        .predict(&batch, &Latent::Sampled)
+        .unwrap();
+    (relative_error(&out, &flatten(&cpu)), imm.dispatch_count())
 }
 
 #[test]
 fn gpu_matches_reference_at_full_widths() {
-    for variant in [ImmVariant::Trajformer, ImmVariant::Mlp] {
-        let config = ImmConfig {
-            variant,
-            ..ImmConfig::released()
-        };
-        let weights = ImmWeights::random(
-            config.clone(),
-            &mut rng(&format!("full widths {variant:?}")),
-        )
-        .unwrap();
-        let targets = synthetic_targets(2, config.history_len);
-        let mut imm = Standalone::<ImmGpuTensors>::new(
-            gpu(),
-            spec(&weights, targets.len(), config.num_samples),
-        )
-        .unwrap();
-        let out = imm.run((&targets, &Latent::Sampled)).unwrap();
-        let cpu = ImmReference::new(weights)
-            .predict(&targets, &Latent::Sampled)
-            .unwrap();
-        let err = relative_error(&out, &flatten(&cpu));
-        println!(
-            "{variant:?} full widths: GPU vs CPU {err:.2e}, {} dispatches",
-            imm.dispatch_count()
-        );
-        assert!(
-            err <= TOLERANCE,
-            "{variant:?}: full widths GPU vs CPU {err:.3e}"
-        );
+    for v in KernelVariant::ALL {
+        for variant in [ImmVariant::Trajformer, ImmVariant::Mlp] {
+            let config = ImmConfig {
+                variant,
+                ..ImmConfig::released()
+            };
+            let (err, dispatches) =
+                against_reference(v, &config, 2, &format!("full widths {variant:?}"));
+            println!("{v} {variant:?} full widths: GPU vs CPU {err:.2e}, {dispatches} dispatches");
+            assert!(
+                err <= TOLERANCE,
+                "{v} {variant:?}: full widths GPU vs CPU {err:.3e}"
+            );
+        }
+    }
+}
+
+#[test]
+fn gpu_matches_reference_at_odd_sizes() {
+    // Odd widths everywhere the configuration allows them (d must be even
+    // and a multiple of the heads): head width 13, a feed-forward and head
+    // of odd widths, an odd latent, history and horizon, one encoder and
+    // three decoder layers, three samples, three targets (batch > 1).
+    let config = ImmConfig {
+        model_dim: 26,
+        num_heads: 2,
+        ff_dim: 37,
+        nz: 7,
+        history_len: 5,
+        horizon: 9,
+        encoder_layers: 1,
+        decoder_layers: 3,
+        out_mlp_dims: vec![19, 11],
+        num_samples: 3,
+        alignment: HistoryAlignment {
+            current_future_index: 0,
+        },
+        ..ImmConfig::lite()
+    };
+    config.validate().unwrap();
+    for v in KernelVariant::ALL {
+        for variant in [ImmVariant::Trajformer, ImmVariant::Mlp] {
+            let config = ImmConfig {
+                variant,
+                ..config.clone()
+            };
+            let (err, dispatches) =
+                against_reference(v, &config, 3, &format!("odd sizes {variant:?}"));
+            println!("{v} {variant:?} odd sizes: GPU vs CPU {err:.2e}, {dispatches} dispatches");
+            assert!(
+                err <= TOLERANCE,
+                "{v} {variant:?}: odd sizes GPU vs CPU {err:.3e}"
+            );
+        }
     }
 }

@@ -22,12 +22,14 @@ use super::layers::{PositionalEncoding, TransformerLayer};
 use super::network::{Body, PAST_FEATURES};
 use super::weights::ImmWeights;
 use crate::gpu::{Dispatch, GpuError, Program, ProgramBuilder, TensorId};
-use crate::model::nn::{AttentionTensors, LayerNormTensors, Linear, LinearTensors};
+use crate::model::nn::{AttentionTensors, LayerNorm, LayerNormTensors, Linear, LinearTensors};
 use crate::model::step::GpuStep;
 use crate::ops::attention::{AttentionShape, View, attention};
 use crate::ops::glue::{
     ADD_LAYER_NORM, ADD_ROWS, GlueParams, LATENT, MEAN_ROWS, PrevTokens, append_token,
 };
+use crate::ops::imm::{Arena, ImmBindings, ImmParams, ImmShape, imm};
+use crate::ops::variant::KernelVariant;
 use crate::ops::{Kernel, groups};
 
 /// The host-written inputs and the output of one IMM call on the GPU,
@@ -90,6 +92,41 @@ struct GpuEmbedding {
     table: TensorId,
 }
 
+/// `input_fc` then `pos_encoder` as one affine map: the layer
+/// fc[:, :d]·input_fc (composed in f64) and the per-position table
+/// fc[:, d:]·pe[t] of the first `rows` positions.
+fn composed_embedding(
+    input_fc: &Linear<f64>,
+    p: &PositionalEncoding,
+    rows: usize,
+) -> (Linear<f64>, Vec<f64>) {
+    let d = p.d;
+    let half = |cols| p.fc.columns(cols, false);
+    let (on_x, on_pe) = (half(0..d), half(d..2 * d));
+    // Column k of the composition is on_x applied to column k of input_fc.
+    let columns: Vec<f64> = (0..input_fc.inp)
+        .flat_map(|k| input_fc.w.iter().skip(k).step_by(input_fc.inp).copied())
+        .collect();
+    let composed_t = on_x.apply(&columns); // [inp, d]
+    let weight: Vec<f64> = (0..d)
+        .flat_map(|o| composed_t.iter().skip(o).step_by(d).copied())
+        .collect();
+    let bias: Vec<f64> = on_x
+        .apply(&input_fc.b)
+        .iter()
+        .zip(&p.fc.b)
+        .map(|(a, b)| a + b)
+        .collect();
+    let layer = Linear {
+        inp: input_fc.inp,
+        out: d,
+        w: weight,
+        b: bias,
+        relu: false,
+    };
+    (layer, on_pe.apply(&p.pe[..rows * d]))
+}
+
 impl GpuEmbedding {
     fn of(
         b: &mut ProgramBuilder,
@@ -98,33 +135,9 @@ impl GpuEmbedding {
         p: &PositionalEncoding,
         rows: usize,
     ) -> Self {
-        let d = p.d;
-        let half = |cols| p.fc.columns(cols, false);
-        let (on_x, on_pe) = (half(0..d), half(d..2 * d));
-        // Column k of the composition is on_x applied to column k of input_fc.
-        let columns: Vec<f64> = (0..input_fc.inp)
-            .flat_map(|k| input_fc.w.iter().skip(k).step_by(input_fc.inp).copied())
-            .collect();
-        let composed_t = on_x.apply(&columns); // [inp, d]
-        let weight: Vec<f64> = (0..d)
-            .flat_map(|o| composed_t.iter().skip(o).step_by(d).copied())
-            .collect();
-        let bias: Vec<f64> = on_x
-            .apply(&input_fc.b)
-            .iter()
-            .zip(&p.fc.b)
-            .map(|(a, b)| a + b)
-            .collect();
-        let table = on_pe.apply(&p.pe[..rows * d]);
+        let (layer, table) = composed_embedding(input_fc, p, rows);
         Self {
-            fc: Linear {
-                inp: input_fc.inp,
-                out: d,
-                w: weight,
-                b: bias,
-                relu: false,
-            }
-            .record(b, &format!("{name}.fc")),
+            fc: layer.record(b, &format!("{name}.fc")),
             table: b.constant(format!("{name}.pe_table"), &f32s(&table)),
         }
     }
@@ -289,22 +302,162 @@ pub struct ImmSpec<'w> {
 }
 
 /// Appends one IMM call for `targets × samples` rows to `b` and returns
-/// its tensors. The host writes `features`, `heading` and `eps` before the
-/// run; `output` holds the scene-normalised trajectories after it.
+/// its tensors, in the kernels of the device's variant: one fused dispatch
+/// ([`record_fused`]) or the unfused kernels ([`record_unfused`]). The host
+/// writes `features`, `heading` and `eps` before the run; `output` holds
+/// the scene-normalised trajectories after it.
 fn record(b: &mut ProgramBuilder, spec: ImmSpec<'_>) -> Result<ImmGpuTensors, GpuError> {
-    let ImmSpec {
-        weights: model,
-        targets,
-        samples,
-    } = spec;
-    let c = model.config();
-    let net = model.network();
+    match b.gpu().kernel_variant {
+        KernelVariant::Lavapipe => record_unfused(b, spec),
+        KernelVariant::Tiled => record_fused(b, spec),
+    }
+}
+
+/// Adds `l` to the arena.
+fn pack(a: &mut Arena, l: &Linear<f64>) -> u32 {
+    a.linear((l.inp, l.out), &l.w, &l.b, l.relu)
+}
+
+/// Adds one transformer layer's [`crate::ops::imm::RECORDS_PER_LAYER`] records.
+fn pack_layer(a: &mut Arena, l: &TransformerLayer) {
+    let s = &l.self_attn;
+    pack(a, &Linear::stacked(&[&s.query, &s.key, &s.value]));
+    pack(a, &s.out);
+    match &l.cross_attn {
+        Some(c) => {
+            pack(a, &c.query);
+            pack(a, &Linear::stacked(&[&c.key, &c.value]));
+            pack(a, &c.out);
+        }
+        None => (0..3).for_each(|_| {
+            a.unused();
+        }),
+    }
+    pack(a, &l.ffn.linear1);
+    pack(a, &l.ffn.linear2);
+    let norm = |a: &mut Arena, n: &LayerNorm<f64>| a.norm(&n.w, &n.b);
+    norm(a, &l.norms[0]);
+    match (&l.cross_attn, l.norms.get(1)) {
+        (Some(_), Some(n)) => norm(a, n),
+        _ => a.unused(),
+    };
+    norm(a, &l.norms[l.norms.len() - 1]);
+}
+
+/// The host-written inputs of one call `[rows, …]`: features, heading, ε.
+fn declare_inputs(b: &mut ProgramBuilder, c: &ImmConfig, rows: usize) -> [TensorId; 3] {
+    [
+        b.tensor("imm.features", rows * c.history_len * PAST_FEATURES),
+        b.tensor("imm.heading", rows * 2),
+        b.tensor("imm.eps", rows * c.nz),
+    ]
+}
+
+impl ImmGpuTensors {
+    fn new(spec: &ImmSpec<'_>, [features, heading, eps]: [TensorId; 3], output: TensorId) -> Self {
+        Self {
+            config: spec.weights.config().clone(),
+            targets: spec.targets.max(1),
+            samples: spec.samples.max(1),
+            features,
+            heading,
+            eps,
+            output,
+        }
+    }
+}
+
+/// The shape of one fused call of `c`'s network over `rows` rows.
+fn fused_shape(c: &ImmConfig, net: &super::network::ImmNetwork, rows: usize) -> ImmShape {
+    let (encoder, decoder) = match &net.body {
+        Body::Trajformer { encoder, decoder } => (encoder.len(), decoder.len()),
+        Body::Mlp { .. } => (0, 0),
+    };
+    ImmShape {
+        rows,
+        d: c.model_dim,
+        heads: c.num_heads,
+        ff: c.ff_dim,
+        hist: c.history_len,
+        horizon: c.horizon,
+        nz: c.nz,
+        enc_layers: encoder,
+        dec_layers: decoder,
+        mlp_body: matches!(net.body, Body::Mlp { .. }),
+        head_widths: net
+            .head
+            .mlp
+            .iter()
+            .chain([&net.head.out_fc])
+            .map(|l| l.out)
+            .collect(),
+    }
+}
+
+/// The whole call as one dispatch of the fused IMM kernel
+/// (`ops::imm`; a few on a software adapter), its weights packed into one
+/// arena.
+fn record_fused(b: &mut ProgramBuilder, spec: ImmSpec<'_>) -> Result<ImmGpuTensors, GpuError> {
+    let c = spec.weights.config();
+    let net = spec.weights.network();
+    let (d, h, t) = (c.model_dim, c.history_len, c.horizon);
+    let rows = spec.targets.max(1) * spec.samples.max(1);
+    b.scope(Some("imm"));
+    let inputs = declare_inputs(b, c, rows);
+    let shape = fused_shape(c, net, rows);
+    let mut p = ImmParams::new(&shape)?;
+    let mut a = Arena::default();
+    let (past, past_table) = composed_embedding(&net.past_input_fc, &net.past_pos, h);
+    let (dec, dec_table) = composed_embedding(&net.dec_input_fc, &net.dec_pos, t);
+    p.past_embed = pack(&mut a, &past);
+    p.past_table = a.table(&past_table);
+    p.dec_embed = pack(&mut a, &dec);
+    p.dec_table = a.table(&dec_table);
+    p.p_z = pack(&mut a, &net.p_z_net);
+    p.head = a.records.len() as u32;
+    for l in net.head.mlp.iter().chain([&net.head.out_fc]) {
+        pack(&mut a, l);
+    }
+    match &net.body {
+        Body::Trajformer { encoder, decoder } => {
+            p.layers = a.records.len() as u32;
+            for l in encoder.iter().chain(decoder) {
+                pack_layer(&mut a, l);
+            }
+        }
+        Body::Mlp { fuse } => {
+            p.fuse_x = pack(&mut a, &fuse.columns(0..d, true));
+            p.fuse_c = pack(&mut a, &fuse.columns(d..2 * d, false));
+        }
+    }
+    let output = b.tensor("imm.output", rows * t * 2);
+    let [features, heading, eps] = inputs;
+    let bindings = ImmBindings {
+        lin: b.constant("imm.records", &a.records),
+        w: b.constant("imm.weights", &a.words),
+        features,
+        heading,
+        eps,
+        scratch: b.tensor("imm.scratch", rows * p.stride as usize),
+        output,
+    };
+    let software = b.gpu().info.device_type == wgpu::DeviceType::Cpu;
+    imm(b, &shape, &p, bindings, software)?;
+    b.scope(None);
+    b.read_back(output);
+    Ok(ImmGpuTensors::new(&spec, inputs, output))
+}
+
+/// The whole call in the unfused kernels: one step per linear layer,
+/// attention, norm and glue op of every pass.
+fn record_unfused(b: &mut ProgramBuilder, spec: ImmSpec<'_>) -> Result<ImmGpuTensors, GpuError> {
+    let c = spec.weights.config();
+    let net = spec.weights.network();
     let (d, h, t, nz) = (c.model_dim, c.history_len, c.horizon, c.nz);
-    let rows = targets.max(1) * samples.max(1);
+    let rows = spec.targets.max(1) * spec.samples.max(1);
     b.scope(Some("imm.encoder"));
-    let features = b.tensor("imm.features", rows * h * PAST_FEATURES);
-    let heading = b.tensor("imm.heading", rows * 2);
-    let eps = b.tensor("imm.eps", rows * nz);
+    let inputs = declare_inputs(b, c, rows);
+    let [features, heading, eps] = inputs;
 
     let past_embed = GpuEmbedding::of(b, "imm.past", &net.past_input_fc, &net.past_pos, h);
     let dec_embed = GpuEmbedding::of(b, "imm.dec", &net.dec_input_fc, &net.dec_pos, t);
@@ -446,15 +599,7 @@ fn record(b: &mut ProgramBuilder, spec: ImmSpec<'_>) -> Result<ImmGpuTensors, Gp
     }
     r.b.scope(None);
     r.b.read_back(output);
-    Ok(ImmGpuTensors {
-        config: c.clone(),
-        targets: targets.max(1),
-        samples: samples.max(1),
-        features,
-        heading,
-        eps,
-        output,
-    })
+    Ok(ImmGpuTensors::new(&spec, inputs, output))
 }
 
 /// Inputs prepared for one call, kept to turn the outputs into trajectories.
