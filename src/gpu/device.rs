@@ -40,7 +40,7 @@ pub const KERNELS_ENV: &str = "TRAJTRACK_KERNELS";
 /// dispatch: it copies the three workgroup counts and turns the dispatch
 /// into a no-op when one exceeds `max_compute_workgroups_per_dimension`
 /// (exceeding it is undefined behaviour without the check). A tracker frame
-/// holds 33 indirect dispatches among its 439 (`Program::counts`), so the
+/// holds 33 indirect dispatches among its 432 (`Program::counts`), so the
 /// check adds 33 dispatches and as many pipeline switches.
 ///
 /// It is skipped (the flag cleared) unless `backends` includes DX12 and this
@@ -84,7 +84,7 @@ pub struct AdapterRequest {
     /// Whether programs on this device write a GPU timestamp around every
     /// step, for [`Program::profile`](super::Program::profile), where the
     /// adapter can ([`Gpu::timestamps`]). Off by default: a tracker frame
-    /// (439 dispatches) would write 440 of them.
+    /// (432 dispatches) would write 433 of them.
     pub profile: bool,
     /// How the kernel variant is chosen ([`Gpu::kernel_variant`]); by default by
     /// the adapter's device type.

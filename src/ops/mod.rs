@@ -21,8 +21,8 @@ pub const PRELUDE: &[WgslConst] = &[
     WgslConst::U32("MAX_HEAD_PAIRS", attention::MAX_HEAD_DIM.div_ceil(2) as u32),
     WgslConst::U32("ACC_WORDS", voxelize::ACC_WORDS as u32),
     WgslConst::F32("LN_EPS", glue::LN_EPS),
-    WgslConst::U32("IMM_LANES", imm::LANES as u32),
-    WgslConst::U32("IMM_RECORDS", imm::RECORDS_PER_LAYER as u32),
+    WgslConst::U32("ROW_LANES", rowwise::LANES as u32),
+    WgslConst::U32("IMM_RECORDS", rowwise::RECORDS_PER_LAYER as u32),
 ];
 
 /// Workgroups needed to cover `n` items, `per` per workgroup.
@@ -84,11 +84,11 @@ pub mod attention;
 pub mod conv2d;
 pub mod elementwise;
 pub mod glue;
-pub mod imm;
 pub mod indirect;
 pub mod layer_norm;
 pub mod linear;
 pub mod pool;
+pub mod rowwise;
 pub mod softmax;
 pub mod sparse;
 pub mod sparse_conv;

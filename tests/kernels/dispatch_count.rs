@@ -18,25 +18,25 @@ use trajtrack::ops::variant::KernelVariant;
 use trajtrack::tracker::trajtrack::{TrajTrackBatch, TrajTrackConfig, TrajTrackModel};
 
 /// (configuration, batch, dispatches, indirect, pipelines) per frame with
-/// the `lavapipe` kernels: Stage 1's 82 and the unfused IMM's 357.
+/// the `lavapipe` kernels: Stage 1's 75 and the unfused IMM's 357.
 const PINNED: [(&str, usize, usize, usize, usize); 4] = [
-    ("lite", 1, 439, 33, 35),
-    ("lite", 8, 439, 33, 35),
-    ("full", 1, 439, 33, 33),
-    ("full", 8, 439, 33, 33),
+    ("lite", 1, 432, 33, 34),
+    ("lite", 8, 432, 33, 34),
+    ("full", 1, 432, 33, 32),
+    ("full", 8, 432, 33, 32),
 ];
 
-/// The same with the `tiled` kernels on a hardware adapter: Stage 1's 82
-/// and the fused IMM's one (`ops::imm`).
+/// The same with the `tiled` kernels on a hardware adapter: Stage 1's 75
+/// and the fused IMM's one (`ops::rowwise`).
 const PINNED_TILED: [(&str, usize, usize, usize, usize); 4] = [
-    ("lite", 1, 83, 33, 30),
-    ("lite", 8, 83, 33, 30),
-    ("full", 1, 83, 33, 28),
-    ("full", 8, 83, 33, 28),
+    ("lite", 1, 76, 33, 28),
+    ("lite", 8, 76, 33, 28),
+    ("full", 1, 76, 33, 26),
+    ("full", 8, 76, 33, 26),
 ];
 
 /// Extra IMM dispatches of the `tiled` kernels on a software adapter
-/// (`ops::imm::dispatch_plan`: llvmpipe's loop cap), lite and full.
+/// (`ops::rowwise::dispatch_plan`: llvmpipe's loop cap), lite and full.
 const SOFTWARE_SPLIT: [(&str, usize); 2] = [("lite", 1), ("full", 7)];
 
 /// Random weights of the bench's `lite` and `full` configurations.

@@ -14,8 +14,8 @@ use std::collections::BTreeMap;
 use trajtrack::gpu::{Shader, WgslConst};
 use trajtrack::ops::{BindingFault, Contract, PRELUDE, WgslStruct};
 use trajtrack::ops::{
-    attention, conv2d, elementwise, glue, imm, indirect, layer_norm, linear, pool, softmax, sparse,
-    sparse_conv, voxelize,
+    attention, conv2d, elementwise, glue, indirect, layer_norm, linear, pool, rowwise, softmax,
+    sparse, sparse_conv, voxelize,
 };
 
 /// The named struct `name` of `module`: its span and its members'
@@ -371,10 +371,10 @@ fn glue_wgsl() {
 }
 
 #[test]
-fn imm_wgsl() {
-    let module = check_shader(&[imm::IMM.contract()]);
+fn rowwise_wgsl() {
+    let module = check_shader(&[rowwise::IMM.contract(), rowwise::HEAD.contract()]);
     // The records tensor is an array of Lin: the host's records, field by field.
-    check_struct_array::<imm::Lin>(&module, "lin");
+    check_struct_array::<rowwise::Lin>(&module, "lin");
 }
 
 #[test]

@@ -1,6 +1,6 @@
 //! The IMM on the GPU against the f64 CPU reference (and, through the
 //! fixtures, against PyTorch), in both kernel variants: the unfused kernels
-//! (`lavapipe`) and the fused one (`tiled`, `ops::imm`), on whatever
+//! (`lavapipe`) and the fused one (`tiled`, `ops::rowwise`), on whatever
 //! adapter `TRAJTRACK_ADAPTER` selects (lavapipe on a headless box).
 //! Relative error as in `imm_reference.rs`: max coordinate error over the
 //! trajectories' extent.

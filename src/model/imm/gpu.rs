@@ -28,7 +28,7 @@ use crate::ops::attention::{AttentionShape, View, attention};
 use crate::ops::glue::{
     ADD_LAYER_NORM, ADD_ROWS, GlueParams, LATENT, MEAN_ROWS, PrevTokens, append_token,
 };
-use crate::ops::imm::{Arena, ImmBindings, ImmParams, ImmShape, imm};
+use crate::ops::rowwise::{Arena, ImmBindings, ImmParams, ImmShape, imm};
 use crate::ops::variant::KernelVariant;
 use crate::ops::{Kernel, groups};
 
@@ -318,7 +318,7 @@ fn pack(a: &mut Arena, l: &Linear<f64>) -> u32 {
     a.linear((l.inp, l.out), &l.w, &l.b, l.relu)
 }
 
-/// Adds one transformer layer's [`crate::ops::imm::RECORDS_PER_LAYER`] records.
+/// Adds one transformer layer's [`crate::ops::rowwise::RECORDS_PER_LAYER`] records.
 fn pack_layer(a: &mut Arena, l: &TransformerLayer) {
     let s = &l.self_attn;
     pack(a, &Linear::stacked(&[&s.query, &s.key, &s.value]));
@@ -395,7 +395,7 @@ fn fused_shape(c: &ImmConfig, net: &super::network::ImmNetwork, rows: usize) -> 
 }
 
 /// The whole call as one dispatch of the fused IMM kernel
-/// (`ops::imm`; a few on a software adapter), its weights packed into one
+/// (`ops::rowwise`; a few on a software adapter), its weights packed into one
 /// arena.
 fn record_fused(b: &mut ProgramBuilder, spec: ImmSpec<'_>) -> Result<ImmGpuTensors, GpuError> {
     let c = spec.weights.config();

@@ -11,9 +11,10 @@ use super::config::{FUSER_STRIDES, Stage1Config};
 use crate::gpu::{GpuError, ProgramBuilder, TensorId};
 use crate::model::nn::{Conv2d, Linear};
 use crate::ops::conv2d::conv2d_ref;
-use crate::ops::elementwise::{add, add_ref};
+use crate::ops::elementwise::add_ref;
 use crate::ops::linear::linear_ref;
-use crate::ops::pool::{global_max_pool, global_max_pool_ref};
+use crate::ops::pool::global_max_pool_ref;
+use crate::ops::rowwise::{Arena, HeadParams, head};
 use rand::Rng;
 
 /// All folded weights of the dense tail.
@@ -129,33 +130,50 @@ pub fn dense_tail(
         let y = b.tensor(format!("{name}.out"), batch * layer.cout * ho * wo);
         c.apply(b, x, y).map(|()| (y, ho))
     };
-    let lin = |b: &mut ProgramBuilder, layer: &Linear, x: TensorId, name: &str| {
-        let l = layer.record(b, name);
-        let y = b.tensor(format!("{name}.out"), t * layer.out);
-        l.apply(b, t, x, y).map(|()| y)
-    };
     b.scope(Some("conv_out"));
     let (mut x, _) = conv(b, &w.conv_out, 2 * t, side, bev, "conv_out")?;
     b.scope(Some("fuser"));
     for (i, layer) in w.fuser.iter().enumerate() {
         (x, side) = conv(b, layer, t, side, x, &format!("fuse.{i}"))?;
     }
-    let feat = cfg.feature_width();
-    let mut f = b.tensor("fuser.max", t * feat);
-    global_max_pool(b, t * feat, side * side, x, f)?;
+    // The max-pool, wlh_mlp and the regression head: one row-wise dispatch
+    // (`ops::rowwise::HEAD`), weights in one arena.
     b.scope(Some("head"));
-    if let Some([l0, l1]) = &w.wlh_mlp {
-        let h = lin(b, l0, wlh, "wlh_mlp.0")?;
-        let e = lin(b, l1, h, "wlh_mlp.3")?;
-        let sum = b.tensor("head.in", t * feat);
-        add(b, t * feat, false, f, e, sum)?;
-        f = sum;
+    let mut a = Arena::default();
+    let pack = |a: &mut Arena, l: &Linear| a.linear((l.inp, l.out), &l.w, &l.b, l.relu);
+    if let Some(mlp) = &w.wlh_mlp {
+        mlp.iter().for_each(|l| {
+            pack(&mut a, l);
+        });
     }
-    for (i, layer) in w.head.iter().enumerate() {
-        f = lin(b, layer, f, &format!("regression_head.{}", 3 * i))?;
-    }
+    let first = a.records.len() as u32;
+    w.head.iter().for_each(|l| {
+        pack(&mut a, l);
+    });
+    let widest = w
+        .head
+        .iter()
+        .chain(w.wlh_mlp.iter().flatten())
+        .map(|l| l.out)
+        .max()
+        .unwrap_or(0);
+    let feat = cfg.feature_width();
+    let p = HeadParams::new(
+        t,
+        (feat, side * side),
+        w.wlh_mlp.is_some(),
+        (first, w.head.len() as u32),
+        widest,
+    );
+    let arena = (
+        b.constant("head.records", &a.records),
+        b.constant("head.weights", &a.words),
+    );
+    let scratch = b.tensor("head.scratch", t * p.stride as usize);
+    let out = b.tensor("head.out", t * 6);
+    head(b, &p, arena, (x, wlh), (scratch, out), 6)?;
     b.scope(None);
-    Ok(f)
+    Ok(out)
 }
 
 fn round(v: Vec<f64>) -> Vec<f32> {

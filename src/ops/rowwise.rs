@@ -1,9 +1,15 @@
-//! The fused IMM family (`imm.wgsl`): the whole TrajFormer CVAE (or its
-//! MLP ablation) of one call in **one dispatch** on a hardware adapter,
-//! one workgroup per (target, sample) row, instead of the 358 dispatches of
-//! the unfused kernels ([`crate::ops::variant`]: the `imm` family).
+//! Row-wise fused networks (`rowwise.wgsl`): one workgroup runs a whole
+//! small network for one row, its stages separated by barriers instead of
+//! dispatches. Two kernels:
 //!
-//! On a software adapter the decoder passes are split over a few
+//! - [`IMM`]: the whole TrajFormer CVAE (or its MLP ablation) of one call
+//!   in **one dispatch** on a hardware adapter, one workgroup per
+//!   (target, sample) row, instead of the 357 dispatches of the unfused
+//!   kernels ([`crate::ops::variant`]: the `imm` family);
+//! - [`HEAD`]: Stage 1's head (global max-pool, box-aware wlh_mlp, the
+//!   regression head) in one dispatch, one workgroup per target.
+//!
+//! On a software adapter the IMM's decoder passes are split over a few
 //! dispatches ([`dispatch_plan`]): Mesa's llvmpipe (gallivm) counts the
 //! loop iterations of one shader invocation, all loops together, and
 //! silently leaves every loop once 65,535 have run
@@ -13,11 +19,12 @@
 //!
 //! The host packs every weight into one arena ([`Arena`]): matrices stored
 //! `[in, out]`, so that neighbouring lanes read neighbouring words, and one
-//! [`Lin`] record per linear layer or layer norm. [`ImmParams`] says where
-//! each part is and lays out each row's scratch. The family computes the
-//! whole model, so its CPU reference is the model's own f64 forward,
-//! `model::imm::ImmReference` (`tests/model/imm_gpu.rs` checks it against
-//! both, on NaN-poisoned outputs and odd sizes).
+//! [`Lin`] record per linear layer or layer norm. [`ImmParams`] and
+//! [`HeadParams`] say where each part is and lay out each row's scratch.
+//! Each kernel computes a whole part of a model, so its CPU reference is
+//! the model's: `model::imm::ImmReference` in f64 (`tests/model/imm_gpu.rs`,
+//! on NaN-poisoned outputs and odd sizes) and Stage 1's `dense_tail_ref`
+//! (`tests/model/stage1_dense.rs`).
 
 use super::{Kernel, attention::MAX_HEAD_DIM, check_len};
 use crate::gpu::{Dispatch, GpuError, ProgramBuilder, TensorId};
@@ -72,10 +79,16 @@ impl Arena {
     }
 
     /// Adds a linear layer given in PyTorch's layout (`w` `[out, inp]`
-    /// row-major, `b` `[out]`) and returns its record's index.
-    pub fn linear(&mut self, (inp, out): (usize, usize), w: &[f64], b: &[f64], relu: bool) -> u32 {
-        let wo = self.push((0..inp * out).map(|i| w[(i % out) * inp + i / out]));
-        let bo = self.push(b.iter().copied());
+    /// row-major, `b` `[out]`, f32 or f64) and returns its record's index.
+    pub fn linear<T: Copy + Into<f64>>(
+        &mut self,
+        (inp, out): (usize, usize),
+        w: &[T],
+        b: &[T],
+        relu: bool,
+    ) -> u32 {
+        let wo = self.push((0..inp * out).map(|i| w[(i % out) * inp + i / out].into()));
+        let bo = self.push(b.iter().map(|&v| v.into()));
         self.record(Lin {
             wo,
             bo,
@@ -111,7 +124,7 @@ impl Arena {
 }
 
 wgsl_struct! {
-    /// Parameters of `imm.wgsl`: the sizes, where each part of the model
+    /// Parameters of `rowwise.wgsl`: the sizes, where each part of the model
     /// sits in the arena (record indices, or word offsets for the tables),
     /// and each row's scratch regions (`s_*`, word offsets inside a row's
     /// `stride` words). Made by [`ImmParams::new`].
@@ -312,7 +325,7 @@ pub const LLVMPIPE_LOOP_CAP: usize = 65_535;
 /// leaves room for what it might miss.
 pub const SOFTWARE_LOOP_BUDGET: usize = LLVMPIPE_LOOP_CAP / 2;
 
-/// Loop iterations per lane of `imm.wgsl`'s pieces, written after its loops.
+/// Loop iterations per lane of `rowwise.wgsl`'s pieces, written after its loops.
 struct Cost<'s>(&'s ImmShape);
 
 impl Cost<'_> {
@@ -402,7 +415,7 @@ impl Cost<'_> {
 }
 
 /// Loop iterations per lane of a dispatch that runs the encoder (when
-/// `encode`) and the decoder passes `steps`, as `imm.wgsl` is written.
+/// `encode`) and the decoder passes `steps`, as `rowwise.wgsl` is written.
 pub fn loop_iterations(s: &ImmShape, encode: bool, steps: std::ops::Range<usize>) -> usize {
     let c = Cost(s);
     let last = if steps.end == s.horizon {
@@ -451,10 +464,10 @@ pub fn dispatch_plan(
 
 /// The fused IMM kernel.
 pub const IMM: Kernel<ImmParams, 7> = Kernel::new(
-    shader!("imm.wgsl", super::PRELUDE),
+    shader!("rowwise.wgsl", super::PRELUDE),
     "main",
     [
-        "lin", "w", "features", "heading", "eps", "scratch", "output",
+        "lin", "w", "scratch", "output", "features", "heading", "eps",
     ],
 );
 
@@ -495,7 +508,7 @@ pub fn imm(
     check_len(b, t.output, rows * s.horizon * 2, "trajectories")?;
     let grid = Dispatch::Direct([p.rows.max(1), 1, 1]);
     let bind = [
-        t.lin, t.w, t.features, t.heading, t.eps, t.scratch, t.output,
+        t.lin, t.w, t.scratch, t.output, t.features, t.heading, t.eps,
     ];
     for (encode, steps) in dispatch_plan(s, software)? {
         let q = ImmParams {
@@ -507,4 +520,89 @@ pub fn imm(
         IMM.step(b, "imm", &[], &q, bind, grid)?;
     }
     Ok(())
+}
+
+wgsl_struct! {
+    /// Parameters of `rowwise.wgsl`'s `head` (Stage 1's head): sizes,
+    /// records and each target's scratch regions. Made by [`HeadParams::new`].
+    pub struct HeadParams as "Head" {
+        /// Targets: workgroups.
+        pub rows: u32,
+        /// Scratch words per target.
+        pub stride: u32,
+        /// Feature width (channels of the fuser's last map).
+        pub feat: u32,
+        /// Cells of that map (side × side).
+        pub cells: u32,
+        /// 1: wlh_mlp (records 0 and 1) is added to the pooled feature.
+        pub box_aware: u32,
+        /// Record of the regression head's first layer.
+        pub first: u32,
+        /// Regression-head layers.
+        pub layers: u32,
+        /// The pooled feature `[feat]`.
+        pub s_f: u32,
+        /// Hidden `[widest]`.
+        pub s_a: u32,
+        /// Hidden `[widest]`.
+        pub s_b: u32,
+        /// w, l, h `[3]`.
+        pub s_wlh: u32,
+    }
+}
+
+impl HeadParams {
+    /// The head over `targets` targets of a `feat`-channel map of `cells`
+    /// cells, whose layers are the arena's records `first..first + layers`
+    /// (after wlh_mlp's two when `box_aware`) and none wider than `widest`.
+    pub fn new(
+        targets: usize,
+        (feat, cells): (usize, usize),
+        box_aware: bool,
+        (first, layers): (u32, u32),
+        widest: usize,
+    ) -> Self {
+        let widest = widest.max(feat) as u32;
+        let feat = feat as u32;
+        Self {
+            rows: targets as u32,
+            stride: feat + 2 * widest + 3,
+            feat,
+            cells: cells as u32,
+            box_aware: u32::from(box_aware),
+            first,
+            layers,
+            s_f: 0,
+            s_a: feat,
+            s_b: feat + widest,
+            s_wlh: feat + 2 * widest,
+        }
+    }
+}
+
+/// Stage 1's head kernel.
+pub const HEAD: Kernel<HeadParams, 6> = Kernel::new(
+    shader!("rowwise.wgsl", super::PRELUDE),
+    "head",
+    ["lin", "w", "scratch", "output", "hd_map", "hd_wlh"],
+);
+
+/// Appends Stage 1's head: `out` `[targets, out_width]` from the fuser's
+/// last map `map` `[targets, feat, cells]` and the boxes' sizes `wlh`
+/// `[targets, 3]`, through the arena `lin` / `w`, in one dispatch.
+pub fn head(
+    b: &mut ProgramBuilder,
+    p: &HeadParams,
+    (lin, w): (TensorId, TensorId),
+    (map, wlh): (TensorId, TensorId),
+    (scratch, out): (TensorId, TensorId),
+    out_width: usize,
+) -> Result<(), GpuError> {
+    let t = p.rows as usize;
+    check_len(b, map, t * (p.feat * p.cells) as usize, "fuser map")?;
+    check_len(b, wlh, t * 3, "box sizes")?;
+    check_len(b, scratch, t * p.stride as usize, "scratch")?;
+    check_len(b, out, t * out_width, "head output")?;
+    let grid = Dispatch::Direct([p.rows.max(1), 1, 1]);
+    HEAD.step(b, "head", &[], p, [lin, w, scratch, out, map, wlh], grid)
 }

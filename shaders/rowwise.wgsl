@@ -1,7 +1,15 @@
-// The whole IMM (the TrajFormer CVAE of docs/imm.md, or its MLP ablation)
-// in one dispatch: one workgroup per (target, sample) row runs the past
-// encoder, the context mean, the cross-attention memory, the prior, the
-// latent z = μ + σ·ε and all `horizon` autoregressive decoder passes.
+// Row-wise fused networks: one workgroup runs a whole small network for
+// one row, its stages separated by barriers instead of dispatches.
+//
+// `main`: the whole IMM (the TrajFormer CVAE of docs/imm.md, or its MLP
+// ablation), one workgroup per (target, sample) row: the past encoder, the
+// context mean, the cross-attention memory, the prior, the latent
+// z = μ + σ·ε and the autoregressive decoder passes `step_from..step_to`
+// (all of them in one dispatch on a hardware adapter).
+//
+// `head`: Stage 1's head, one workgroup per target: the global max-pool of
+// the fuser's last map, the box-aware wlh_mlp added to it, and the
+// regression head (docs/stage1.md).
 //
 // A row's activations live in its own slice of `scratch` (`stride` floats
 // from `row · stride`, regions at the `s_*` offsets); `storageBarrier()`
@@ -17,7 +25,7 @@
 // change); before the last step the last decoder layer and the head run for
 // the newest position alone; the cross-attention K/V are made once.
 //
-// MAX_HEAD_PAIRS (half the widest head), LN_EPS, IMM_LANES (lanes per workgroup) and IMM_RECORDS
+// MAX_HEAD_PAIRS (half the widest head), LN_EPS, ROW_LANES (lanes per workgroup) and IMM_RECORDS
 // (records per transformer layer) come from the prelude (ops::PRELUDE).
 
 struct Params {
@@ -94,23 +102,26 @@ const REC_NORM1 = 7u;
 const REC_NORM2 = 8u;
 const REC_NORM_LAST = 9u;
 
-@group(0) @binding(0) var<storage, read> p: Params;
+// Bindings 1-4 are every entry point's; 5 on are its own.
 @group(0) @binding(1) var<storage, read> lin: array<Lin>;
 @group(0) @binding(2) var<storage, read> w: array<f32>;
-@group(0) @binding(3) var<storage, read> features: array<f32>;
-@group(0) @binding(4) var<storage, read> heading: array<f32>;
-@group(0) @binding(5) var<storage, read> eps: array<f32>;
-@group(0) @binding(6) var<storage, read_write> scratch: array<f32>;
-@group(0) @binding(7) var<storage, read_write> output: array<f32>;
+@group(0) @binding(3) var<storage, read_write> scratch: array<f32>;
+@group(0) @binding(4) var<storage, read_write> output: array<f32>;
 
-var<workgroup> stats: array<vec2<f32>, IMM_LANES>;
+// The IMM's parameters and inputs.
+@group(0) @binding(0) var<storage, read> p: Params;
+@group(0) @binding(5) var<storage, read> features: array<f32>;
+@group(0) @binding(6) var<storage, read> heading: array<f32>;
+@group(0) @binding(7) var<storage, read> eps: array<f32>;
+
+var<workgroup> stats: array<vec2<f32>, ROW_LANES>;
 var<private> lane: u32;
 var<private> base: u32;
 
 // Rows r0..r1 of y (row stride ys) = rows of x (stride xs) through l,
 // four rows per weight load.
 fn linear(l: Lin, x: u32, xs: u32, y: u32, ys: u32, r0: u32, r1: u32) {
-    for (var o = lane; o < l.outp; o += IMM_LANES) {
+    for (var o = lane; o < l.outp; o += ROW_LANES) {
         for (var r = r0; r < r1; r += 4u) {
             let last = r1 - 1u;
             let x0 = base + x + r * xs;
@@ -177,7 +188,7 @@ fn add_norm(n: Lin, a: u32, u: u32, y: u32, r0: u32, r1: u32) {
         stats[lane] = vec2<f32>(mean, inverseSqrt(var_ / f32(d) + LN_EPS));
     }
     workgroupBarrier();
-    for (var i = lane; i < (r1 - r0) * d; i += IMM_LANES) {
+    for (var i = lane; i < (r1 - r0) * d; i += ROW_LANES) {
         let row = r0 + i / d;
         let k = i % d;
         let st = stats[row - r0];
@@ -196,7 +207,7 @@ fn attend(q: u32, qs: u32, k: u32, v: u32, kvs: u32, lk: u32, o: u32, r0: u32, r
     let dh = p.d / p.heads;
     let pairs = dh / 2u;
     let odd = dh % 2u;
-    for (var t = lane; t < (r1 - r0) * p.heads; t += IMM_LANES) {
+    for (var t = lane; t < (r1 - r0) * p.heads; t += ROW_LANES) {
         let h = t % p.heads;
         let r = r0 + t / p.heads;
         var qv: array<vec2<f32>, MAX_HEAD_PAIRS>;
@@ -265,7 +276,7 @@ fn layer(rec: u32, cross: bool, x: u32, len: u32, r0: u32, cached: u32, qkv: u32
 // Rows r0..r1 of y (width d) += the table rows at w[table..].
 fn add_table(table: u32, y: u32, r0: u32, r1: u32) {
     let d = p.d;
-    for (var i = lane; i < (r1 - r0) * d; i += IMM_LANES) {
+    for (var i = lane; i < (r1 - r0) * d; i += ROW_LANES) {
         let j = base + y + r0 * d + i;
         scratch[j] += w[table + r0 * d + i];
     }
@@ -280,7 +291,7 @@ fn encode(row: u32) {
     let hist = p.hist;
     let nz = p.nz;
     let trajformer = p.mlp_body == 0u;
-    for (var i = lane; i < hist * 6u; i += IMM_LANES) {
+    for (var i = lane; i < hist * 6u; i += ROW_LANES) {
         scratch[base + p.s_in + i] = features[row * hist * 6u + i];
     }
     storageBarrier();
@@ -295,7 +306,7 @@ fn encode(row: u32) {
         }
     }
     // The context mean c̄, the memory K/V of every decoder layer, the prior.
-    for (var c = lane; c < d; c += IMM_LANES) {
+    for (var c = lane; c < d; c += ROW_LANES) {
         var s = 0.0;
         for (var t = 0u; t < hist; t++) {
             s += scratch[base + x + t * d + c];
@@ -313,7 +324,7 @@ fn encode(row: u32) {
     }
     linear(lin[p.p_z], p.s_mean, d, p.s_prior, 2u * nz, 0u, 1u);
     // z = μ + exp(logvar / 2)·ε, then the heading (docs/imm.md §5).
-    for (var c = lane; c < nz + 2u; c += IMM_LANES) {
+    for (var c = lane; c < nz + 2u; c += ROW_LANES) {
         var v: f32;
         if c < nz {
             let mu = scratch[base + p.s_prior + c];
@@ -325,10 +336,9 @@ fn encode(row: u32) {
         scratch[base + p.s_zh + c] = v;
     }
     storageBarrier();
-
 }
 
-@compute @workgroup_size(IMM_LANES)
+@compute @workgroup_size(ROW_LANES)
 fn main(@builtin(local_invocation_index) li: u32, @builtin(workgroup_id) wid: vec3<u32>) {
     lane = li;
     let row = wid.x;
@@ -347,7 +357,7 @@ fn main(@builtin(local_invocation_index) li: u32, @builtin(workgroup_id) wid: ve
     for (var step = p.step_from; step < p.step_to; step++) {
         let len = step + 1u;
         // Token `step`: the previous step's newest position (or 0), z, heading.
-        for (var c = lane; c < width; c += IMM_LANES) {
+        for (var c = lane; c < width; c += ROW_LANES) {
             var v = 0.0;
             if c >= 2u {
                 v = scratch[base + p.s_zh + c - 2u];
@@ -386,7 +396,7 @@ fn main(@builtin(local_invocation_index) li: u32, @builtin(workgroup_id) wid: ve
             }
         } else {
             linear(lin[p.fuse_x], p.s_x0, d, p.s_xa, d, r0, len);
-            for (var i = lane; i < (len - r0) * d; i += IMM_LANES) {
+            for (var i = lane; i < (len - r0) * d; i += ROW_LANES) {
                 scratch[base + p.s_xa + r0 * d + i] += scratch[base + p.s_fctx + i % d];
             }
             storageBarrier();
@@ -407,8 +417,70 @@ fn main(@builtin(local_invocation_index) li: u32, @builtin(workgroup_id) wid: ve
         }
     }
     if p.step_to == p.horizon {
-        for (var i = lane; i < p.horizon * 2u; i += IMM_LANES) {
+        for (var i = lane; i < p.horizon * 2u; i += ROW_LANES) {
             output[row * p.horizon * 2u + i] = scratch[base + p.s_y + i];
         }
+    }
+}
+
+// Stage 1's head. Records in `lin`: with box_aware, wlh_mlp's two layers at
+// 0 and 1; the regression head's `layers` layers from `first`.
+struct Head {
+    rows: u32,
+    stride: u32,
+    feat: u32,
+    cells: u32,
+    box_aware: u32,
+    first: u32,
+    layers: u32,
+    s_f: u32,
+    s_a: u32,
+    s_b: u32,
+    s_wlh: u32,
+}
+
+@group(0) @binding(0) var<storage, read> ph: Head;
+// The fuser's last map [targets, feat, cells] and each box's w, l, h.
+@group(0) @binding(5) var<storage, read> hd_map: array<f32>;
+@group(0) @binding(6) var<storage, read> hd_wlh: array<f32>;
+
+@compute @workgroup_size(ROW_LANES)
+fn head(@builtin(local_invocation_index) li: u32, @builtin(workgroup_id) wid: vec3<u32>) {
+    lane = li;
+    let t = wid.x;
+    base = t * ph.stride;
+    let feat = ph.feat;
+    for (var c = lane; c < feat; c += ROW_LANES) {
+        let m0 = (t * feat + c) * ph.cells;
+        var m = hd_map[m0];
+        for (var k = 1u; k < ph.cells; k++) {
+            m = max(m, hd_map[m0 + k]);
+        }
+        scratch[base + ph.s_f + c] = m;
+    }
+    if lane < 3u {
+        scratch[base + ph.s_wlh + lane] = hd_wlh[t * 3u + lane];
+    }
+    storageBarrier();
+    if ph.box_aware != 0u {
+        let l0 = lin[0];
+        linear(l0, ph.s_wlh, 3u, ph.s_a, l0.outp, 0u, 1u);
+        linear(lin[1], ph.s_a, l0.outp, ph.s_b, feat, 0u, 1u);
+        for (var c = lane; c < feat; c += ROW_LANES) {
+            scratch[base + ph.s_f + c] += scratch[base + ph.s_b + c];
+        }
+        storageBarrier();
+    }
+    var x = ph.s_f;
+    var width = feat;
+    for (var i = 0u; i < ph.layers; i++) {
+        let l = lin[ph.first + i];
+        let out = select(ph.s_a, ph.s_b, x == ph.s_a);
+        linear(l, x, width, out, l.outp, 0u, 1u);
+        x = out;
+        width = l.outp;
+    }
+    for (var k = lane; k < width; k += ROW_LANES) {
+        output[t * width + k] = scratch[base + x + k];
     }
 }
