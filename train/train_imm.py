@@ -18,7 +18,8 @@ at t − 1 so that the first future step is frame t (the online default).
 Losses and optimiser are `train.py`'s (mse + one-to-one KL clipped at 2 +
 best-of-K; AdamW 1e-3), plus by default the prior-mean loss
 (`--mean-weight`, `IMM.prior_mean_loss`): b_global is the prior-mean
-decode, which the released losses never train directly. `--resume` continues from `--checkpoint`.
+decode, which the released losses never train directly; `--at-t-weight`
+weighs its step that targets frame t more. `--resume` continues from `--checkpoint`.
 `--evaluate` prints, per file, the prior-mean ADE/FDE over the 12 steps,
 best-of-K ADE/FDE, constant velocity's, and the error at the step that
 targets frame t (what b_global is made of), in metres.
@@ -179,6 +180,9 @@ def main(argv=None) -> dict:
     p.add_argument("--export", type=Path, help="output file (default: --into)")
     p.add_argument("--mean-weight", type=float, default=1.0,
                    help="weight of the prior-mean loss (0: the released losses only)")
+    p.add_argument("--at-t-weight", type=float, default=0.0,
+                   help="extra weight, in the prior-mean loss, of the step that targets frame t "
+                        "(what b_global is made of; 0: every step alike)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--log-every", type=int, default=50)
@@ -204,6 +208,8 @@ def main(argv=None) -> dict:
             state = ck["state"]
             print(f"resumed {args.checkpoint} at step {state['step']}", flush=True)
         rng = np.random.default_rng(args.seed + state["step"])
+        step_weights = torch.ones(imm.cfg.horizon)
+        step_weights[imm.cfg.alignment["current_future_index"]] += args.at_t_weight
         start = time.time()
         saved = start
         sums, count = {}, 0
@@ -216,7 +222,7 @@ def main(argv=None) -> dict:
             losses = imm.losses(hist, heading, fut, mask, sample_k=imm.cfg.num_samples)
             total = losses["mse_loss"] + losses["kld_loss"] + losses["sample_loss"]
             if args.mean_weight > 0:
-                losses["mean_loss"] = imm.prior_mean_loss(hist, heading, fut, mask)
+                losses["mean_loss"] = imm.prior_mean_loss(hist, heading, fut, mask, step_weights)
                 total = total + args.mean_weight * losses["mean_loss"]
             optim.zero_grad(set_to_none=True)
             total.backward()
@@ -240,7 +246,7 @@ def main(argv=None) -> dict:
         state["elapsed_s"] += time.time() - start
         result["training"] = {"category": args.category, "files": [str(x) for x in args.trajectories],
                               "trajectories": len(tr), "windows": n, "batch_size": args.batch_size,
-                              "mean_weight": args.mean_weight,
+                              "mean_weight": args.mean_weight, "at_t_weight": args.at_t_weight,
                               **state}
         print(json.dumps(result["training"]), flush=True)
         if args.into:

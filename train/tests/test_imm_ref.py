@@ -187,3 +187,20 @@ def test_prior_mean_loss_is_the_prior_mean_decode_error_and_trains_it():
         opt.step()
     with torch.no_grad():
         assert model.prior_mean_loss(pre, heading, fut, mask) < 0.5 * got
+
+
+def test_prior_mean_loss_step_weights_scale_each_step():
+    model = small_model()
+    pre, heading = inputs(2)
+    fut = pre[:, -1:] + torch.cumsum(torch.full((2, 12, 2), 0.1), dim=1)
+    mask = torch.ones(2, 12, dtype=torch.bool)
+    weights = torch.ones(12)
+    weights[3] += 9.0
+    with torch.no_grad():
+        mean = model.infer(pre, heading, sample_num=1, use_mean=True)[:, 0]
+        err = ((mean - fut) ** 2).sum(-1)  # [B, T]
+        want = (err * weights).sum() / 2
+        got = model.prior_mean_loss(pre, heading, fut, mask, weights)
+        plain = model.prior_mean_loss(pre, heading, fut, mask)
+    assert torch.allclose(got, want, rtol=1e-6)
+    assert torch.allclose(got - plain, 9.0 * err[:, 3].sum() / 2, rtol=1e-5)

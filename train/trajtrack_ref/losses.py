@@ -94,12 +94,15 @@ def gaussian_kl(mu_q, logvar_q, mu_p, logvar_p):
     return 0.5 * (term1 * term1 + term2 * term2) - 0.5 - torch.log(term2)
 
 
-def masked_squared_error(fut_motion, fut_mask, motion):
+def masked_squared_error(fut_motion, fut_mask, motion, step_weights=None):
     """Squared error of `motion` [B,T,2] against `fut_motion` over the valid
     steps of `fut_mask` [B,T], summed over steps and axes, averaged over B
-    (the released `mse` loss)."""
-    mask = fut_mask.to(fut_motion.dtype).unsqueeze(-1)
-    return ((fut_motion - motion) * mask).pow(2).sum() / fut_motion.shape[0]
+    (the released `mse` loss); `step_weights` [T] scales each step's error
+    (None: all 1)."""
+    mask = fut_mask.to(fut_motion.dtype)
+    if step_weights is not None:
+        mask = mask * step_weights.to(mask)
+    return ((fut_motion - motion).pow(2) * mask.unsqueeze(-1)).sum() / fut_motion.shape[0]
 
 
 def imm_losses(fut_motion, fut_mask, train_motion, infer_motion, q, p):
