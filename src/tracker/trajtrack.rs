@@ -697,8 +697,12 @@ impl<P: LocalProposer> BatchTracker for TrajTrackBatch<'_, P> {
     }
 }
 
-/// The frame program: the local proposer for `capacity` targets of
-/// `sizes`, then the IMM with `samples`, in one compute pass.
+/// The frame program: the IMM with `samples`, then the local proposer for
+/// `capacity` targets of `sizes`, in one compute pass. No data flows
+/// between the two within a frame (the IMM reads the history the host
+/// writes, which ends before this frame), so wgpu puts no barrier between
+/// them; recorded first, the IMM (one dispatch with the `tiled` kernels)
+/// need not wait behind Stage 1's chain of dependent dispatches.
 fn build_frame<'g, P: LocalProposer>(
     gpu: &'g Gpu,
     local: &P,
@@ -707,7 +711,6 @@ fn build_frame<'g, P: LocalProposer>(
     sizes: LocalSizes,
 ) -> Result<(Program<'g>, P::Tensors, ImmGpuTensors), TrackerError> {
     let mut b = ProgramBuilder::new(gpu);
-    let local = local.record(&mut b, capacity, sizes)?;
     let imm = ImmGpuTensors::record(
         &mut b,
         ImmSpec {
@@ -716,5 +719,6 @@ fn build_frame<'g, P: LocalProposer>(
             samples,
         },
     )?;
+    let local = local.record(&mut b, capacity, sizes)?;
     Ok((b.build()?, local, imm))
 }
