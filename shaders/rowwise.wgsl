@@ -119,7 +119,8 @@ var<private> lane: u32;
 var<private> base: u32;
 
 // Rows r0..r1 of y (row stride ys) = rows of x (stride xs) through l,
-// four rows per weight load.
+// four rows per weight load, eight inputs per loop iteration (llvmpipe's
+// loop cap, ops::rowwise::LLVMPIPE_LOOP_CAP).
 fn linear(l: Lin, x: u32, xs: u32, y: u32, ys: u32, r0: u32, r1: u32) {
     for (var o = lane; o < l.outp; o += ROW_LANES) {
         for (var r = r0; r < r1; r += 4u) {
@@ -133,15 +134,23 @@ fn linear(l: Lin, x: u32, xs: u32, y: u32, ys: u32, r0: u32, r1: u32) {
             var a2 = 0.0;
             var a3 = 0.0;
             var k = 0u;
-            for (; k + 4u <= l.inp; k += 4u) {
+            for (; k + 8u <= l.inp; k += 8u) {
                 let w0 = w[l.wo + k * l.outp + o];
                 let w1 = w[l.wo + (k + 1u) * l.outp + o];
                 let w2 = w[l.wo + (k + 2u) * l.outp + o];
                 let w3 = w[l.wo + (k + 3u) * l.outp + o];
+                let w4 = w[l.wo + (k + 4u) * l.outp + o];
+                let w5 = w[l.wo + (k + 5u) * l.outp + o];
+                let w6 = w[l.wo + (k + 6u) * l.outp + o];
+                let w7 = w[l.wo + (k + 7u) * l.outp + o];
                 a0 += w0 * scratch[x0 + k] + w1 * scratch[x0 + k + 1u] + w2 * scratch[x0 + k + 2u] + w3 * scratch[x0 + k + 3u];
                 a1 += w0 * scratch[x1 + k] + w1 * scratch[x1 + k + 1u] + w2 * scratch[x1 + k + 2u] + w3 * scratch[x1 + k + 3u];
                 a2 += w0 * scratch[x2 + k] + w1 * scratch[x2 + k + 1u] + w2 * scratch[x2 + k + 2u] + w3 * scratch[x2 + k + 3u];
                 a3 += w0 * scratch[x3 + k] + w1 * scratch[x3 + k + 1u] + w2 * scratch[x3 + k + 2u] + w3 * scratch[x3 + k + 3u];
+                a0 += w4 * scratch[x0 + k + 4u] + w5 * scratch[x0 + k + 5u] + w6 * scratch[x0 + k + 6u] + w7 * scratch[x0 + k + 7u];
+                a1 += w4 * scratch[x1 + k + 4u] + w5 * scratch[x1 + k + 5u] + w6 * scratch[x1 + k + 6u] + w7 * scratch[x1 + k + 7u];
+                a2 += w4 * scratch[x2 + k + 4u] + w5 * scratch[x2 + k + 5u] + w6 * scratch[x2 + k + 6u] + w7 * scratch[x2 + k + 7u];
+                a3 += w4 * scratch[x3 + k + 4u] + w5 * scratch[x3 + k + 5u] + w6 * scratch[x3 + k + 6u] + w7 * scratch[x3 + k + 7u];
             }
             for (; k < l.inp; k++) {
                 let wv = w[l.wo + k * l.outp + o];

@@ -14,8 +14,8 @@
 //! loop iterations of one shader invocation, all loops together, and
 //! silently leaves every loop once 65,535 have run
 //! ([`LLVMPIPE_LOOP_CAP`]); a whole full-width IMM needs several times
-//! that per lane. The kernel's loops are unrolled (four inputs per
-//! iteration, two head columns) to stay far below it.
+//! that per lane. The kernel's loops are unrolled (eight inputs per
+//! iteration, two head columns) to need fewer dispatches.
 //!
 //! The host packs every weight into one arena ([`Arena`]): matrices stored
 //! `[in, out]`, so that neighbouring lanes read neighbouring words, and one
@@ -321,8 +321,9 @@ impl ImmParams {
 pub const LLVMPIPE_LOOP_CAP: usize = 65_535;
 
 /// The share of [`LLVMPIPE_LOOP_CAP`] a software dispatch is planned to:
-/// [`loop_iterations`] counts every loop's exit test too, and half the cap
-/// leaves room for what it might miss.
+/// half, so that [`loop_iterations`] may undercount by up to 2×. Measured
+/// at full widths: planned to the whole cap (3 dispatches) the fused IMM
+/// still matched the reference, planned to 1.5× the cap (2) it did not.
 pub const SOFTWARE_LOOP_BUDGET: usize = LLVMPIPE_LOOP_CAP / 2;
 
 /// Loop iterations per lane of `rowwise.wgsl`'s pieces, written after its loops.
@@ -334,7 +335,7 @@ impl Cost<'_> {
     }
 
     fn linear(&self, (inp, out): (usize, usize), rows: usize) -> usize {
-        let per_block = inp / 4 + inp % 4 + 4 + 3;
+        let per_block = inp / 8 + inp % 8 + 4 + 3;
         Self::lanes(out) * (1 + rows.div_ceil(4) * per_block) + 1
     }
 

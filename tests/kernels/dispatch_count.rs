@@ -37,7 +37,7 @@ const PINNED_TILED: [(&str, usize, usize, usize, usize); 4] = [
 
 /// Extra IMM dispatches of the `tiled` kernels on a software adapter
 /// (`ops::rowwise::dispatch_plan`: llvmpipe's loop cap), lite and full.
-const SOFTWARE_SPLIT: [(&str, usize); 2] = [("lite", 1), ("full", 7)];
+const SOFTWARE_SPLIT: [(&str, usize); 2] = [("lite", 0), ("full", 4)];
 
 /// Random weights of the bench's `lite` and `full` configurations.
 fn model(name: &str) -> TrajTrackModel {
