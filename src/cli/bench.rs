@@ -675,7 +675,7 @@ pub fn run(args: Args) -> CliResult {
     if let Some(frames) = args.soak {
         return soak(&args, &gpu, &inputs, frames);
     }
-    let software = gpu.info.device_type == wgpu::DeviceType::Cpu;
+    let software = gpu.is_software();
     let mut configs = Vec::new();
     for setup in setups(&args)? {
         let plan = Plan::new(&args, &setup.name, software);

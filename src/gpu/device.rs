@@ -278,6 +278,12 @@ impl Gpu {
             .contains(wgpu::InstanceFlags::VALIDATION_INDIRECT_CALL)
     }
 
+    /// Whether the adapter is a software one (`DeviceType::Cpu`, such as
+    /// lavapipe).
+    pub fn is_software(&self) -> bool {
+        self.info.device_type == wgpu::DeviceType::Cpu
+    }
+
     /// One line naming the adapter and the kernel variant, for reports
     /// next to every number: `name (type, backend, driver), kernels
     /// variant (families that have variants)`.

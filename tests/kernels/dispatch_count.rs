@@ -53,7 +53,7 @@ fn frame_program_counts_are_pinned() {
     let mut failures = Vec::new();
     for v in KernelVariant::ALL {
         let gpu = variant_gpu(v);
-        let software = gpu.info.device_type == wgpu::DeviceType::Cpu;
+        let software = gpu.is_software();
         let pins = match v {
             KernelVariant::Lavapipe => PINNED,
             KernelVariant::Tiled => PINNED_TILED,

@@ -313,28 +313,23 @@ fn record(b: &mut ProgramBuilder, spec: ImmSpec<'_>) -> Result<ImmGpuTensors, Gp
     }
 }
 
-/// Adds `l` to the arena.
-fn pack(a: &mut Arena, l: &Linear<f64>) -> u32 {
-    a.linear((l.inp, l.out), &l.w, &l.b, l.relu)
-}
-
 /// Adds one transformer layer's [`crate::ops::rowwise::RECORDS_PER_LAYER`] records.
 fn pack_layer(a: &mut Arena, l: &TransformerLayer) {
     let s = &l.self_attn;
-    pack(a, &Linear::stacked(&[&s.query, &s.key, &s.value]));
-    pack(a, &s.out);
+    Linear::stacked(&[&s.query, &s.key, &s.value]).pack(a);
+    s.out.pack(a);
     match &l.cross_attn {
         Some(c) => {
-            pack(a, &c.query);
-            pack(a, &Linear::stacked(&[&c.key, &c.value]));
-            pack(a, &c.out);
+            c.query.pack(a);
+            Linear::stacked(&[&c.key, &c.value]).pack(a);
+            c.out.pack(a);
         }
         None => (0..3).for_each(|_| {
             a.unused();
         }),
     }
-    pack(a, &l.ffn.linear1);
-    pack(a, &l.ffn.linear2);
+    l.ffn.linear1.pack(a);
+    l.ffn.linear2.pack(a);
     let norm = |a: &mut Arena, n: &LayerNorm<f64>| a.norm(&n.w, &n.b);
     norm(a, &l.norms[0]);
     match (&l.cross_attn, l.norms.get(1)) {
@@ -409,14 +404,14 @@ fn record_fused(b: &mut ProgramBuilder, spec: ImmSpec<'_>) -> Result<ImmGpuTenso
     let mut a = Arena::default();
     let (past, past_table) = composed_embedding(&net.past_input_fc, &net.past_pos, h);
     let (dec, dec_table) = composed_embedding(&net.dec_input_fc, &net.dec_pos, t);
-    p.past_embed = pack(&mut a, &past);
+    p.past_embed = past.pack(&mut a);
     p.past_table = a.table(&past_table);
-    p.dec_embed = pack(&mut a, &dec);
+    p.dec_embed = dec.pack(&mut a);
     p.dec_table = a.table(&dec_table);
-    p.p_z = pack(&mut a, &net.p_z_net);
+    p.p_z = net.p_z_net.pack(&mut a);
     p.head = a.records.len() as u32;
     for l in net.head.mlp.iter().chain([&net.head.out_fc]) {
-        pack(&mut a, l);
+        l.pack(&mut a);
     }
     match &net.body {
         Body::Trajformer { encoder, decoder } => {
@@ -426,8 +421,8 @@ fn record_fused(b: &mut ProgramBuilder, spec: ImmSpec<'_>) -> Result<ImmGpuTenso
             }
         }
         Body::Mlp { fuse } => {
-            p.fuse_x = pack(&mut a, &fuse.columns(0..d, true));
-            p.fuse_c = pack(&mut a, &fuse.columns(d..2 * d, false));
+            p.fuse_x = fuse.columns(0..d, true).pack(&mut a);
+            p.fuse_c = fuse.columns(d..2 * d, false).pack(&mut a);
         }
     }
     let output = b.tensor("imm.output", rows * t * 2);
@@ -441,8 +436,7 @@ fn record_fused(b: &mut ProgramBuilder, spec: ImmSpec<'_>) -> Result<ImmGpuTenso
         scratch: b.tensor("imm.scratch", rows * p.stride as usize),
         output,
     };
-    let software = b.gpu().info.device_type == wgpu::DeviceType::Cpu;
-    imm(b, &shape, &p, bindings, software)?;
+    imm(b, &shape, &p, bindings, b.gpu().is_software())?;
     b.scope(None);
     b.read_back(output);
     Ok(ImmGpuTensors::new(&spec, inputs, output))

@@ -6,6 +6,7 @@
 use super::source::ParamSource;
 use crate::gpu::{GpuError, ProgramBuilder, TensorId};
 use crate::ops::linear::{LinearShape, linear};
+use crate::ops::rowwise::Arena;
 
 /// An element type layers may hold: f32 or f64, recorded as f32.
 pub trait Param: Copy + Default + 'static {
@@ -38,6 +39,11 @@ pub struct Linear<T = f32> {
     pub b: Vec<T>,
     /// ReLU after the bias.
     pub relu: bool,
+}
+
+/// The values as the GPU holds them (f32).
+fn f32s<T: Param>(v: &[T]) -> Vec<f32> {
+    v.iter().map(|x| x.gpu()).collect()
 }
 
 impl<T: Param> Linear<T> {
@@ -101,9 +107,19 @@ impl<T: Param> Linear<T> {
         }
     }
 
+    /// Adds the layer to a row-wise kernel's weight arena and returns its
+    /// record's index.
+    pub fn pack(&self, a: &mut Arena) -> u32 {
+        a.linear(
+            (self.inp, self.out),
+            &f32s(&self.w),
+            &f32s(&self.b),
+            self.relu,
+        )
+    }
+
     /// Records the weights as constants `{name}.weight` and `{name}.bias`.
     pub fn record(&self, b: &mut ProgramBuilder, name: &str) -> LinearTensors {
-        let f32s = |v: &[T]| v.iter().map(|x| x.gpu()).collect::<Vec<f32>>();
         LinearTensors {
             w: b.constant(format!("{name}.weight"), &f32s(&self.w)),
             b: b.constant(format!("{name}.bias"), &f32s(&self.b)),

@@ -140,15 +140,14 @@ pub fn dense_tail(
     // (`ops::rowwise::HEAD`), weights in one arena.
     b.scope(Some("head"));
     let mut a = Arena::default();
-    let pack = |a: &mut Arena, l: &Linear| a.linear((l.inp, l.out), &l.w, &l.b, l.relu);
     if let Some(mlp) = &w.wlh_mlp {
         mlp.iter().for_each(|l| {
-            pack(&mut a, l);
+            l.pack(&mut a);
         });
     }
     let first = a.records.len() as u32;
     w.head.iter().for_each(|l| {
-        pack(&mut a, l);
+        l.pack(&mut a);
     });
     let widest = w
         .head
