@@ -1,6 +1,11 @@
 //! Dense 2D convolution (NCHW): 3×3 with stride 1 or 2 and zero padding 1,
 //! or 1×1; batch-norm folded into the weights and bias; optional ReLU.
+//!
+//! Two variants (`ops::variant`, docs/gpu-runtime.md §5.3): [`CONV3X3`] and
+//! [`CONV1X1`], register-blocked for lavapipe, and [`CONV_TILED`], an
+//! implicit GEMM with split-K for hardware adapters ([`TiledPlan`]).
 
+use super::variant::KernelVariant;
 use super::{Kernel, check_len, groups};
 use crate::gpu::{Dispatch, GpuError, ProgramBuilder, TensorId};
 use crate::shader;
@@ -10,6 +15,14 @@ use crate::shader;
 pub const TILE_X: usize = 8;
 /// Most lanes per workgroup; each lane owns 4 output channels.
 const MAX_LANES: usize = 64;
+/// Lanes per workgroup of the tiled variant (`CONV_TILED_LANES` of the WGSL prelude).
+pub const TILED_LANES: usize = 256;
+/// Most quads × slices of a tiled workgroup: its staging arrays are sized
+/// for at least 4 rows of lanes per slice.
+const TILED_MAX_QUADS_SLICES: usize = 64;
+/// Workgroups a tiled plan aims for: enough to fill a large GPU
+/// (an H100 has 132 multiprocessors).
+const TILED_TARGET_GROUPS: usize = 128;
 
 wgsl_struct! {
     /// Parameters of `conv2d.wgsl`.
@@ -47,6 +60,14 @@ pub const CONV1X1: Kernel<Conv2dParams, 4> = Kernel::new(
     ["x", "wt", "bias", "y"],
 );
 
+/// `conv2d.wgsl`'s tiled entry, for hardware adapters (override `KSIZE`,
+/// `STRIDE`, `QUADS`, `SLICES`).
+pub const CONV_TILED: Kernel<Conv2dParams, 4> = Kernel::new(
+    shader!("conv2d.wgsl", super::PRELUDE),
+    "conv_tiled",
+    ["x", "wt", "bias", "y"],
+);
+
 /// Shape of a convolution over a batch of NCHW images.
 #[derive(Clone, Copy, Debug)]
 pub struct Conv2dShape {
@@ -80,6 +101,66 @@ impl Conv2dShape {
     pub fn flops(&self) -> f64 {
         let (ho, wo) = self.out_hw();
         2.0 * (self.batch * self.cout * ho * wo * self.cin * self.ksize * self.ksize) as f64
+    }
+}
+
+/// How the tiled variant splits one convolution: a workgroup owns
+/// `4 · rows` output pixels (of the flattened batch) × `quads` quads of
+/// output channels, and its lanes sum over `slices` parts of the reduction
+/// (split-K), added in a fixed tree at the end.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct TiledPlan {
+    /// Quads of output channels per workgroup: 4, 8 or 16.
+    pub quads: usize,
+    /// Slices of the sum over input channels and taps: 1, 2, 4, 8 or 16.
+    pub slices: usize,
+    /// Workgroups along the output channels.
+    pub channel_tiles: usize,
+    /// Workgroups along the output pixels.
+    pub pixel_tiles: usize,
+}
+
+impl TiledPlan {
+    /// The plan for shape `s`. Candidates, from the widest channel tile and
+    /// no split down to 4 quads and 16 slices, trade channel width for
+    /// slices of the sum: more slices mean smaller pixel tiles, so a layer
+    /// with few pixels (the 4 × 4, 1,024-channel fuser layers of batch 1)
+    /// still spreads over many workgroups. The first candidate with
+    /// 128 workgroups is taken, else the one with the
+    /// most; a slice always has at least one chunk of the sum to do.
+    pub fn for_shape(s: &Conv2dShape) -> Self {
+        let cq = cout4(s) / 4;
+        let (ho, wo) = s.out_hw();
+        let pixels = s.batch * ho * wo;
+        let k = s.cin * s.ksize * s.ksize;
+        let widest = cq.next_power_of_two().clamp(4, 16);
+        let candidates = [1, 2, 4, 8, 16].into_iter().filter_map(|slices| {
+            let quads = widest.min(TILED_MAX_QUADS_SLICES / slices);
+            (quads >= 4 && (slices == 1 || 4 * slices <= k)).then(|| {
+                let rows = TILED_LANES / (quads * slices);
+                TiledPlan {
+                    quads,
+                    slices,
+                    channel_tiles: cq.div_ceil(quads),
+                    pixel_tiles: pixels.div_ceil(4 * rows).max(1),
+                }
+            })
+        });
+        let mut best: Option<TiledPlan> = None;
+        for c in candidates {
+            if c.groups() >= TILED_TARGET_GROUPS {
+                return c;
+            }
+            if best.is_none_or(|b| c.groups() > b.groups()) {
+                best = Some(c);
+            }
+        }
+        best.expect("one slice is always a candidate")
+    }
+
+    /// Workgroups of the dispatch.
+    pub fn groups(&self) -> usize {
+        self.channel_tiles * self.pixel_tiles
     }
 }
 
@@ -130,14 +211,6 @@ pub fn conv2d(
     )?;
     check_len(b, bias, s.cout, "conv bias")?;
     check_len(b, y, s.batch * s.cout * ho * wo, "conv output")?;
-    let lanes = (cout4(s) / 4).next_power_of_two().clamp(8, MAX_LANES);
-    let (kernel, constants) = match s.ksize {
-        3 => (
-            &CONV3X3,
-            vec![("STRIDE", s.stride as f64), ("LANES", lanes as f64)],
-        ),
-        _ => (&CONV1X1, vec![("LANES", lanes as f64)]),
-    };
     let p = Conv2dParams {
         batch: s.batch as u32,
         cin: s.cin as u32,
@@ -148,19 +221,32 @@ pub fn conv2d(
         wo: wo as u32,
         relu: s.relu as u32,
     };
+    let bind = [x, w, bias, y];
+    if b.gpu().kernel_variant == KernelVariant::Tiled {
+        let plan = TiledPlan::for_shape(s);
+        let constants = [
+            ("KSIZE", s.ksize as f64),
+            ("STRIDE", s.stride as f64),
+            ("QUADS", plan.quads as f64),
+            ("SLICES", plan.slices as f64),
+        ];
+        let grid = [plan.channel_tiles as u32, plan.pixel_tiles as u32, 1];
+        return CONV_TILED.step(b, "conv2d", &constants, &p, bind, Dispatch::Direct(grid));
+    }
+    let lanes = (cout4(s) / 4).next_power_of_two().clamp(8, MAX_LANES);
+    let (kernel, constants) = match s.ksize {
+        3 => (
+            &CONV3X3,
+            vec![("STRIDE", s.stride as f64), ("LANES", lanes as f64)],
+        ),
+        _ => (&CONV1X1, vec![("LANES", lanes as f64)]),
+    };
     let grid = [
         groups(s.cout, 4 * lanes),
         (ho * wo.div_ceil(TILE_X)) as u32,
         s.batch as u32,
     ];
-    kernel.step(
-        b,
-        "conv2d",
-        &constants,
-        &p,
-        [x, w, bias, y],
-        Dispatch::Direct(grid),
-    )
+    kernel.step(b, "conv2d", &constants, &p, bind, Dispatch::Direct(grid))
 }
 
 /// CPU reference of [`conv2d`], in f64, with `w` in PyTorch layout [cout, cin, k, k].

@@ -16,6 +16,7 @@ pub const PRELUDE: &[WgslConst] = &[
     WgslConst::U32("TILED_SITES", sparse::TILED_SITES as u32),
     WgslConst::U32("TILED_LANES", sparse::TILED_LANES as u32),
     WgslConst::U32("TILED_QUADS", sparse::TILED_QUADS as u32),
+    WgslConst::U32("CONV_TILED_LANES", conv2d::TILED_LANES as u32),
     WgslConst::U32("SITE_GROUP", sparse::SITE_GROUP as u32),
     WgslConst::U32("MAX_HEAD_DIM", attention::MAX_HEAD_DIM as u32),
     WgslConst::U32("MAX_HEAD_PAIRS", attention::MAX_HEAD_DIM.div_ceil(2) as u32),

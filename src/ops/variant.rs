@@ -16,7 +16,7 @@ use std::str::FromStr;
 
 /// The families that offer more than one variant (the others run the same
 /// kernels under every variant).
-pub const FAMILIES: &[&str] = &["sparse_conv", "imm"];
+pub const FAMILIES: &[&str] = &["sparse_conv", "conv2d", "imm"];
 
 /// One implementation of the kernel families that have variants.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]

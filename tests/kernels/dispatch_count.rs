@@ -27,12 +27,14 @@ const PINNED: [(&str, usize, usize, usize, usize); 4] = [
 ];
 
 /// The same with the `tiled` kernels on a hardware adapter: Stage 1's 75
-/// and the fused IMM's one (`ops::rowwise`).
+/// and the fused IMM's one (`ops::rowwise`). The pipelines depend on the
+/// batch: the tiled conv2d's plan (`ops::conv2d::TiledPlan`) follows the
+/// pixel count.
 const PINNED_TILED: [(&str, usize, usize, usize, usize); 4] = [
-    ("lite", 1, 76, 33, 28),
+    ("lite", 1, 76, 33, 25),
     ("lite", 8, 76, 33, 28),
-    ("full", 1, 76, 33, 26),
-    ("full", 8, 76, 33, 26),
+    ("full", 1, 76, 33, 27),
+    ("full", 8, 76, 33, 29),
 ];
 
 /// Extra IMM dispatches of the `tiled` kernels on a software adapter

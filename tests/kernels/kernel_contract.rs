@@ -346,7 +346,11 @@ fn attention_wgsl() {
 
 #[test]
 fn conv2d_wgsl() {
-    check_shader(&[conv2d::CONV3X3.contract(), conv2d::CONV1X1.contract()]);
+    check_shader(&[
+        conv2d::CONV3X3.contract(),
+        conv2d::CONV1X1.contract(),
+        conv2d::CONV_TILED.contract(),
+    ]);
 }
 
 #[test]

@@ -4,16 +4,17 @@
 
 use crate::common;
 
-use common::{assert_close, gpu, poison, rng, uniform};
-use trajtrack::gpu::{GpuError, ProgramBuilder};
+use common::{assert_close, gpu, poison, rng, uniform, variant_gpu};
+use trajtrack::gpu::{Gpu, GpuError, ProgramBuilder};
 use trajtrack::ops::attention::{AttentionShape, View, attention, attention_ref};
-use trajtrack::ops::conv2d::{Conv2dShape, conv2d, conv2d_ref, pack_weights};
+use trajtrack::ops::conv2d::{Conv2dShape, TiledPlan, conv2d, conv2d_ref, pack_weights};
 use trajtrack::ops::elementwise::{PER_GROUP, add, add_dispatched, add_ref};
 use trajtrack::ops::indirect::{dispatch_args, dispatch_args_ref};
 use trajtrack::ops::layer_norm::{layer_norm, layer_norm_ref};
 use trajtrack::ops::linear::{LinearShape, linear, linear_ref};
 use trajtrack::ops::pool::{global_max_pool, global_max_pool_ref};
 use trajtrack::ops::softmax::{softmax, softmax_ref};
+use trajtrack::ops::variant::KernelVariant;
 
 /// Relative L2 tolerance for f32 kernels against the f64 reference.
 const TOL: f64 = 1e-5;
@@ -57,8 +58,34 @@ fn linear_matches_reference() {
     }
 }
 
+/// Runs `conv2d` of shape `s` on `gpu` (output poisoned with NaN first).
+fn run_conv2d(gpu: &'static Gpu, s: &Conv2dShape, x: &[f32], wt: &[f32], bias: &[f32]) -> Vec<f32> {
+    let (ho, wo) = s.out_hw();
+    let packed = pack_weights(s, wt);
+    let n_out = s.batch * s.cout * ho * wo;
+    let mut b = ProgramBuilder::new(gpu);
+    let (tx, tw, tb, ty) = (
+        b.tensor("x", x.len()),
+        b.tensor("w", packed.len()),
+        b.tensor("b", s.cout),
+        b.tensor("y", n_out),
+    );
+    conv2d(&mut b, s, tx, tw, tb, ty).unwrap();
+    b.read_back(ty);
+    let mut p = b.build().unwrap();
+    p.write(tx, x).unwrap();
+    p.write(tw, &packed).unwrap();
+    p.write(tb, bias).unwrap();
+    p.write(ty, &poison(n_out)).unwrap();
+    p.run().unwrap();
+    p.read::<f32>(ty).to_vec()
+}
+
+/// Both variants against the reference (TOL) and each other (TOL): odd
+/// sizes, batch > 1, both kernel sizes and strides, and shapes whose tiled
+/// plan splits the sum (few pixels, many input channels: up to 16 slices).
 #[test]
-fn conv2d_matches_reference() {
+fn conv2d_variants_match_reference() {
     let mut r = rng("conv2d");
     let cases = [
         (2, 5, 9, 11, 13, 3, 1, true),
@@ -66,7 +93,11 @@ fn conv2d_matches_reference() {
         (2, 17, 8, 10, 19, 1, 1, true),
         (1, 32, 16, 16, 24, 3, 2, true),
         (1, 3, 1, 1, 2, 3, 1, false),
+        (1, 300, 4, 4, 40, 3, 1, true),
+        (3, 129, 5, 3, 70, 3, 2, false),
+        (1, 77, 2, 3, 5, 1, 1, false),
     ];
+    let mut slices = Vec::new();
     for &(batch, cin, h, w, cout, ksize, stride, relu) in &cases {
         let s = Conv2dShape {
             batch,
@@ -78,33 +109,48 @@ fn conv2d_matches_reference() {
             stride,
             relu,
         };
-        let (ho, wo) = s.out_hw();
+        slices.push(TiledPlan::for_shape(&s).slices);
         let x = uniform(&mut r, batch * cin * h * w);
         let wt = uniform(&mut r, cout * cin * ksize * ksize);
-        let packed = pack_weights(&s, &wt);
         let bias = uniform(&mut r, cout);
-        let n_out = batch * cout * ho * wo;
-        let mut b = ProgramBuilder::new(gpu());
-        let (tx, tw, tb, ty) = (
-            b.tensor("x", x.len()),
-            b.tensor("w", packed.len()),
-            b.tensor("b", cout),
-            b.tensor("y", n_out),
-        );
-        conv2d(&mut b, &s, tx, tw, tb, ty).unwrap();
-        b.read_back(ty);
-        let mut p = b.build().unwrap();
-        p.write(tx, &x).unwrap();
-        p.write(tw, &packed).unwrap();
-        p.write(tb, &bias).unwrap();
-        p.write(ty, &poison(n_out)).unwrap();
-        p.run().unwrap();
-        assert_close(
-            &format!("conv2d {s:?}"),
-            p.read(ty),
-            &conv2d_ref(&s, &x, &wt, &bias),
-            TOL,
-        );
+        let reference = conv2d_ref(&s, &x, &wt, &bias);
+        let mut outs = Vec::new();
+        for v in KernelVariant::ALL {
+            let out = run_conv2d(variant_gpu(v), &s, &x, &wt, &bias);
+            assert!(out.iter().all(|y| y.is_finite()), "conv2d {s:?}, {v}: NaN left");
+            assert_close(&format!("conv2d {s:?}, {v}"), &out, &reference, TOL);
+            outs.push(out);
+        }
+        let lavapipe: Vec<f64> = outs[0].iter().map(|&y| y as f64).collect();
+        assert_close(&format!("conv2d {s:?}, tiled vs lavapipe"), &outs[1], &lavapipe, TOL);
+    }
+    for want in [1, 4, 16] {
+        assert!(slices.contains(&want), "no case with {want} slices: {slices:?}");
+    }
+}
+
+/// The tiled plan spreads the batch-1 fuser layers of the full model over
+/// many workgroups by splitting their sums, and leaves big layers unsplit.
+#[test]
+fn conv2d_tiled_plan_splits_small_wide_layers() {
+    let shape = |batch, cin, side, cout| Conv2dShape {
+        batch,
+        cin,
+        h: side,
+        w: side,
+        cout,
+        ksize: 3,
+        stride: 1,
+        relu: true,
+    };
+    let deep = TiledPlan::for_shape(&shape(1, 1024, 4, 1024));
+    assert_eq!((deep.quads, deep.slices), (4, 16), "{deep:?}");
+    assert_eq!(deep.groups(), 64, "{deep:?}");
+    let wide = TiledPlan::for_shape(&shape(64, 512, 16, 256));
+    assert_eq!((wide.quads, wide.slices), (16, 1), "{wide:?}");
+    assert!(wide.groups() >= 128, "{wide:?}");
+    for p in [deep, wide] {
+        assert!(p.quads * p.slices <= 64, "{p:?}");
     }
 }
 
