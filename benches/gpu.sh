@@ -12,7 +12,10 @@
 #      per run, each under its own time limit), timestamps off, then each
 #      once more with --profile (FRAMES/4 frames) for the GPU time per pass,
 #      under each kernel variant of $VARIANTS (TRAJTRACK_KERNELS; default
-#      tiled,lavapipe: the hardware kernels, then the software-tuned ones);
+#      tiled,lavapipe: the hardware kernels, then the software-tuned ones;
+#      an entry KERNELS-FORMAT also sets TRAJTRACK_IMM_WEIGHTS, e.g.
+#      VARIANTS=tiled,tiled-f32,lavapipe times the fused IMM's f16 weights
+#      (the default where the GPU has SHADER_F16) against f32 ones);
 #   4. runs the PyTorch reference (train/bench_trajtrack.py --device cuda)
 #      on the same GPU if torch with CUDA is importable;
 #   5. runs a steady-state soak (lite, batch 1, $SOAK frames) and prints its
@@ -97,13 +100,15 @@ esac
 PROFILE_FRAMES=$(( FRAMES / 4 > 0 ? FRAMES / 4 : 1 ))
 echo "== trajtrack bench (kernels $VARIANTS; full, lite; batch $BATCH; $WARMUP + $FRAMES frames, then $PROFILE_FRAMES with --profile)"
 rm -f "$OUT_DIR"/trajtrack-*.json "$OUT_DIR"/profile-*.json
-for kernels in ${VARIANTS//,/ }; do
+for entry in ${VARIANTS//,/ }; do
+  kernels=${entry%%-*}
+  weights=""; [ "$entry" != "$kernels" ] && weights=${entry#*-}
   for config in full lite; do
     for b in ${BATCH//,/ }; do
       for run in trajtrack profile; do
         if [ "$run" = profile ]; then extra=(--profile); frames=$PROFILE_FRAMES; else extra=(); frames=$FRAMES; fi
-        name="$run-$kernels-$config-$b"
-        TRAJTRACK_KERNELS=$kernels timeout 45 "$BIN" bench --config "$config" --batch "$b" --frames "$frames" \
+        name="$run-$entry-$config-$b"
+        TRAJTRACK_KERNELS=$kernels TRAJTRACK_IMM_WEIGHTS=$weights timeout 45 "$BIN" bench --config "$config" --batch "$b" --frames "$frames" \
           --warmup "$WARMUP" "${extra[@]}" --json >"$OUT_DIR/$name.json" 2>"$OUT_DIR/$name.log" \
           || { tail -3 "$OUT_DIR/$name.log"; echo "trajtrack bench $kernels $config batch $b ${extra[*]} failed or timed out"; \
                rm -f "$OUT_DIR/$name.json"; }
@@ -138,8 +143,9 @@ def configs(prefix):
     runs = [r for r in runs if r]
     for r in runs:
         m = re.search(r"kernels (\w+)", r["adapter"])
+        w = re.search(r"IMM weights (\w+)", r["adapter"])
         for c in r["configs"]:
-            c["kernels"] = m.group(1) if m else "?"
+            c["kernels"] = (m.group(1) if m else "?") + (f"/{w.group(1)}" if w else "")
     return runs, [c for r in runs for c in r["configs"]]
 runs, timed = configs("trajtrack-")
 if not runs:
@@ -151,13 +157,13 @@ ref = {(c["name"], c["batch"]): c for c in (torch or {}).get("configs", [])}
 print(f"trajtrack on {rust['adapter']}{label}")
 if torch:
     print(f"reference: {torch['adapter']}")
-print(f"{'kernels':<8} {'model':<5} {'batch':>5} {'median ms':>9} {'p99 ms':>8} {'frames/s':>9} {'target-fr/s':>11} "
+print(f"{'kernels':<12} {'model':<5} {'batch':>5} {'median ms':>9} {'p99 ms':>8} {'frames/s':>9} {'target-fr/s':>11} "
       f"{'GFLOP/s':>8} {'GPU MB':>7} {'torch fr/s':>10} {'speed-up':>8}")
 for c in rust["configs"]:
     t = ref.get((c["name"], c["batch"]))
     tf = f"{t['fps']:10.1f}" if t else f"{'-':>10}"
     sp = f"{c['fps'] / t['fps']:7.2f}x" if t else f"{'-':>8}"
-    print(f"{c['kernels']:<8} {c['name']:<5} {c['batch']:>5} {c['latency_ms']['median']:9.3f} {c['latency_ms']['p99']:8.3f} "
+    print(f"{c['kernels']:<12} {c['name']:<5} {c['batch']:>5} {c['latency_ms']['median']:9.3f} {c['latency_ms']['p99']:8.3f} "
           f"{c['fps']:9.1f} {c['target_fps']:11.1f} {c['gflops']:8.1f} {c['gpu_bytes'] / 1e6:7.1f} {tf} {sp}")
 print(f"per frame (wgpu validates indirect dispatches: {rust['indirect_validation']}):")
 for c in rust["configs"]:

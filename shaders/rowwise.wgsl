@@ -77,7 +77,9 @@ struct Params {
 }
 
 // One linear layer (y = x·W + b, W [inp, outp] at w[wo..], b at w[bo..],
-// ReLU if relu ≠ 0) or one layer norm (γ at w[wo..], β at w[bo..]).
+// ReLU if relu ≠ 0) or one layer norm (γ at w[wo..], β at w[bo..]). W is
+// f32 words, or with HALF pairs of halves: word (k / 2)·outp + o holds
+// inputs k (low half) and k + 1 of output o (ops::rowwise::Arena).
 struct Lin {
     wo: u32,
     bo: u32,
@@ -104,7 +106,31 @@ const REC_NORM_LAST = 9u;
 
 // Bindings 1-4 are every entry point's; 5 on are its own.
 @group(0) @binding(1) var<storage, read> lin: array<Lin>;
-@group(0) @binding(2) var<storage, read> w: array<f32>;
+@group(0) @binding(2) var<storage, read> w: array<u32>;
+
+// The arena's matrices are halves (ops::variant::WeightFormat::F16).
+override HALF: bool = false;
+
+// The arena's f32 word at i (a bias, a norm's γ or β, a table entry).
+fn wf(i: u32) -> f32 {
+    return bitcast<f32>(w[i]);
+}
+
+// W[k][o] and W[k + 1][o] of l, for even k.
+fn w_pair(l: Lin, k: u32, o: u32) -> vec2<f32> {
+    if HALF {
+        return unpack2x16float(w[l.wo + (k / 2u) * l.outp + o]);
+    }
+    return vec2<f32>(wf(l.wo + k * l.outp + o), wf(l.wo + (k + 1u) * l.outp + o));
+}
+
+// W[k][o] of l.
+fn w_one(l: Lin, k: u32, o: u32) -> f32 {
+    if HALF {
+        return unpack2x16float(w[l.wo + (k / 2u) * l.outp + o])[k % 2u];
+    }
+    return wf(l.wo + k * l.outp + o);
+}
 @group(0) @binding(3) var<storage, read_write> scratch: array<f32>;
 @group(0) @binding(4) var<storage, read_write> output: array<f32>;
 
@@ -135,14 +161,18 @@ fn linear(l: Lin, x: u32, xs: u32, y: u32, ys: u32, r0: u32, r1: u32) {
             var a3 = 0.0;
             var k = 0u;
             for (; k + 8u <= l.inp; k += 8u) {
-                let w0 = w[l.wo + k * l.outp + o];
-                let w1 = w[l.wo + (k + 1u) * l.outp + o];
-                let w2 = w[l.wo + (k + 2u) * l.outp + o];
-                let w3 = w[l.wo + (k + 3u) * l.outp + o];
-                let w4 = w[l.wo + (k + 4u) * l.outp + o];
-                let w5 = w[l.wo + (k + 5u) * l.outp + o];
-                let w6 = w[l.wo + (k + 6u) * l.outp + o];
-                let w7 = w[l.wo + (k + 7u) * l.outp + o];
+                let w01 = w_pair(l, k, o);
+                let w23 = w_pair(l, k + 2u, o);
+                let w45 = w_pair(l, k + 4u, o);
+                let w67 = w_pair(l, k + 6u, o);
+                let w0 = w01.x;
+                let w1 = w01.y;
+                let w2 = w23.x;
+                let w3 = w23.y;
+                let w4 = w45.x;
+                let w5 = w45.y;
+                let w6 = w67.x;
+                let w7 = w67.y;
                 a0 += w0 * scratch[x0 + k] + w1 * scratch[x0 + k + 1u] + w2 * scratch[x0 + k + 2u] + w3 * scratch[x0 + k + 3u];
                 a1 += w0 * scratch[x1 + k] + w1 * scratch[x1 + k + 1u] + w2 * scratch[x1 + k + 2u] + w3 * scratch[x1 + k + 3u];
                 a2 += w0 * scratch[x2 + k] + w1 * scratch[x2 + k + 1u] + w2 * scratch[x2 + k + 2u] + w3 * scratch[x2 + k + 3u];
@@ -153,14 +183,14 @@ fn linear(l: Lin, x: u32, xs: u32, y: u32, ys: u32, r0: u32, r1: u32) {
                 a3 += w4 * scratch[x3 + k + 4u] + w5 * scratch[x3 + k + 5u] + w6 * scratch[x3 + k + 6u] + w7 * scratch[x3 + k + 7u];
             }
             for (; k < l.inp; k++) {
-                let wv = w[l.wo + k * l.outp + o];
+                let wv = w_one(l, k, o);
                 a0 += wv * scratch[x0 + k];
                 a1 += wv * scratch[x1 + k];
                 a2 += wv * scratch[x2 + k];
                 a3 += wv * scratch[x3 + k];
             }
             let acc = array<f32, 4>(a0, a1, a2, a3);
-            let bv = w[l.bo + o];
+            let bv = wf(l.bo + o);
             for (var i = 0u; i < min(4u, r1 - r); i++) {
                 var v = acc[i] + bv;
                 if l.relu != 0u {
@@ -202,7 +232,7 @@ fn add_norm(n: Lin, a: u32, u: u32, y: u32, r0: u32, r1: u32) {
         let k = i % d;
         let st = stats[row - r0];
         let v = scratch[base + a + row * d + k] + scratch[base + u + row * d + k];
-        scratch[base + y + row * d + k] = (v - st.x) * st.y * w[n.wo + k] + w[n.bo + k];
+        scratch[base + y + row * d + k] = (v - st.x) * st.y * wf(n.wo + k) + wf(n.bo + k);
     }
     storageBarrier();
 }
@@ -287,7 +317,7 @@ fn add_table(table: u32, y: u32, r0: u32, r1: u32) {
     let d = p.d;
     for (var i = lane; i < (r1 - r0) * d; i += ROW_LANES) {
         let j = base + y + r0 * d + i;
-        scratch[j] += w[table + r0 * d + i];
+        scratch[j] += wf(table + r0 * d + i);
     }
     storageBarrier();
 }

@@ -1,7 +1,7 @@
 //! The device context: adapter choice, device creation and limits.
 
 use super::GpuError;
-use crate::ops::variant::{FAMILIES, KernelChoice, KernelVariant};
+use crate::ops::variant::{FAMILIES, KernelChoice, KernelVariant, WeightFormat};
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 
@@ -22,6 +22,12 @@ pub const PROFILE_ENV: &str = "TRAJTRACK_PROFILE";
 /// chooses by the adapter's device type. Another value makes [`Gpu::new`]
 /// fail with [`GpuError::Setting`].
 pub const KERNELS_ENV: &str = "TRAJTRACK_KERNELS";
+
+/// Environment variable that forces how the fused IMM stores its weights
+/// ([`AdapterRequest::imm_weights`]): `f32` or `f16`; unset or empty
+/// chooses by the adapter's features ([`WeightFormat::for_features`]).
+/// Another value makes [`Gpu::new`] fail with [`GpuError::Setting`].
+pub const IMM_WEIGHTS_ENV: &str = "TRAJTRACK_IMM_WEIGHTS";
 
 /// The instance settings for `backends`: wgpu's defaults for this build,
 /// less wgpu's indirect-dispatch validation where it is safe to skip (see
@@ -89,13 +95,17 @@ pub struct AdapterRequest {
     /// How the kernel variant is chosen ([`Gpu::kernel_variant`]); by default by
     /// the adapter's device type.
     pub kernels: KernelChoice,
+    /// The fused IMM's weight format ([`Gpu::imm_weights`]) as set: `None`
+    /// chooses by the adapter's features; a name is parsed by [`Gpu::new`].
+    pub imm_weights: Option<String>,
 }
 
 impl AdapterRequest {
     /// The request described by `TRAJTRACK_ADAPTER`, `WGPU_BACKEND`,
     /// `TRAJTRACK_PROFILE` ([`PROFILE_ENV`]) and `TRAJTRACK_KERNELS`
     /// ([`KERNELS_ENV`]; a value that names no variant is kept and
-    /// reported by [`Gpu::new`]).
+    /// reported by [`Gpu::new`]) and `TRAJTRACK_IMM_WEIGHTS`
+    /// ([`IMM_WEIGHTS_ENV`], the same).
     pub fn from_env() -> Self {
         let kernels = std::env::var(KERNELS_ENV).ok();
         Self {
@@ -103,6 +113,7 @@ impl AdapterRequest {
             backends: wgpu::Backends::from_env(),
             profile: std::env::var(PROFILE_ENV).is_ok_and(|v| !v.is_empty() && v != "0"),
             kernels: KernelChoice::from_setting(kernels.as_deref()),
+            imm_weights: std::env::var(IMM_WEIGHTS_ENV).ok(),
         }
     }
 
@@ -114,6 +125,14 @@ impl AdapterRequest {
     /// This request with the kernel variant chosen by `kernels`.
     pub fn with_kernels(self, kernels: KernelChoice) -> Self {
         Self { kernels, ..self }
+    }
+
+    /// This request with the fused IMM's weights stored as `format`.
+    pub fn with_imm_weights(self, format: WeightFormat) -> Self {
+        Self {
+            imm_weights: Some(format.name().to_string()),
+            ..self
+        }
     }
 }
 
@@ -135,6 +154,9 @@ pub struct Gpu {
     /// The kernel variant the families that have variants record
     /// (`ops::variant`), chosen when the device was opened.
     pub kernel_variant: KernelVariant,
+    /// How the fused IMM (the `tiled` variant's) stores its weight
+    /// matrices, chosen when the device was opened.
+    pub imm_weights: WeightFormat,
     /// Compiled pipelines by shader file, entry point and constants.
     pub(super) kernels: Mutex<HashMap<String, wgpu::ComputePipeline>>,
     /// The first wgpu error no error scope caught since it was last taken
@@ -220,6 +242,12 @@ impl Gpu {
             info.driver_info
         );
         let available = adapter.features();
+        let imm_weights = WeightFormat::from_setting(request.imm_weights.as_deref())
+            .map_err(|message| GpuError::Setting {
+                variable: IMM_WEIGHTS_ENV,
+                message,
+            })?
+            .unwrap_or_else(|| WeightFormat::for_features(available));
         let stamp = wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::TIMESTAMP_QUERY_INSIDE_PASSES;
         let timestamps = request.profile && available.contains(stamp);
         let required_features = if timestamps {
@@ -253,6 +281,7 @@ impl Gpu {
             instance_flags,
             timestamps,
             kernel_variant,
+            imm_weights,
             kernels: Mutex::default(),
             uncaptured,
         })
@@ -286,10 +315,15 @@ impl Gpu {
 
     /// One line naming the adapter and the kernel variant, for reports
     /// next to every number: `name (type, backend, driver), kernels
-    /// variant (families that have variants)`.
+    /// variant (families that have variants)`, and with the `tiled`
+    /// kernels `, IMM weights format`.
     pub fn describe(&self) -> String {
+        let weights = match self.kernel_variant {
+            KernelVariant::Tiled => format!(", IMM weights {}", self.imm_weights),
+            KernelVariant::Lavapipe => String::new(),
+        };
         format!(
-            "{} ({:?}, {:?}, {} {}), kernels {} ({})",
+            "{} ({:?}, {:?}, {} {}), kernels {} ({}){weights}",
             self.info.name,
             self.info.device_type,
             self.info.backend,

@@ -13,7 +13,9 @@ mod profile;
 mod program;
 mod shader;
 
-pub use device::{ADAPTER_ENV, AdapterRequest, Gpu, KERNELS_ENV, PROFILE_ENV, instance_descriptor};
+pub use device::{
+    ADAPTER_ENV, AdapterRequest, Gpu, IMM_WEIGHTS_ENV, KERNELS_ENV, PROFILE_ENV, instance_descriptor,
+};
 pub use error::GpuError;
 pub use profile::{Profile, host_rss_bytes};
 pub use program::{Dispatch, DispatchCounts, Program, ProgramBuilder, RunTimes, TensorId};

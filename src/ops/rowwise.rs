@@ -18,17 +18,20 @@
 //! iteration, two head columns) to need fewer dispatches.
 //!
 //! The host packs every weight into one arena ([`Arena`]): matrices stored
-//! `[in, out]`, so that neighbouring lanes read neighbouring words, and one
-//! [`Lin`] record per linear layer or layer norm. [`ImmParams`] and
+//! `[in, out]`, so that neighbouring lanes read neighbouring words (as f32,
+//! or as pairs of halves, [`WeightFormat`]), and one [`Lin`] record per
+//! linear layer or layer norm. [`ImmParams`] and
 //! [`HeadParams`] say where each part is and lay out each row's scratch.
 //! Each kernel computes a whole part of a model, so its CPU reference is
 //! the model's: `model::imm::ImmReference` in f64 (`tests/model/imm_gpu.rs`,
 //! on NaN-poisoned outputs and odd sizes) and Stage 1's `dense_tail_ref`
 //! (`tests/model/stage1_dense.rs`).
 
+use super::variant::WeightFormat;
 use super::{Kernel, attention::MAX_HEAD_DIM, check_len};
 use crate::gpu::{Dispatch, GpuError, ProgramBuilder, TensorId};
 use crate::shader;
+use half::f16;
 
 /// Lanes per workgroup (`WG` of the WGSL); also the most rows (positions)
 /// one layer norm of the kernel handles.
@@ -57,19 +60,34 @@ wgsl_struct! {
     }
 }
 
-/// The packed weights of one model: f32 words and [`Lin`] records.
+/// The packed weights of one model: 32-bit words and [`Lin`] records.
+/// Biases, norms and tables are f32 words; matrices are f32 words
+/// `[inp, outp]`, or with [`WeightFormat::F16`] halves paired along the
+/// input, word `(k / 2) · outp + o` holding inputs k (low half) and k + 1
+/// (high half, 0 past an odd `inp`) of output o.
 #[derive(Clone, Debug, Default)]
 pub struct Arena {
     /// Every weight, bias and table.
-    pub words: Vec<f32>,
+    pub words: Vec<u32>,
     /// One record per layer, in the order they were added.
     pub records: Vec<Lin>,
+    /// How the matrices are stored.
+    pub format: WeightFormat,
 }
 
 impl Arena {
+    /// An empty arena whose matrices are stored as `format`.
+    pub fn new(format: WeightFormat) -> Self {
+        Self {
+            format,
+            ..Self::default()
+        }
+    }
+
     fn push(&mut self, v: impl IntoIterator<Item = f64>) -> u32 {
         let at = self.words.len() as u32;
-        self.words.extend(v.into_iter().map(|x| x as f32));
+        self.words
+            .extend(v.into_iter().map(|x| (x as f32).to_bits()));
         at
     }
 
@@ -87,7 +105,19 @@ impl Arena {
         b: &[T],
         relu: bool,
     ) -> u32 {
-        let wo = self.push((0..inp * out).map(|i| w[(i % out) * inp + i / out].into()));
+        let at = |k: usize, o: usize| -> f64 { if k < inp { w[o * inp + k].into() } else { 0.0 } };
+        let wo = match self.format {
+            WeightFormat::F32 => self.push((0..inp * out).map(|i| at(i / out, i % out))),
+            WeightFormat::F16 => {
+                let wo = self.words.len() as u32;
+                self.words.extend((0..inp.div_ceil(2) * out).map(|i| {
+                    let (k, o) = (2 * (i / out), i % out);
+                    let half = |v: f64| u32::from(f16::from_f64(v).to_bits());
+                    half(at(k, o)) | (half(at(k + 1, o)) << 16)
+                }));
+                wo
+            }
+        };
         let bo = self.push(b.iter().map(|&v| v.into()));
         self.record(Lin {
             wo,
@@ -479,6 +509,8 @@ pub struct ImmBindings {
     pub lin: TensorId,
     /// The arena's words.
     pub w: TensorId,
+    /// How the arena stores its matrices ([`Arena::format`]).
+    pub format: WeightFormat,
     /// Past features `[rows, H, 6]`.
     pub features: TensorId,
     /// Heading vectors `[rows, 2]`.
@@ -518,7 +550,8 @@ pub fn imm(
             step_to: steps.end as u32,
             ..*p
         };
-        IMM.step(b, "imm", &[], &q, bind, grid)?;
+        let half = f64::from(u8::from(t.format == WeightFormat::F16));
+        IMM.step(b, "imm", &[("HALF", half)], &q, bind, grid)?;
     }
     Ok(())
 }
@@ -590,7 +623,8 @@ pub const HEAD: Kernel<HeadParams, 6> = Kernel::new(
 
 /// Appends Stage 1's head: `out` `[targets, out_width]` from the fuser's
 /// last map `map` `[targets, feat, cells]` and the boxes' sizes `wlh`
-/// `[targets, 3]`, through the arena `lin` / `w`, in one dispatch.
+/// `[targets, 3]`, through the arena `lin` / `w` (f32 matrices,
+/// [`WeightFormat::F32`]), in one dispatch.
 pub fn head(
     b: &mut ProgramBuilder,
     p: &HeadParams,

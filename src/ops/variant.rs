@@ -60,6 +60,64 @@ impl fmt::Display for KernelVariant {
     }
 }
 
+/// How the fused IMM (`ops::rowwise::IMM`, the `tiled` variant) stores its
+/// weight matrices. Arithmetic is f32 in both; biases, norms and tables
+/// stay f32.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub enum WeightFormat {
+    /// f32 words.
+    #[default]
+    F32,
+    /// IEEE half, two per word (neighbouring inputs of one output), read
+    /// with WGSL's core `unpack2x16float`: half the bytes per weight, on
+    /// every adapter (no `SHADER_F16` needed to read them).
+    F16,
+}
+
+impl WeightFormat {
+    /// Every format, in the order their names are listed.
+    pub const ALL: [WeightFormat; 2] = [Self::F32, Self::F16];
+
+    /// The format's name, as `TRAJTRACK_IMM_WEIGHTS` spells it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::F32 => "f32",
+            Self::F16 => "f16",
+        }
+    }
+
+    /// The default for an adapter with `features`: [`F16`](Self::F16)
+    /// where it has `SHADER_F16` (hardware with native half precision),
+    /// [`F32`](Self::F32) elsewhere.
+    pub fn for_features(features: wgpu::Features) -> Self {
+        if features.contains(wgpu::Features::SHADER_F16) {
+            Self::F16
+        } else {
+            Self::F32
+        }
+    }
+
+    /// The format a setting spells (ignoring case and surrounding blanks):
+    /// `None` when unset or blank, an error naming the value otherwise.
+    pub fn from_setting(value: Option<&str>) -> Result<Option<Self>, String> {
+        let Some(v) = value.filter(|v| !v.trim().is_empty()) else {
+            return Ok(None);
+        };
+        let wanted = v.trim().to_ascii_lowercase();
+        Self::ALL
+            .into_iter()
+            .find(|f| f.name() == wanted)
+            .map(Some)
+            .ok_or_else(|| format!("`{v}` names no weight format (expected one of: f32, f16)"))
+    }
+}
+
+impl fmt::Display for WeightFormat {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
 /// A name that is no [`KernelVariant`]'s.
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
 #[error("`{value}` names no kernel variant (expected one of: lavapipe, tiled)")]

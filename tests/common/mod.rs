@@ -6,17 +6,21 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::sync::OnceLock;
 use trajtrack::gpu::{AdapterRequest, Gpu};
-use trajtrack::ops::variant::{KernelChoice, KernelVariant};
+use trajtrack::ops::variant::{KernelChoice, KernelVariant, WeightFormat};
 
 /// Environment variable that replays a test's random inputs.
 pub const SEED_ENV: &str = "TRAJTRACK_SEED";
 
 /// The one device of this test binary (lavapipe on a headless box), with
-/// timestamps on, so that the tests that check profiles see them.
+/// timestamps on, so that the tests that check profiles see them, and the
+/// fused IMM's weights in f32 whatever the adapter (the f16 ones have
+/// their own tolerance: [`half_gpu`]).
 pub fn gpu() -> &'static Gpu {
     static GPU: OnceLock<Gpu> = OnceLock::new();
     GPU.get_or_init(|| {
-        let request = AdapterRequest::from_env().with_profile(true);
+        let request = AdapterRequest::from_env()
+            .with_profile(true)
+            .with_imm_weights(WeightFormat::F32);
         let gpu =
             Gpu::new(&request).unwrap_or_else(|e| panic!("no GPU adapter for the tests: {e}"));
         eprintln!("adapter: {}", gpu.describe());
@@ -25,19 +29,29 @@ pub fn gpu() -> &'static Gpu {
 }
 
 /// A device of this test binary (the adapter [`gpu`] would take,
-/// timestamps on) whose kernel variant is forced to `v`; one per variant.
-/// The choice goes through the request, never the process environment.
+/// timestamps on, f32 IMM weights) whose kernel variant is forced to `v`;
+/// one per variant. The choice goes through the request, never the process
+/// environment.
 pub fn variant_gpu(v: KernelVariant) -> &'static Gpu {
     static GPUS: [OnceLock<Gpu>; 2] = [OnceLock::new(), OnceLock::new()];
     let at = KernelVariant::ALL.iter().position(|&a| a == v).unwrap();
-    GPUS[at].get_or_init(|| {
-        let request = AdapterRequest::from_env()
-            .with_profile(true)
-            .with_kernels(KernelChoice::Forced(v));
-        let gpu = Gpu::new(&request).unwrap_or_else(|e| panic!("no GPU adapter for {v}: {e}"));
-        eprintln!("adapter: {}", gpu.describe());
-        gpu
-    })
+    GPUS[at].get_or_init(|| open(v, WeightFormat::F32))
+}
+
+/// The `tiled` device with the fused IMM's weights stored as f16.
+pub fn half_gpu() -> &'static Gpu {
+    static GPU: OnceLock<Gpu> = OnceLock::new();
+    GPU.get_or_init(|| open(KernelVariant::Tiled, WeightFormat::F16))
+}
+
+fn open(v: KernelVariant, weights: WeightFormat) -> Gpu {
+    let request = AdapterRequest::from_env()
+        .with_profile(true)
+        .with_kernels(KernelChoice::Forced(v))
+        .with_imm_weights(weights);
+    let gpu = Gpu::new(&request).unwrap_or_else(|e| panic!("no GPU adapter for {v}: {e}"));
+    eprintln!("adapter: {}", gpu.describe());
+    gpu
 }
 
 /// A fresh random generator for test `name`, seeded from `TRAJTRACK_SEED`

@@ -8,28 +8,82 @@
 use crate::common;
 use crate::imm_common;
 
-use common::{poison, rng, variant_gpu};
-use imm_common::{flatten, load, relative_error, synthetic_targets};
+use common::{half_gpu, poison, rng, variant_gpu};
+use imm_common::{Fixture, flatten, load, relative_error, synthetic_targets};
+use trajtrack::gpu::Gpu;
 use trajtrack::model::imm::{
     HistoryAlignment, ImmConfig, ImmError, ImmGpuTensors, ImmReference, ImmSpec, ImmVariant,
     ImmWeights, Latent,
 };
 use trajtrack::model::step::Standalone;
-use trajtrack::ops::variant::KernelVariant;
+use trajtrack::ops::variant::{KernelVariant, WeightFormat};
 
 /// f32 GPU against the f64 reference.
 const TOLERANCE: f64 = 1e-4;
+
+/// The fused IMM with f16 weight matrices against the f64 reference: a
+/// half has an 11-bit significand (relative rounding ≤ 2⁻¹¹ ≈ 4.9e-4 per
+/// weight), and the errors of a few hundred of them add up in each sum.
+const HALF_TOLERANCE: f64 = 5e-3;
+
+/// The fixture's injected latent noise, for its K samples.
+fn fixture_latent(f: &Fixture) -> Latent<'_> {
+    Latent::Injected {
+        eps: &f.eps,
+        samples: f.model.config().num_samples,
+    }
+}
+
+/// The f16 weights against the f32 path and the f64 reference, on the
+/// PyTorch fixtures, at the released widths and at odd sizes (an odd input
+/// width leaves the last pair half empty); every output finite.
+#[test]
+fn f16_weights_match_the_f32_path_within_half_precision() {
+    let half = half_gpu();
+    assert_eq!(half.imm_weights, WeightFormat::F16);
+    assert_eq!(
+        variant_gpu(KernelVariant::Tiled).imm_weights,
+        WeightFormat::F32
+    );
+    for variant in ["trajformer", "mlp"] {
+        let f = load(variant);
+        let (latent, k) = (fixture_latent(&f), f.model.config().num_samples);
+        let run = |gpu: &'static Gpu| {
+            let spec = spec(f.model.weights(), f.targets.len(), k);
+            let mut imm = Standalone::<ImmGpuTensors>::new(gpu, spec).unwrap();
+            imm.run((&f.targets, &latent)).unwrap()
+        };
+        let (out16, out32) = (run(half), run(variant_gpu(KernelVariant::Tiled)));
+        let cpu = flatten(&f.model.predict(&f.targets, &latent).unwrap());
+        let (vs_cpu, vs_f32) = (
+            relative_error(&out16, &cpu),
+            relative_error(&out16, &flatten(&out32)),
+        );
+        println!(
+            "f16 weights, {variant} fixture: vs CPU {vs_cpu:.2e}, vs the f32 path {vs_f32:.2e}"
+        );
+        assert!(
+            vs_cpu <= HALF_TOLERANCE,
+            "{variant}: f16 vs CPU {vs_cpu:.3e}"
+        );
+        assert!(vs_cpu > 0.0, "{variant}: f16 weights changed nothing");
+    }
+    for (config, targets, what) in [
+        (ImmConfig::released(), 2, "released widths"),
+        (odd_config(), 3, "odd sizes"),
+    ] {
+        let (err, _) = against_reference_on(half, &config, targets, &format!("f16 {what}"));
+        println!("f16 weights, {what}: vs CPU {err:.2e}");
+        assert!(err <= HALF_TOLERANCE, "f16 {what}: vs CPU {err:.3e}");
+    }
+}
 
 #[test]
 fn gpu_matches_reference_and_pytorch_on_fixtures() {
     for v in KernelVariant::ALL {
         for variant in ["trajformer", "mlp"] {
             let f = load(variant);
-            let k = f.model.config().num_samples;
-            let latent = Latent::Injected {
-                eps: &f.eps,
-                samples: k,
-            };
+            let (latent, k) = (fixture_latent(&f), f.model.config().num_samples);
             let spec = spec(f.model.weights(), f.targets.len(), k);
             let mut imm = Standalone::<ImmGpuTensors>::new(variant_gpu(v), spec).unwrap();
             let out = imm.run((&f.targets, &latent)).unwrap();
@@ -135,10 +189,21 @@ fn against_reference(
     targets: usize,
     name: &str,
 ) -> (f64, usize) {
+    against_reference_on(variant_gpu(v), config, targets, name)
+}
+
+/// [`against_reference`] on device `gpu`.
+fn against_reference_on(
+    gpu: &'static Gpu,
+    config: &ImmConfig,
+    targets: usize,
+    name: &str,
+) -> (f64, usize) {
+    let v = gpu.kernel_variant;
     let weights = ImmWeights::random(config.clone(), &mut rng(name)).unwrap();
     let batch = synthetic_targets(targets, config.history_len);
     let spec = spec(&weights, batch.len(), config.num_samples);
-    let mut imm = Standalone::<ImmGpuTensors>::new(variant_gpu(v), spec).unwrap();
+    let mut imm = Standalone::<ImmGpuTensors>::new(gpu, spec).unwrap();
     let step = imm.step();
     let (output, words) = (
         step.output,
@@ -185,26 +250,8 @@ fn gpu_matches_reference_at_full_widths() {
 
 #[test]
 fn gpu_matches_reference_at_odd_sizes() {
-    // Odd widths everywhere the configuration allows them (d must be even
-    // and a multiple of the heads): head width 13, a feed-forward and head
-    // of odd widths, an odd latent, history and horizon, one encoder and
-    // three decoder layers, three samples, three targets (batch > 1).
-    let config = ImmConfig {
-        model_dim: 26,
-        num_heads: 2,
-        ff_dim: 37,
-        nz: 7,
-        history_len: 5,
-        horizon: 9,
-        encoder_layers: 1,
-        decoder_layers: 3,
-        out_mlp_dims: vec![19, 11],
-        num_samples: 3,
-        alignment: HistoryAlignment {
-            current_future_index: 0,
-        },
-        ..ImmConfig::lite()
-    };
+    // Three targets (batch > 1) of `odd_config`.
+    let config = odd_config();
     config.validate().unwrap();
     for v in KernelVariant::ALL {
         for variant in [ImmVariant::Trajformer, ImmVariant::Mlp] {
@@ -220,5 +267,28 @@ fn gpu_matches_reference_at_odd_sizes() {
                 "{v} {variant:?}: odd sizes GPU vs CPU {err:.3e}"
             );
         }
+    }
+}
+
+/// Odd widths everywhere the configuration allows them (d must be even
+/// and a multiple of the heads): head width 13, a feed-forward and head
+/// of odd widths, an odd latent, history and horizon, one encoder and
+/// three decoder layers, three samples.
+fn odd_config() -> ImmConfig {
+    ImmConfig {
+        model_dim: 26,
+        num_heads: 2,
+        ff_dim: 37,
+        nz: 7,
+        history_len: 5,
+        horizon: 9,
+        encoder_layers: 1,
+        decoder_layers: 3,
+        out_mlp_dims: vec![19, 11],
+        num_samples: 3,
+        alignment: HistoryAlignment {
+            current_future_index: 0,
+        },
+        ..ImmConfig::lite()
     }
 }

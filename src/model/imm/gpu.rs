@@ -401,7 +401,7 @@ fn record_fused(b: &mut ProgramBuilder, spec: ImmSpec<'_>) -> Result<ImmGpuTenso
     let inputs = declare_inputs(b, c, rows);
     let shape = fused_shape(c, net, rows);
     let mut p = ImmParams::new(&shape)?;
-    let mut a = Arena::default();
+    let mut a = Arena::new(b.gpu().imm_weights);
     let (past, past_table) = composed_embedding(&net.past_input_fc, &net.past_pos, h);
     let (dec, dec_table) = composed_embedding(&net.dec_input_fc, &net.dec_pos, t);
     p.past_embed = past.pack(&mut a);
@@ -430,6 +430,7 @@ fn record_fused(b: &mut ProgramBuilder, spec: ImmSpec<'_>) -> Result<ImmGpuTenso
     let bindings = ImmBindings {
         lin: b.constant("imm.records", &a.records),
         w: b.constant("imm.weights", &a.words),
+        format: a.format,
         features,
         heading,
         eps,
