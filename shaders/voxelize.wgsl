@@ -134,6 +134,182 @@ fn crop_empty(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
 }
 
+// ---- sweep gather: one shared sweep, cut for every item on the GPU -------------
+//
+// The robot case: every target crops the same sweep. Instead of the host
+// cutting each target's points and uploading them (the crop's input above),
+// the sweeps are uploaded once and each item (a target's previous or current
+// frame) takes the rows of its source that lie within R of its box centre in
+// x and y (the disc of the host's cut, stage1::program::near_box), in
+// source order, packed into the crop's cloud buffer item after item; the
+// items' first and count are written here too. Three steps: each block of
+// SWEEP_BLOCK source rows counts its kept rows (sweep_count), each item
+// scans its block counts (sweep_scan), and each block writes its kept rows
+// where the scans put them (sweep_scatter). An item that keeps nothing
+// gets the host's empty-crop row, 1 km above its box. When the items need
+// more rows than the cloud holds, nothing is packed and the overflow flag
+// is set (the host then cuts on the CPU).
+
+struct Sweep {
+    // Items (2 per target: previous, current).
+    items: u32,
+    // Rows of the cloud buffer.
+    points: u32,
+    // Block counts per item the scan buffer holds.
+    blocks_cap: u32,
+    // R² of the disc, m².
+    r2: f32,
+}
+
+// An item's source: rows first .. first + count of the sweeps buffer.
+struct Source {
+    first: u32,
+    count: u32,
+}
+
+@group(0) @binding(0) var<storage, read> g: Sweep;
+@group(0) @binding(1) var<storage, read> sw_sweeps: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read> sw_sources: array<Source>;
+@group(0) @binding(3) var<storage, read> sw_items: array<CropItem>;
+// Kept rows per (item, block), [items, blocks_cap].
+@group(0) @binding(4) var<storage, read_write> sw_blocks: array<u32>;
+// sweep_scan: [blocks of the longest source, items, 1], the indirect
+// arguments of the other two steps (written by the host each frame); the
+// block counts, turned into each item's exclusive prefix sums; the kept
+// rows per item.
+@group(0) @binding(1) var<storage, read> sn_args: array<u32>;
+@group(0) @binding(2) var<storage, read_write> sn_blocks: array<u32>;
+@group(0) @binding(3) var<storage, read_write> sn_totals: array<u32>;
+@group(0) @binding(3) var<storage, read_write> ss_items: array<CropItem>;
+@group(0) @binding(4) var<storage, read> ss_offsets: array<u32>;
+@group(0) @binding(5) var<storage, read> ss_totals: array<u32>;
+@group(0) @binding(6) var<storage, read_write> ss_cloud: array<vec4<f32>>;
+// [overflow (0 or 1), rows the items needed].
+@group(0) @binding(7) var<storage, read_write> ss_flag: array<u32>;
+
+var<workgroup> sw_count: atomic<u32>;
+var<workgroup> sw_scan: array<u32, SWEEP_BLOCK>;
+
+// Whether point q lies in the disc around centre c_hi + c_lo:
+// (q − c_hi) − c_lo in x and y.
+fn in_disc(c_hi: array<f32, 3>, c_lo: array<f32, 3>, q: vec4<f32>) -> bool {
+    let d = (q.xy - vec2<f32>(c_hi[0], c_hi[1])) - vec2<f32>(c_lo[0], c_lo[1]);
+    return dot(d, d) <= g.r2;
+}
+
+// Row l of block k of item b's source, and whether the source has it.
+fn source_row(b: u32, k: u32, l: u32) -> vec4<f32> {
+    let src = sw_sources[b];
+    let j = min(k * SWEEP_BLOCK + l, max(src.count, 1u) - 1u);
+    return sw_sweeps[src.first + j];
+}
+
+fn has_row(b: u32, k: u32, l: u32) -> bool {
+    return k * SWEEP_BLOCK + l < sw_sources[b].count;
+}
+
+// Inclusive scan of sw_scan over the workgroup (every lane calls it).
+fn scan_workgroup(l: u32) {
+    for (var s = 1u; s < SWEEP_BLOCK; s *= 2u) {
+        var add = 0u;
+        if l >= s {
+            add = sw_scan[l - s];
+        }
+        workgroupBarrier();
+        sw_scan[l] += add;
+        workgroupBarrier();
+    }
+}
+
+// Workgroup (k, b): the kept rows of block k of item b.
+@compute @workgroup_size(SWEEP_BLOCK)
+fn sweep_count(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid: vec3<u32>) {
+    let b = wid.y;
+    let k = wid.x;
+    if lid.x == 0u {
+        atomicStore(&sw_count, 0u);
+    }
+    workgroupBarrier();
+    let it = sw_items[b];
+    if has_row(b, k, lid.x) && in_disc(it.center, it.center_lo, source_row(b, k, lid.x)) {
+        atomicAdd(&sw_count, 1u);
+    }
+    workgroupBarrier();
+    if lid.x == 0u {
+        sw_blocks[b * g.blocks_cap + k] = atomicLoad(&sw_count);
+    }
+}
+
+// Workgroup b: the exclusive prefix sums of item b's block counts, in
+// place, and its total.
+@compute @workgroup_size(SWEEP_BLOCK)
+fn sweep_scan(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid: vec3<u32>) {
+    let b = wid.x;
+    let l = lid.x;
+    let blocks = sn_args[0];
+    var carry = 0u;
+    for (var k0 = 0u; k0 < blocks; k0 += SWEEP_BLOCK) {
+        let k = k0 + l;
+        var v = 0u;
+        if k < blocks {
+            v = sn_blocks[b * g.blocks_cap + k];
+        }
+        sw_scan[l] = v;
+        workgroupBarrier();
+        scan_workgroup(l);
+        if k < blocks {
+            sn_blocks[b * g.blocks_cap + k] = carry + sw_scan[l] - v;
+        }
+        carry += sw_scan[SWEEP_BLOCK - 1u];
+        workgroupBarrier();
+    }
+    if l == 0u {
+        sn_totals[b] = carry;
+    }
+}
+
+// Workgroup (k, b): block k of item b's kept rows, in source order, at
+// the item's first row (the rows of the items before it, each at least
+// one) plus the block's prefix plus the row's prefix within the block.
+@compute @workgroup_size(SWEEP_BLOCK)
+fn sweep_scatter(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid: vec3<u32>) {
+    let b = wid.y;
+    let k = wid.x;
+    let l = lid.x;
+    var first = 0u;
+    var rows = 0u;
+    for (var a = 0u; a < g.items; a++) {
+        let n = max(ss_totals[a], 1u);
+        if a < b {
+            first += n;
+        }
+        rows += n;
+    }
+    let fits = rows <= g.points;
+    // Only the centre is read: workgroup (0, b) writes first and count.
+    let c_hi = ss_items[b].center;
+    let q = source_row(b, k, l);
+    let kept = has_row(b, k, l) && in_disc(c_hi, ss_items[b].center_lo, q);
+    sw_scan[l] = u32(kept);
+    workgroupBarrier();
+    scan_workgroup(l);
+    if fits && kept {
+        ss_cloud[first + ss_offsets[b * g.blocks_cap + k] + sw_scan[l] - 1u] = q;
+    }
+    if k == 0u && l == 0u && fits {
+        let total = ss_totals[b];
+        ss_items[b].first = first;
+        ss_items[b].count = max(total, 1u);
+        if total == 0u {
+            ss_cloud[first] = vec4<f32>(c_hi[0], c_hi[1], c_hi[2] + 1.0e3, 0.0);
+        }
+    }
+    if b == 0u && k == 0u && l == 0u {
+        ss_flag[0] = u32(!fits);
+        ss_flag[1] = rows;
+    }
+}
+
 // ---- voxelize ----------------------------------------------------------------
 
 struct Vox {

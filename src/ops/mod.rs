@@ -21,6 +21,7 @@ pub const PRELUDE: &[WgslConst] = &[
     WgslConst::U32("MAX_HEAD_DIM", attention::MAX_HEAD_DIM as u32),
     WgslConst::U32("MAX_HEAD_PAIRS", attention::MAX_HEAD_DIM.div_ceil(2) as u32),
     WgslConst::U32("ACC_WORDS", voxelize::ACC_WORDS as u32),
+    WgslConst::U32("SWEEP_BLOCK", sweep::BLOCK as u32),
     WgslConst::F32("LN_EPS", glue::LN_EPS),
     WgslConst::U32("ROW_LANES", rowwise::LANES as u32),
     WgslConst::U32("IMM_RECORDS", rowwise::RECORDS_PER_LAYER as u32),
@@ -93,6 +94,7 @@ pub mod rowwise;
 pub mod softmax;
 pub mod sparse;
 pub mod sparse_conv;
+pub mod sweep;
 pub mod variant;
 pub mod voxelize;
 

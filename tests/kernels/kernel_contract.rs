@@ -15,7 +15,7 @@ use trajtrack::gpu::{Shader, WgslConst};
 use trajtrack::ops::{BindingFault, Contract, PRELUDE, WgslStruct};
 use trajtrack::ops::{
     attention, conv2d, elementwise, glue, indirect, layer_norm, linear, pool, rowwise, softmax,
-    sparse, sparse_conv, voxelize,
+    sparse, sparse_conv, sweep, voxelize,
 };
 
 /// The named struct `name` of `module`: its span and its members'
@@ -434,6 +434,9 @@ fn voxelize_wgsl() {
         voxelize::GATHER.contract(),
         voxelize::ACCUMULATE.contract(),
         voxelize::MEAN.contract(),
+        sweep::SWEEP_COUNT.contract(),
+        sweep::SWEEP_SCAN.contract(),
+        sweep::SWEEP_SCATTER.contract(),
     ]);
     // The items tensor is an array of CropItem: the host's items, field by field.
     check_struct_array::<voxelize::CropItem>(&module, "cr_items");

@@ -15,3 +15,4 @@ mod kernel_contract;
 mod kernel_variants;
 mod ops;
 mod sparse_ops;
+mod sweep_ops;
