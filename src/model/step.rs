@@ -51,6 +51,12 @@ impl<'g, S: GpuStep> Standalone<'g, S> {
     /// Writes `input`, runs the program (one submit) and reads the outputs.
     pub fn run(&mut self, input: S::Input<'_>) -> Result<S::Output, S::Error> {
         let pending = self.step.write(&self.program, input)?;
+        self.finish(pending)
+    }
+
+    /// Runs the program on inputs already written to it (by one of the
+    /// step's own writers, which returned `pending`) and reads the outputs.
+    pub fn finish(&mut self, pending: S::Pending) -> Result<S::Output, S::Error> {
         self.program.run()?;
         self.step.read(&self.program, pending)
     }

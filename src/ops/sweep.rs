@@ -22,6 +22,7 @@
 //! packed and the overflow flag is set: the caller then cuts on the host,
 //! where the point budget subsamples.
 
+use super::sparse::MAX_GROUPS;
 use super::voxelize::CropItem;
 use super::{Kernel, check_len};
 use crate::gpu::{Dispatch, GpuError, ProgramBuilder, TensorId};
@@ -30,6 +31,11 @@ use crate::shader;
 /// Source rows per block: the workgroup size of the three steps
 /// (`SWEEP_BLOCK` of the WGSL prelude).
 pub const BLOCK: usize = 256;
+
+/// Most rows of one source: one block per workgroup along x, at most
+/// [`MAX_GROUPS`] of them (the indirect arguments are the host's, never
+/// validated on the GPU).
+pub const MAX_SOURCE_ROWS: usize = MAX_GROUPS * BLOCK;
 
 wgsl_struct! {
     /// Parameters of the sweep-gather kernels of `voxelize.wgsl`.

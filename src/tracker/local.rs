@@ -14,6 +14,7 @@ use crate::model::stage1::load::Stage1Weights;
 use crate::model::stage1::program::{
     Stage1Error, Stage1Item, Stage1Spec, Stage1Tensors, VOXELS_PER_ITEM, point_rows,
 };
+use crate::model::stage1::sweep::SweepItem;
 use crate::model::step::GpuStep;
 
 /// Sizes a local step is recorded for.
@@ -24,6 +25,9 @@ pub struct LocalSizes {
     /// The proposer's site capacity per crop (Stage 1: voxels per crop),
     /// shared by the batch.
     pub sites_per_crop: usize,
+    /// Rows of shared sweeps the step gathers its crops from on the GPU
+    /// ([`LocalProposer::write_sweeps`]); 0: host cuts only.
+    pub sweep_rows: usize,
 }
 
 /// b_local of one target and what the refinement may weigh of it.
@@ -45,6 +49,9 @@ pub enum LocalRead {
     /// A site capacity overflowed: the step is to run again with more
     /// sites per crop ([`LocalProposer::sites_grow`]), else this error.
     Overflow(TrackerError),
+    /// The sweep gather needed more point rows than the step holds: nothing
+    /// ran on its crops; the frame is to be cut on the host.
+    SweepOverflow,
 }
 
 /// A base tracker proposing b_local from the previous and current crop of
@@ -89,6 +96,16 @@ pub trait LocalProposer: Clone {
         items: &[Stage1Item],
     ) -> Result<Self::Pending, TrackerError>;
 
+    /// Uploads one frame's shared sweeps and each item's source rows, for
+    /// the GPU to cut (a step recorded with `sweep_rows` room for them).
+    fn write_sweeps(
+        &self,
+        t: &Self::Tensors,
+        p: &Program,
+        sweeps: &[[f32; 4]],
+        items: &[SweepItem],
+    ) -> Result<Self::Pending, TrackerError>;
+
     /// Reads one frame's proposals after the program ran.
     fn read(
         &self,
@@ -127,6 +144,7 @@ impl LocalProposer for Stage1Weights {
             points: sizes.points,
             voxels_per_crop: sizes.sites_per_crop,
             read_crops: false,
+            sweep_rows: sizes.sweep_rows,
         };
         Stage1Tensors::record(b, spec)
     }
@@ -135,6 +153,7 @@ impl LocalProposer for Stage1Weights {
         LocalSizes {
             points: t.points,
             sites_per_crop: t.voxels_per_crop,
+            sweep_rows: t.sweep_rows,
         }
     }
 
@@ -152,6 +171,16 @@ impl LocalProposer for Stage1Weights {
         Ok(t.write(p, items)?)
     }
 
+    fn write_sweeps(
+        &self,
+        t: &Stage1Tensors,
+        p: &Program,
+        sweeps: &[[f32; 4]],
+        items: &[SweepItem],
+    ) -> Result<Vec<Box3>, TrackerError> {
+        Ok(t.write_sweeps(p, sweeps, items)?)
+    }
+
     fn read(
         &self,
         t: &Stage1Tensors,
@@ -160,6 +189,7 @@ impl LocalProposer for Stage1Weights {
     ) -> Result<LocalRead, TrackerError> {
         match t.read(p, refs) {
             Err(e @ Stage1Error::Overflow { .. }) => Ok(LocalRead::Overflow(e.into())),
+            Err(Stage1Error::SweepOverflow { .. }) => Ok(LocalRead::SweepOverflow),
             out => Ok(LocalRead::Done(
                 out?.iter()
                     .map(|o| LocalProposal {

@@ -69,6 +69,10 @@ pub struct TrackerFrame {
     pub targets: Vec<TargetOutput>,
     /// NaN/Inf points the cloud dropped when it was built.
     pub dropped_points: usize,
+    /// Whether the GPU cut every target's crops from the sweep (false: the
+    /// host did, because they needed more point rows than the tracker's
+    /// program holds; the boxes are the same either way).
+    pub cut_on_gpu: bool,
     /// Host and GPU time of the frame, shared by all targets (one submit).
     pub timings: StageTimings,
 }
@@ -136,16 +140,14 @@ impl<'g> Tracker<'g> {
     }
 
     /// Advances every target by one frame; the previous frame's points are
-    /// kept by the tracker. With no target, nothing runs.
+    /// kept by the tracker. The sweep is uploaded once and every target's
+    /// crops are cut from it on the GPU
+    /// ([`TrajTrackBatch::step_sweep`]). With no target, nothing runs.
     pub fn step(&mut self, cloud: &PointCloud) -> Result<TrackerFrame, TrackerError> {
         let mut outputs = Vec::with_capacity(self.targets.len());
         if !self.targets.is_empty() {
-            let inputs: Vec<(usize, &PointCloud)> = self
-                .targets
-                .iter()
-                .map(|&(slot, _)| (slot, cloud))
-                .collect();
-            let results = self.engine.step_refined(&inputs)?;
+            let slots: Vec<usize> = self.targets.iter().map(|&(slot, _)| slot).collect();
+            let results = self.engine.step_sweep(&slots, cloud)?;
             for (&(slot, id), (p, d)) in self.targets.iter().zip(results) {
                 outputs.push(TargetOutput {
                     id,
@@ -164,6 +166,7 @@ impl<'g> Tracker<'g> {
         Ok(TrackerFrame {
             targets: outputs,
             dropped_points: cloud.dropped(),
+            cut_on_gpu: !self.targets.is_empty() && self.engine.cut_on_gpu(),
             timings: self.engine.timings().clone(),
         })
     }

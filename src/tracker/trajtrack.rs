@@ -5,6 +5,7 @@
 //! host in f64.
 
 use std::collections::VecDeque;
+use std::sync::Arc;
 use std::time::Instant;
 
 use super::local::{LocalProposer, LocalRead, LocalSizes};
@@ -23,6 +24,8 @@ use crate::model::step::GpuStep;
 pub use crate::model::trajtrack::{TrajTrackModel, fnv1a64};
 use crate::ops::voxelize::MAX_SLOTS;
 use crate::options::OptionValue;
+
+mod sweep;
 
 /// Largest cloud a frame may hold; larger ones are an error.
 pub const MAX_CLOUD_POINTS: usize = 1 << 24;
@@ -170,6 +173,15 @@ pub struct StageTimings {
     pub passes: Vec<(String, f64)>,
 }
 
+/// What a frame needs of one slot besides its points: the reference box
+/// (its last output), the IMM's input and which future step is this frame.
+#[derive(Clone, Debug)]
+struct SlotFrame {
+    reference: Box3,
+    imm: ImmTarget,
+    future: usize,
+}
+
 /// Both estimates of one target for one frame, before the refinement.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Proposal {
@@ -204,8 +216,27 @@ struct Slot {
     frames: usize,
     /// Previous-frame points near the last output (the next reference),
     /// whole: the point budget is applied frame by frame.
-    prev: Vec<[f32; 4]>,
+    prev: Prev,
     empty_streak: usize,
+}
+
+/// A slot's previous frame: the points the host cut near its last output,
+/// or, after a frame fed from a shared sweep ([`TrajTrackBatch::step_sweep`]),
+/// that whole sweep, shared by every slot of the frame and cut when used.
+#[derive(Clone, Debug)]
+enum Prev {
+    Cut(Vec<[f32; 4]>),
+    Sweep(Arc<Vec<[f32; 4]>>),
+}
+
+impl Prev {
+    /// The points near `reference` (the slot's last output).
+    fn near(&self, reference: &Box3, range: &[f32; 6]) -> Vec<[f32; 4]> {
+        match self {
+            Prev::Cut(points) => points.clone(),
+            Prev::Sweep(sweep) => near_box(sweep, reference, range),
+        }
+    }
 }
 
 impl Slot {
@@ -236,6 +267,8 @@ pub struct TrajTrackBatch<'g, P: LocalProposer = Stage1Weights> {
     samples: usize,
     slots: Vec<Option<Slot>>,
     timings: StageTimings,
+    /// Whether the last frame's crops were cut on the GPU from a shared sweep.
+    cut_on_gpu: bool,
 }
 
 impl<'g> TrajTrackBatch<'g> {
@@ -281,6 +314,7 @@ impl<'g, P: LocalProposer> TrajTrackBatch<'g, P> {
         let sizes = LocalSizes {
             points: INITIAL_POINTS.max(2 * capacity).min(point_limit),
             sites_per_crop: local.initial_sites(),
+            sweep_rows: 0,
         };
         let (program, local_tensors, imm_tensors) =
             build_frame(gpu, &local, imm, (capacity, samples), sizes)?;
@@ -298,6 +332,7 @@ impl<'g, P: LocalProposer> TrajTrackBatch<'g, P> {
             samples,
             slots: vec![None; capacity],
             timings: StageTimings::default(),
+            cut_on_gpu: false,
         })
     }
 
@@ -375,6 +410,12 @@ impl<'g, P: LocalProposer> TrajTrackBatch<'g, P> {
         &self.timings
     }
 
+    /// Whether the GPU cut the last frame's crops from its shared sweep
+    /// ([`step_sweep`](Self::step_sweep)); false after a frame cut on the host.
+    pub fn cut_on_gpu(&self) -> bool {
+        self.cut_on_gpu
+    }
+
     /// Bytes of GPU memory the frame program holds.
     pub fn allocated_bytes(&self) -> u64 {
         self.program.allocated_bytes()
@@ -404,7 +445,7 @@ impl<'g, P: LocalProposer> TrajTrackBatch<'g, P> {
         check_cloud(cloud)?;
         let mut history = VecDeque::with_capacity(self.history_keep());
         history.push_back(*first);
-        let prev = self.cut(cloud, first);
+        let prev = Prev::Cut(self.cut(cloud, first));
         self.slots[slot] = Some(Slot {
             key,
             history,
@@ -460,37 +501,19 @@ impl<'g, P: LocalProposer> TrajTrackBatch<'g, P> {
         inputs: &[(usize, &PointCloud)],
     ) -> Result<Vec<Proposal>, TrackerError> {
         let t0 = Instant::now();
-        let mut refs = Vec::with_capacity(inputs.len());
+        let mut frame = Vec::with_capacity(inputs.len());
         let mut currents = Vec::with_capacity(inputs.len());
-        let mut imm_targets = Vec::with_capacity(inputs.len());
-        let mut future = Vec::with_capacity(inputs.len());
         for &(slot, cloud) in inputs {
-            self.check_slot(slot, true)?;
             check_cloud(cloud)?;
-            let s = self.slots[slot].as_ref().expect("checked");
-            let reference = s.last();
-            refs.push(reference);
-            currents.push(self.cut(cloud, &reference));
-            let window = self.imm_config.window(s.frames).expect("frame ≥ 1");
-            let history = window
-                .frames
-                .iter()
-                .map(|&f| {
-                    let b = s.output(f);
-                    [b.center.x, b.center.y]
-                })
-                .collect();
-            imm_targets.push(ImmTarget {
-                history,
-                heading: s.output(*window.frames.last().expect("history")).yaw,
-                stream: s.key.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ s.frames as u64,
-            });
-            future.push(window.future_index);
+            let f = self.slot_frame(slot)?;
+            currents.push(self.cut(cloud, &f.reference));
+            frame.push(f);
         }
         // Both crops of every input, whole: previous, current.
         let mut crops: Vec<Vec<[f32; 4]>> = Vec::with_capacity(2 * inputs.len());
         for (&(slot, _), this) in inputs.iter().zip(currents) {
-            crops.push(self.slots[slot].as_ref().expect("checked").prev.clone());
+            let s = self.slots[slot].as_ref().expect("checked");
+            crops.push(s.prev.near(&s.last(), &self.range));
             crops.push(this);
         }
         let sizes: Vec<usize> = crops.iter().map(Vec::len).collect();
@@ -510,22 +533,63 @@ impl<'g, P: LocalProposer> TrajTrackBatch<'g, P> {
             .zip(sizes.chunks_exact(2))
             .map(|(c, n)| n[0] + n[1] - c[0].len() - c[1].len())
             .collect();
+        let items: Vec<Stage1Item> = frame
+            .iter()
+            .zip(crops.chunks_exact(2))
+            .map(|(f, c)| Stage1Item {
+                reference: f.reference,
+                prev: &c[0],
+                this: &c[1],
+            })
+            .collect();
+        self.cut_on_gpu = false;
+        let proposals = self.run_frame(t0, &frame, &dropped, |local, t, p| {
+            local.write(t, p, &items)
+        })?;
+        Ok(proposals.expect("a frame cut on the host packs no sweep"))
+    }
+
+    /// What a frame needs of `slot` besides its points.
+    fn slot_frame(&self, slot: usize) -> Result<SlotFrame, TrackerError> {
+        self.check_slot(slot, true)?;
+        let s = self.slots[slot].as_ref().expect("checked");
+        let window = self.imm_config.window(s.frames).expect("frame ≥ 1");
+        let history = window
+            .frames
+            .iter()
+            .map(|&f| {
+                let b = s.output(f);
+                [b.center.x, b.center.y]
+            })
+            .collect();
+        Ok(SlotFrame {
+            reference: s.last(),
+            imm: ImmTarget {
+                history,
+                heading: s.output(*window.frames.last().expect("history")).yaw,
+                stream: s.key.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ s.frames as u64,
+            },
+            future: window.future_index,
+        })
+    }
+
+    /// Runs one frame whose local inputs `write_local` uploads: the IMM's
+    /// inputs, one submit, and the proposals (`dropped`: each target's
+    /// subsampled points). `None` when the sweep gather overflowed (the
+    /// frame is to be cut on the host). `t0`: when the frame's host work began.
+    fn run_frame(
+        &mut self,
+        t0: Instant,
+        frame: &[SlotFrame],
+        dropped: &[usize],
+        write_local: impl Fn(&P, &P::Tensors, &Program) -> Result<P::Pending, TrackerError>,
+    ) -> Result<Option<Vec<Proposal>>, TrackerError> {
         let latent = self.config.latent();
+        let imm_targets: Vec<ImmTarget> = frame.iter().map(|f| f.imm.clone()).collect();
         // A frame with more voxels than the sites hold runs again on a
         // program with twice the voxels per crop, while that can grow.
         let (local, call, t1, t2) = loop {
-            let items: Vec<Stage1Item> = refs
-                .iter()
-                .zip(crops.chunks_exact(2))
-                .map(|(r, c)| Stage1Item {
-                    reference: *r,
-                    prev: &c[0],
-                    this: &c[1],
-                })
-                .collect();
-            let pending = self
-                .local
-                .write(&self.local_tensors, &self.program, &items)?;
+            let pending = write_local(&self.local, &self.local_tensors, &self.program)?;
             let call = self.imm.write(&self.program, (&imm_targets, &latent))?;
             let t1 = Instant::now();
             self.program.run()?;
@@ -536,6 +600,7 @@ impl<'g, P: LocalProposer> TrajTrackBatch<'g, P> {
             {
                 LocalRead::Overflow(_) if self.grow_sites() => continue,
                 LocalRead::Overflow(e) => return Err(e),
+                LocalRead::SweepOverflow => return Ok(None),
                 LocalRead::Done(local) => break (local, call, t1, t2),
             }
         };
@@ -543,16 +608,15 @@ impl<'g, P: LocalProposer> TrajTrackBatch<'g, P> {
         let proposals = local
             .iter()
             .zip(&trajectories)
-            .zip(&future)
-            .zip(refs.iter().zip(&dropped))
-            .map(|(((s1, traj), &k), (reference, dropped))| {
+            .zip(frame.iter().zip(dropped))
+            .map(|((s1, traj), (f, dropped))| {
                 let samples: Vec<[f64; 2]> = (0..traj.samples)
-                    .filter_map(|j| traj.position(j, k))
+                    .filter_map(|j| traj.position(j, f.future))
                     .collect();
                 let xy = self.config.global_rule.pick(&samples, &s1.local);
                 Proposal {
                     local: s1.local,
-                    global: global_box(reference, xy),
+                    global: global_box(&f.reference, xy),
                     samples,
                     crop_points: s1.crop_points,
                     subsampled: *dropped,
@@ -572,7 +636,7 @@ impl<'g, P: LocalProposer> TrajTrackBatch<'g, P> {
                 .map(|p| p.passes.clone())
                 .unwrap_or_default(),
         };
-        Ok(proposals)
+        Ok(Some(proposals))
     }
 
     /// Records `pred` as `slot`'s output for the frame of `current`, which
@@ -585,8 +649,14 @@ impl<'g, P: LocalProposer> TrajTrackBatch<'g, P> {
         current_points: u32,
     ) -> Result<(), TrackerError> {
         self.check_slot(slot, true)?;
+        let prev = Prev::Cut(self.cut(current, &pred));
+        self.record_output(slot, pred, prev, current_points);
+        Ok(())
+    }
+
+    /// Appends `pred` to `slot`'s outputs with `prev` its new previous frame.
+    fn record_output(&mut self, slot: usize, pred: Box3, prev: Prev, current_points: u32) {
         let keep = self.history_keep();
-        let prev = self.cut(current, &pred);
         let s = self.slots[slot].as_mut().expect("checked");
         s.history.push_back(pred);
         while s.history.len() > keep {
@@ -599,7 +669,6 @@ impl<'g, P: LocalProposer> TrajTrackBatch<'g, P> {
         } else {
             0
         };
-        Ok(())
     }
 
     /// [`step_with`](Self::step_with) the configured refinement.

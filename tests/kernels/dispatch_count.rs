@@ -9,7 +9,9 @@
 use crate::common;
 
 use common::{gpu, rng, variant_gpu};
+use glam::DVec3;
 use rand::Rng;
+use trajtrack::geometry::{Box3, PointCloud};
 use trajtrack::gpu::{AdapterRequest, Gpu, GpuError, ProgramBuilder};
 use trajtrack::model::imm::ImmConfig;
 use trajtrack::model::stage1::Stage1Config;
@@ -102,6 +104,33 @@ fn frame_program_counts_are_pinned() {
         "(dispatches, indirect, pipelines) per frame changed:\n{}",
         failures.join("\n")
     );
+}
+
+/// The sweep gather a frame fed from a shared sweep adds in front of the
+/// crop (`ops::sweep`: count, scan, scatter), with either kernel variant.
+const SWEEP_DISPATCHES: usize = 3;
+
+#[test]
+fn a_frame_fed_from_a_shared_sweep_adds_the_gather() {
+    let car = Box3::new(DVec3::new(8.0, 2.0, 0.8), DVec3::new(1.9, 4.5, 1.6), 0.0);
+    let cloud = PointCloud::from_points(vec![[8.5, 2.0, 0.5, 1.0], [7.5, 1.0, 0.9, 1.0]]);
+    for v in KernelVariant::ALL {
+        let gpu = variant_gpu(v);
+        let mut tracker =
+            TrajTrackBatch::new(gpu, &model("lite"), TrajTrackConfig::default()).unwrap();
+        let host = tracker.dispatch_counts();
+        tracker.start_slot(0, 1, &car, &cloud).unwrap();
+        tracker.step_sweep(&[0], &cloud).unwrap();
+        assert!(tracker.cut_on_gpu());
+        let swept = tracker.dispatch_counts();
+        assert_eq!(swept.dispatches, host.dispatches + SWEEP_DISPATCHES, "{v}");
+        assert_eq!(
+            swept.indirect,
+            host.indirect + 2,
+            "{v}: count and scatter are indirect"
+        );
+        assert_eq!(swept.pipelines, host.pipelines + SWEEP_DISPATCHES, "{v}");
+    }
 }
 
 #[test]

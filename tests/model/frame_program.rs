@@ -37,6 +37,7 @@ fn stage1_and_imm_share_one_submit() {
         points: 2048,
         voxels_per_crop: VOXELS_PER_ITEM,
         read_crops: false,
+        sweep_rows: 0,
     };
     let s1 = Stage1Tensors::record(&mut b, spec).unwrap();
     let s1_dispatches = b.step_count();

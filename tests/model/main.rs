@@ -20,5 +20,6 @@ mod imm_reference;
 mod imm_weights;
 mod stage1_dense;
 mod stage1_golden;
+mod stage1_sweep;
 mod train_export;
 mod train_inference_input;

@@ -13,7 +13,7 @@ use glam::DVec3;
 use rand::Rng;
 use safetensors::tensor::TensorView;
 use safetensors::{Dtype, SafeTensors};
-use stage1_common::{clouds, dense_fixture, fixture, fixture_paths, io_tensor};
+use stage1_common::{clouds, dense_fixture, fixture, fixture_paths, io_tensor, to_global};
 use std::sync::OnceLock;
 use trajtrack::geometry::{Box3, PointCloud};
 use trajtrack::gpu::{AdapterRequest, Gpu, ProgramBuilder};
@@ -300,19 +300,6 @@ fn whole_step_matches_the_reference(gpu: &'static Gpu) {
     // current frame and the unused target.
     let big = PointCloud::from_points(vec![[20.0, 5.0, 0.8, 0.0]; 4000]);
     assert!(step.run_clouds(&big, &this, &[reference]).is_err());
-}
-
-/// Box-frame points of `reference` back in the global frame.
-fn to_global(reference: &Box3, pts: PointCloud) -> PointCloud {
-    let v: Vec<[f32; 4]> = pts
-        .points()
-        .iter()
-        .map(|p| {
-            let g = reference.to_parent(DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64));
-            [g.x as f32, g.y as f32, g.z as f32, p[3]]
-        })
-        .collect();
-    PointCloud::from_points(v)
 }
 
 /// Relative L2 tolerance of voxel means against the f64 NumPy means.

@@ -4,7 +4,8 @@
 
 use std::path::PathBuf;
 
-use trajtrack::geometry::PointCloud;
+use glam::DVec3;
+use trajtrack::geometry::{Box3, PointCloud};
 use trajtrack::model::stage1::load::{Stage1Weights, load_stage1};
 use trajtrack::model::weights::{TensorSelection, TensorSpec, WeightFile};
 
@@ -82,4 +83,17 @@ pub fn clouds(io: &WeightFile) -> (PointCloud, PointCloud) {
         )
     };
     (cloud("points_prev", n[0]), cloud("points_this", n[1]))
+}
+
+/// Box-frame points of `reference` back in the global frame.
+pub fn to_global(reference: &Box3, pts: PointCloud) -> PointCloud {
+    let v: Vec<[f32; 4]> = pts
+        .points()
+        .iter()
+        .map(|p| {
+            let g = reference.to_parent(DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64));
+            [g.x as f32, g.y as f32, g.z as f32, p[3]]
+        })
+        .collect();
+    PointCloud::from_points(v)
 }

@@ -336,3 +336,83 @@ fn a_dense_crop_grows_the_program_and_is_never_cut() {
     assert_eq!(p.subsampled, 0);
     assert_eq!(p.crop_points[1] as usize, n);
 }
+
+/// Two cars on ground points that scatter over ±30 m (deterministic).
+fn street(t: usize) -> PointCloud {
+    let (a, b) = boxes(t);
+    let mut points = frame(&[a, b]).points().to_vec();
+    for i in 0..1_500u32 {
+        let u = f64::from(i.wrapping_mul(2_654_435_761) % 6_007) / 6_007.0;
+        let v = f64::from(i.wrapping_mul(40_503) % 5_003) / 5_003.0;
+        let w = (t as f32 * 0.37 + i as f32 * 0.11).sin();
+        points.push([
+            (60.0 * u - 30.0) as f32,
+            (60.0 * v - 30.0) as f32,
+            0.05 * w,
+            9.0,
+        ]);
+    }
+    PointCloud::from_points(points)
+}
+
+/// The stream cuts its crops from the shared sweep on the GPU; the batch
+/// engine's host path cuts them on the CPU. The boxes, crops and samples
+/// must be the same bit for bit, with a point budget both fit (GPU cut) and
+/// one the crops overflow (the stream falls back to the host cut, which
+/// subsamples), and with a target added after the first frame (its
+/// previous frame a host cut, the others' the shared sweep).
+#[test]
+fn a_shared_sweep_cut_on_the_gpu_equals_the_host_cuts() {
+    let model = model();
+    for (max_points, all_on_gpu) in [(8_192, true), (300, false)] {
+        let mut cut_on = Vec::new();
+        let cfg = TrajTrackConfig {
+            max_points,
+            ..config(3)
+        };
+        let mut stream = Tracker::new(gpu(), &model, cfg).unwrap();
+        let mut batch = TrajTrackBatch::new(gpu(), &model, cfg).unwrap();
+        let a0 = boxes(0).0;
+        stream.add_target(7, a0, &street(0)).unwrap();
+        batch.start_slot(0, 7, &a0, &street(0)).unwrap();
+        for t in 1..6 {
+            let cloud = street(t);
+            if t == 2 {
+                let b1 = boxes(1).1;
+                stream.add_target(9, b1, &street(1)).unwrap();
+                batch.start_slot(1, 9, &b1, &street(1)).unwrap();
+            }
+            let inputs: Vec<(usize, &PointCloud)> = (0..if t >= 2 { 2 } else { 1 })
+                .map(|s| (s, &cloud))
+                .collect();
+            let got = stream.step(&cloud).unwrap();
+            let want = batch.step_refined(&inputs).unwrap();
+            cut_on.push(got.cut_on_gpu);
+            assert_eq!(got.targets.len(), want.len());
+            for (g, (p, d)) in got.targets.iter().zip(&want) {
+                let what = format!("budget {max_points}, frame {t}, target {}", g.id);
+                assert_eq!(
+                    (g.pred, g.local, g.global),
+                    (d.pred, p.local, p.global),
+                    "{what}"
+                );
+                assert_eq!(
+                    (g.crop_points, g.subsampled),
+                    (p.crop_points, p.subsampled),
+                    "{what}"
+                );
+                assert_eq!(g.samples, p.samples, "{what}");
+            }
+            if t == 1 {
+                let c = got.targets[0].crop_points;
+                assert!(c[0] > 50 && c[1] > 50, "crops are not trivial: {c:?}");
+            }
+        }
+        // 300 rows do not hold every frame's crops: some are cut on the host.
+        let on_gpu = cut_on.iter().all(|&g| g);
+        assert_eq!(
+            on_gpu, all_on_gpu,
+            "budget {max_points}: cut on the GPU {cut_on:?}"
+        );
+    }
+}

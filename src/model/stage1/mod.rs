@@ -9,5 +9,6 @@ pub mod load;
 pub mod names;
 pub mod program;
 pub mod random;
+pub mod sweep;
 
 pub use config::Stage1Config;

@@ -10,6 +10,7 @@ use super::load::Stage1Weights;
 use crate::geometry::{Box3, PointCloud};
 use crate::gpu::{GpuError, Program, ProgramBuilder, TensorId};
 use crate::model::step::{GpuStep, Standalone};
+use crate::ops::sweep::{SweepShape, SweepTensors, sweep_gather};
 use crate::ops::voxelize::{CropItem, CropShape, Cropped, NONE, crop};
 use glam::DVec3;
 
@@ -49,6 +50,26 @@ pub enum Stage1Error {
         /// Stage index 0..4.
         stage: usize,
     },
+    /// The sweep gather's items needed more rows than the program holds
+    /// (flagged by the GPU); nothing ran on them.
+    #[error("the sweep gather needed {rows} point rows, the program holds {capacity}")]
+    SweepOverflow {
+        /// Rows the items needed.
+        rows: usize,
+        /// Rows the program holds.
+        capacity: usize,
+    },
+    /// More sweep rows than the program's sweeps buffer holds, a source
+    /// outside the rows given, or one longer than `ops::sweep::MAX_SOURCE_ROWS`.
+    #[error("{rows} sweep rows given (sources up to row {end}), the program holds {capacity}")]
+    SweepTooLarge {
+        /// Rows given.
+        rows: usize,
+        /// One past the last source row.
+        end: usize,
+        /// Rows the sweeps buffer holds.
+        capacity: usize,
+    },
 }
 
 /// Stage 1's output for one target.
@@ -86,6 +107,11 @@ pub struct Stage1Tensors {
     /// The crop's tensors; its `counts` (crop counts per item and the
     /// invalid-items flag) are read back.
     pub cropped: Cropped,
+    /// The sweep gather in front of the crop, when recorded
+    /// ([`Stage1Spec::sweep_rows`]); its flag is read back.
+    pub sweep: Option<SweepTensors>,
+    /// Rows of its sweeps buffer (0 without it).
+    pub sweep_rows: usize,
     /// Output: each sparse stage's counts, whose element 2 is its overflow flag (read back).
     pub stage_counts: Vec<TensorId>,
 }
@@ -107,6 +133,10 @@ pub struct Stage1Spec<'w> {
     /// Also read the crops back ([`Standalone::crops`]); the tracker's
     /// frame program does not.
     pub read_crops: bool,
+    /// Rows of shared sweeps the step can gather its items from on the GPU
+    /// (`ops::sweep`, [`Stage1Tensors::write_sweeps`]); 0: the host cuts
+    /// and uploads every item's points ([`Stage1Tensors::write`]).
+    pub sweep_rows: usize,
 }
 
 impl<'w> Stage1Spec<'w> {
@@ -120,6 +150,7 @@ impl<'w> Stage1Spec<'w> {
             points,
             voxels_per_crop: VOXELS_PER_ITEM,
             read_crops: true,
+            sweep_rows: 0,
         }
     }
 }
@@ -151,10 +182,8 @@ pub fn point_rows(targets: usize, crops: &[usize]) -> usize {
 /// the GPU's strict range test keeps is cut here; this only shrinks the
 /// upload. Order is kept.
 pub fn near_box(points: &[[f32; 4]], reference: &Box3, range: &[f32; 6]) -> Vec<[f32; 4]> {
-    let rx = f64::from(range[0].abs().max(range[3].abs()));
-    let ry = f64::from(range[1].abs().max(range[4].abs()));
-    let r2 = (rx * rx + ry * ry).sqrt() + 1e-3;
-    let r2 = r2 * r2;
+    let r = cut_radius(range);
+    let r2 = r * r;
     let (cx, cy) = (reference.center.x, reference.center.y);
     points
         .iter()
@@ -164,6 +193,14 @@ pub fn near_box(points: &[[f32; 4]], reference: &Box3, range: &[f32; 6]) -> Vec<
         })
         .copied()
         .collect()
+}
+
+/// The radius of [`near_box`]'s disc for `range`: the range's farthest
+/// corner in the xy plane, plus 1 mm.
+pub fn cut_radius(range: &[f32; 6]) -> f64 {
+    let rx = f64::from(range[0].abs().max(range[3].abs()));
+    let ry = f64::from(range[1].abs().max(range[4].abs()));
+    (rx * rx + ry * ry).sqrt() + 1e-3
 }
 
 /// Each target's points of two whole clouds shared by every target, cut
@@ -207,6 +244,42 @@ impl CloudCuts {
     }
 }
 
+/// The box target t crops around: `refs[t]`, the last box for an unused
+/// target, a unit box at the origin when none is given.
+fn target_box(refs: &[Box3], t: usize) -> Box3 {
+    let fallback = Box3::new(DVec3::ZERO, DVec3::ONE, 0.0);
+    refs.get(t).or(refs.last()).copied().unwrap_or(fallback)
+}
+
+impl Stage1Tensors {
+    /// The crop items of a step with reference boxes `refs`, two per
+    /// target (previous, current frame), their rows not yet set: target t
+    /// crops around `refs[t]`; an unused target around the last box given
+    /// (a unit box at the origin when none is).
+    pub(super) fn crop_items(&self, refs: &[Box3]) -> Vec<CropItem> {
+        (0..self.targets)
+            .flat_map(|t| {
+                let r = target_box(refs, t);
+                let (s, c) = r.yaw.sin_cos();
+                let rot = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]];
+                let item = CropItem::new(r.center.to_array(), rot, 0, 0);
+                [item, item]
+            })
+            .collect()
+    }
+
+    /// Writes the w, l, h input of every target (that of its crop box).
+    pub(super) fn write_boxes(&self, p: &Program, refs: &[Box3]) -> Result<(), Stage1Error> {
+        let wlh: Vec<f32> = (0..self.targets)
+            .flat_map(|t| {
+                let r = target_box(refs, t);
+                [r.size.x as f32, r.size.y as f32, r.size.z as f32]
+            })
+            .collect();
+        Ok(p.write(self.wlh, &wlh)?)
+    }
+}
+
 impl GpuStep for Stage1Tensors {
     type Spec<'s> = Stage1Spec<'s>;
     type Input<'a> = &'a [Stage1Item<'a>];
@@ -223,11 +296,26 @@ impl GpuStep for Stage1Tensors {
             points,
             voxels_per_crop,
             read_crops,
+            sweep_rows,
         } = spec;
         let cfg = &w.config;
         let cloud = b.tensor("clouds", points * 4);
         let items = b.tensor("crop items", 2 * targets * CropItem::WORDS);
         let wlh = b.tensor("wlh", targets * 3);
+        let sweep = if sweep_rows > 0 {
+            b.scope(Some("sweep"));
+            let s = SweepShape {
+                items: 2 * targets,
+                sweep_rows,
+                cloud_points: points,
+                radius: cut_radius(&cfg.point_cloud_range),
+            };
+            let t = sweep_gather(b, &s, cloud, items)?;
+            b.read_back(t.flag);
+            Some(t)
+        } else {
+            None
+        };
         b.scope(Some("crop"));
         let shape = CropShape {
             batch: 2 * targets,
@@ -261,6 +349,8 @@ impl GpuStep for Stage1Tensors {
             wlh,
             out,
             cropped,
+            sweep,
+            sweep_rows,
             stage_counts,
         })
     }
@@ -289,40 +379,43 @@ impl GpuStep for Stage1Tensors {
         }
         let mut cloud: Vec<f32> = Vec::with_capacity(4 * rows);
         let mut crops: Vec<CropItem> = Vec::with_capacity(2 * self.targets);
-        let mut wlh = Vec::with_capacity(3 * self.targets);
-        let fallback = Box3::new(DVec3::ZERO, DVec3::ONE, 0.0);
-        for t in 0..self.targets {
+        let refs: Vec<Box3> = items.iter().map(|i| i.reference).collect();
+        for (t, crop) in self.crop_items(&refs).chunks_exact(2).enumerate() {
             let item = items.get(t);
-            let r = item.or(items.last()).map_or(fallback, |i| i.reference);
-            let (s, c) = r.yaw.sin_cos();
-            let rot = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]];
-            let center = r.center.to_array();
-            for frame in [
+            for (frame, c) in [
                 item.map_or(&[][..], |i| i.prev),
                 item.map_or(&[][..], |i| i.this),
-            ] {
+            ]
+            .into_iter()
+            .zip(crop)
+            {
                 let first = (cloud.len() / 4) as u32;
                 cloud.extend(frame.iter().flatten());
                 if frame.is_empty() {
                     // The empty-crop point's slot: a row 1 km above the box,
-                    // outside any crop range.
-                    let [x, y, z] = center.map(|v| v as f32);
+                    // outside any crop range (the sweep gather's too).
+                    let [x, y, z] = c.center;
                     cloud.extend([x, y, z + 1.0e3, 0.0]);
                 }
                 let count = (cloud.len() / 4) as u32 - first;
-                crops.push(CropItem::new(center, rot, first, count));
+                crops.push(CropItem { first, count, ..*c });
             }
-            wlh.extend([r.size.x as f32, r.size.y as f32, r.size.z as f32]);
         }
         p.write(self.cloud, &cloud)?;
         p.write(self.items, &crops)?;
-        p.write(self.wlh, &wlh)?;
-        Ok(items.iter().map(|i| i.reference).collect())
+        self.write_boxes(p, &refs)?;
+        if let Some(sweep) = &self.sweep {
+            // The host packed the rows: the gather does nothing this frame.
+            p.write(sweep.args, &[0u32, 2 * self.targets as u32, 1])?;
+            p.write(sweep.flag, &[0u32, 0])?;
+        }
+        Ok(refs)
     }
 
     /// Reads one step's results after the program ran: b_local per
-    /// reference box.
+    /// reference box (the sweep gather's overflow first, then the sites').
     fn read(&self, p: &Program, refs: Vec<Box3>) -> Result<Vec<Stage1Output>, Stage1Error> {
+        self.check_sweep(p)?;
         for (stage, &c) in self.stage_counts.iter().enumerate() {
             if p.read::<u32>(c)[2] != 0 {
                 return Err(Stage1Error::Overflow { stage });
