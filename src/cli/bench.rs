@@ -50,6 +50,19 @@ pub enum ConfigArg {
     All,
 }
 
+/// Where the targets' crops are cut from each shared sweep.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum CutArg {
+    /// Where `Tracker::step` cuts on this device: the GPU with the `tiled`
+    /// kernels, the host on lavapipe (`TrajTrackBatch::prefers_sweep_cut`).
+    Auto,
+    /// On the GPU, from the sweep uploaded once (`TrajTrackBatch::propose_sweep`).
+    Gpu,
+    /// On the host, each target's points uploaded (`TrajTrackBatch::propose`).
+    Host,
+}
+
 /// Arguments of `trajtrack bench`.
 #[derive(clap::Args)]
 pub struct Args {
@@ -87,6 +100,9 @@ pub struct Args {
     /// Seed of the random weights and of the simulated scene.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Where the crops are cut from each shared sweep.
+    #[arg(long, value_enum, default_value = "auto")]
+    cut: CutArg,
 }
 
 /// What one configuration runs where the command line does not say.
@@ -210,6 +226,11 @@ struct ConfigReport {
     frames: usize,
     warmup: usize,
     imm_samples: usize,
+    /// Where the crops were cut (`--cut`, `auto` resolved).
+    cut: CutArg,
+    /// Timed frames whose crops the GPU cut (with `--cut gpu`, the others
+    /// fell back to the host: more rows than the program holds).
+    frames_cut_on_gpu: usize,
     latency_ms: Latency,
     fps: f64,
     target_fps: f64,
@@ -311,6 +332,8 @@ struct Run<'g, 'i> {
     targets: usize,
     step: usize,
     crop_points: u64,
+    cut: CutArg,
+    cut_on_gpu: usize,
 }
 
 impl<'g, 'i> Run<'g, 'i> {
@@ -319,12 +342,18 @@ impl<'g, 'i> Run<'g, 'i> {
         model: &TrajTrackModel,
         inputs: &'i Inputs,
         targets: usize,
+        cut: CutArg,
     ) -> Result<Self, Box<dyn std::error::Error>> {
         let config = TrajTrackConfig {
             capacity: targets,
             ..TrajTrackConfig::default()
         };
         let mut batch = TrajTrackBatch::new(gpu, model, config)?;
+        let cut = match cut {
+            CutArg::Auto if batch.prefers_sweep_cut() => CutArg::Gpu,
+            CutArg::Auto => CutArg::Host,
+            c => c,
+        };
         for slot in 0..targets {
             let car = &inputs.cars[slot % inputs.cars.len()];
             batch.start_slot(slot, slot as u64, &car[0], &inputs.clouds[0])?;
@@ -335,6 +364,8 @@ impl<'g, 'i> Run<'g, 'i> {
             targets,
             step: 0,
             crop_points: 0,
+            cut,
+            cut_on_gpu: 0,
         })
     }
 
@@ -343,16 +374,28 @@ impl<'g, 'i> Run<'g, 'i> {
         self.step += 1;
         let f = self.inputs.frame(self.step);
         let cloud = &self.inputs.clouds[f];
-        let inputs: Vec<(usize, &PointCloud)> = (0..self.targets).map(|s| (s, cloud)).collect();
+        let slots: Vec<usize> = (0..self.targets).collect();
         let start = Instant::now();
-        let proposals = self.batch.propose(&inputs)?;
+        let proposals = match self.cut {
+            CutArg::Gpu => self.batch.propose_sweep(&slots, cloud)?,
+            CutArg::Host | CutArg::Auto => {
+                let inputs: Vec<(usize, &PointCloud)> = slots.iter().map(|&s| (s, cloud)).collect();
+                self.batch.propose(&inputs)?
+            }
+        };
+        self.cut_on_gpu += usize::from(self.batch.cut_on_gpu());
         let refinement = self.batch.config().refinement;
         let mut boxes = Vec::with_capacity(self.targets);
         for (slot, p) in proposals.iter().enumerate() {
             let d = decide(refinement, &p.local, &p.global, &p.evidence());
             boxes.push(d.pred);
             let truth = self.inputs.cars[slot % self.inputs.cars.len()][f];
-            self.batch.commit(slot, truth, cloud, p.crop_points[1])?;
+            match self.cut {
+                CutArg::Gpu => self.batch.commit_sweep(slot, truth, p.crop_points[1])?,
+                CutArg::Host | CutArg::Auto => {
+                    self.batch.commit(slot, truth, cloud, p.crop_points[1])?
+                }
+            }
             self.crop_points += u64::from(p.crop_points[1]);
         }
         let ms = start.elapsed().as_secs_f64() * 1e3;
@@ -418,14 +461,15 @@ fn measure(
     setup: &Setup,
     inputs: &Inputs,
     targets: usize,
-    frames: usize,
-    warmup: usize,
+    (frames, warmup): (usize, usize),
+    cut: CutArg,
 ) -> Result<ConfigReport, Box<dyn std::error::Error>> {
-    let mut run = Run::new(gpu, &setup.model, inputs, targets)?;
+    let mut run = Run::new(gpu, &setup.model, inputs, targets, cut)?;
     for _ in 0..warmup {
         run.frame()?;
     }
     run.crop_points = 0;
+    run.cut_on_gpu = 0;
     let mut latencies = Vec::with_capacity(frames);
     let mut passes: BTreeMap<String, f64> = BTreeMap::new();
     let mut host = HostTimes {
@@ -463,6 +507,8 @@ fn measure(
         frames,
         warmup,
         imm_samples: samples,
+        cut: run.cut,
+        frames_cut_on_gpu: run.cut_on_gpu,
         latency_ms: Latency {
             median: quantile(&latencies, 0.5),
             p99: quantile(&latencies, 0.99),
@@ -488,6 +534,12 @@ fn print_table(report: &Report) {
         report.adapter, report.timestamps
     );
     println!("inputs: {}", report.scene);
+    for c in &report.configs {
+        println!(
+            "  {} batch {}: crops cut on the {:?} (the GPU cut {} of {} timed frames)",
+            c.name, c.batch, c.cut, c.frames_cut_on_gpu, c.frames
+        );
+    }
     println!(
         "{:<5} {:>5} {:>6} {:>10} {:>10} {:>9} {:>12} {:>8} {:>8} {:>8}",
         "model",
@@ -601,7 +653,7 @@ fn soak(args: &Args, gpu: &Gpu, inputs: &Inputs, frames: usize) -> CliResult {
         .as_ref()
         .and_then(|b| b.first().copied())
         .unwrap_or(1);
-    let mut run = Run::new(gpu, &setup.model, inputs, targets)?;
+    let mut run = Run::new(gpu, &setup.model, inputs, targets, args.cut)?;
     for _ in 0..args.warmup.unwrap_or(1) {
         run.frame()?;
     }
@@ -691,8 +743,8 @@ pub fn run(args: Args) -> CliResult {
                 &setup,
                 &inputs,
                 targets,
-                plan.frames,
-                plan.warmup,
+                (plan.frames, plan.warmup),
+                args.cut,
             )?);
         }
     }

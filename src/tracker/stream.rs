@@ -70,8 +70,8 @@ pub struct TrackerFrame {
     /// NaN/Inf points the cloud dropped when it was built.
     pub dropped_points: usize,
     /// Whether the GPU cut every target's crops from the sweep (false: the
-    /// host did, because they needed more point rows than the tracker's
-    /// program holds; the boxes are the same either way).
+    /// host did, on lavapipe or because they needed more point rows than
+    /// the tracker's program holds; the boxes are the same either way).
     pub cut_on_gpu: bool,
     /// Host and GPU time of the frame, shared by all targets (one submit).
     pub timings: StageTimings,
@@ -140,14 +140,21 @@ impl<'g> Tracker<'g> {
     }
 
     /// Advances every target by one frame; the previous frame's points are
-    /// kept by the tracker. The sweep is uploaded once and every target's
-    /// crops are cut from it on the GPU
-    /// ([`TrajTrackBatch::step_sweep`]). With no target, nothing runs.
+    /// kept by the tracker. With the `tiled` kernels (hardware adapters) the
+    /// sweep is uploaded once and every target's crops are cut from it on
+    /// the GPU ([`TrajTrackBatch::step_sweep`]); on lavapipe the host cuts
+    /// them ([`TrajTrackBatch::prefers_sweep_cut`]); the boxes are the same.
+    /// With no target, nothing runs.
     pub fn step(&mut self, cloud: &PointCloud) -> Result<TrackerFrame, TrackerError> {
         let mut outputs = Vec::with_capacity(self.targets.len());
         if !self.targets.is_empty() {
             let slots: Vec<usize> = self.targets.iter().map(|&(slot, _)| slot).collect();
-            let results = self.engine.step_sweep(&slots, cloud)?;
+            let results = if self.engine.prefers_sweep_cut() {
+                self.engine.step_sweep(&slots, cloud)?
+            } else {
+                let inputs: Vec<(usize, &PointCloud)> = slots.iter().map(|&s| (s, cloud)).collect();
+                self.engine.step_refined(&inputs)?
+            };
             for (&(slot, id), (p, d)) in self.targets.iter().zip(results) {
                 outputs.push(TargetOutput {
                     id,

@@ -73,6 +73,10 @@ pub enum TrackerError {
         /// The limit.
         limit: usize,
     },
+    /// [`TrajTrackBatch::commit_sweep`] before any
+    /// [`TrajTrackBatch::propose_sweep`].
+    #[error("commit_sweep needs a frame proposed from a shared sweep first")]
+    NoSweep,
 }
 
 /// Settings of a [`TrajTrackBatch`].
@@ -269,6 +273,9 @@ pub struct TrajTrackBatch<'g, P: LocalProposer = Stage1Weights> {
     timings: StageTimings,
     /// Whether the last frame's crops were cut on the GPU from a shared sweep.
     cut_on_gpu: bool,
+    /// The last shared sweep proposed from ([`TrajTrackBatch::propose_sweep`]),
+    /// the previous frame of the slots committed with it.
+    sweep: Option<Arc<Vec<[f32; 4]>>>,
 }
 
 impl<'g> TrajTrackBatch<'g> {
@@ -333,6 +340,7 @@ impl<'g, P: LocalProposer> TrajTrackBatch<'g, P> {
             slots: vec![None; capacity],
             timings: StageTimings::default(),
             cut_on_gpu: false,
+            sweep: None,
         })
     }
 

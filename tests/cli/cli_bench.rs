@@ -75,6 +75,15 @@ fn bench_lite_batch_1_prints_the_json_schema() {
     assert_eq!(c["fps"], c["target_fps"], "one target");
     // Crops cut around ground-truth cars of a simulated sweep hold points.
     positive(&c["mean_crop_points"], "mean_crop_points");
+    // By default the crops are cut where the tracker cuts them: the host
+    // with lavapipe's kernels, the GPU with the tiled ones.
+    let tiled = report["adapter"]
+        .as_str()
+        .unwrap()
+        .contains("kernels tiled");
+    let (cut, frames) = if tiled { ("gpu", 2) } else { ("host", 0) };
+    assert_eq!(c["cut"], cut);
+    assert_eq!(c["frames_cut_on_gpu"], frames);
     let record = positive(&c["host_ms"]["record"], "record ms");
     let submit = positive(&c["host_ms"]["submit"], "submit ms");
     let mean = positive(&c["latency_ms"]["mean"], "mean");
@@ -121,6 +130,25 @@ fn bench_profile_reports_gpu_time_per_pass_group() {
         assert_eq!(d["timestamp_writes"], 0);
         assert!(c["gpu_ms"].is_null() && passes.is_empty());
     }
+}
+
+/// `--cut gpu` and `--cut host` force the cut; the crops are the same.
+#[test]
+fn bench_cut_on_the_gpu_or_the_host_reports_it() {
+    let gpu = bench_lite(&["--cut", "gpu"]);
+    assert_eq!(gpu["configs"][0]["cut"], "gpu");
+    assert_eq!(gpu["configs"][0]["frames_cut_on_gpu"], 2);
+    let host = bench_lite(&["--cut", "host"]);
+    let c = &host["configs"][0];
+    assert_eq!(c["cut"], "host");
+    assert_eq!(c["frames_cut_on_gpu"], 0);
+    assert_eq!(c["mean_crop_points"], gpu["configs"][0]["mean_crop_points"]);
+    let (g, h) = (check_dispatches(&gpu), check_dispatches(&host));
+    assert_eq!(
+        g["per_frame"].as_u64(),
+        h["per_frame"].as_u64().map(|n| n + 3),
+        "the sweep gather's 3"
+    );
 }
 
 #[test]

@@ -7,12 +7,13 @@
 use crate::common;
 use crate::tracker_common;
 
-use common::gpu;
+use common::{gpu, variant_gpu};
 use glam::DVec3;
 use tracker_common::{car, frame, joined_weights};
 use trajtrack::eval::oracle::{OracleError, OracleTracker};
 use trajtrack::geometry::{Box3, PointCloud};
 use trajtrack::model::stage1::program::near_box;
+use trajtrack::ops::variant::KernelVariant;
 use trajtrack::tracker::refine::{BlendSettings, GlobalRule, Refinement};
 use trajtrack::tracker::trajtrack::{
     TrackerError, TrajTrackBatch, TrajTrackConfig, TrajTrackModel, fit_rows,
@@ -370,8 +371,17 @@ fn a_shared_sweep_cut_on_the_gpu_equals_the_host_cuts() {
             max_points,
             ..config(3)
         };
-        let mut stream = Tracker::new(gpu(), &model, cfg).unwrap();
-        let mut batch = TrajTrackBatch::new(gpu(), &model, cfg).unwrap();
+        // The tiled kernels: the stream cuts on the GPU (on lavapipe's own
+        // kernels it would cut on the host).
+        let tiled = variant_gpu(KernelVariant::Tiled);
+        let mut stream = Tracker::new(tiled, &model, cfg).unwrap();
+        let mut batch = TrajTrackBatch::new(tiled, &model, cfg).unwrap();
+        assert!(batch.prefers_sweep_cut());
+        assert!(
+            !TrajTrackBatch::new(variant_gpu(KernelVariant::Lavapipe), &model, cfg)
+                .unwrap()
+                .prefers_sweep_cut()
+        );
         let a0 = boxes(0).0;
         stream.add_target(7, a0, &street(0)).unwrap();
         batch.start_slot(0, 7, &a0, &street(0)).unwrap();

@@ -9,15 +9,25 @@
 //! where the point budget subsamples.
 
 use super::{Prev, Proposal, TrackerError, TrajTrackBatch, check_cloud};
-use crate::geometry::PointCloud;
+use crate::geometry::{Box3, PointCloud};
 use crate::model::stage1::sweep::SweepItem;
 use crate::ops::sweep::{MAX_SOURCE_ROWS, Source};
+use crate::ops::variant::KernelVariant;
 use crate::tracker::local::{LocalProposer, LocalSizes};
 use crate::tracker::refine::{Decision, decide};
 use std::sync::Arc;
 use std::time::Instant;
 
 impl<P: LocalProposer> TrajTrackBatch<'_, P> {
+    /// Whether frames on one shared sweep are best cut on the GPU on this
+    /// device: with the `tiled` kernels (hardware adapters). On lavapipe
+    /// the host's cut is the faster (the gather's workgroups run on the
+    /// same CPU cores), so [`Tracker::step`](crate::tracker::Tracker::step)
+    /// cuts there.
+    pub fn prefers_sweep_cut(&self) -> bool {
+        self.gpu.kernel_variant == KernelVariant::Tiled
+    }
+
     /// [`propose`](Self::propose) for `slots`, all on the one `cloud`:
     /// one upload of the cloud (and of each slot's previous sweep, once
     /// however many slots share it), the crops cut on the GPU.
@@ -33,7 +43,8 @@ impl<P: LocalProposer> TrajTrackBatch<'_, P> {
             .map(|&slot| self.slot_frame(slot))
             .collect::<Result<Vec<_>, _>>()?;
         // The sweeps buffer: this cloud, then each previous frame once.
-        let mut sweeps: Vec<[f32; 4]> = cloud.points().to_vec();
+        let sweep = Arc::new(cloud.points().to_vec());
+        let mut sweeps: Vec<[f32; 4]> = sweep.to_vec();
         let this = Source {
             first: 0,
             count: sweeps.len() as u32,
@@ -71,6 +82,7 @@ impl<P: LocalProposer> TrajTrackBatch<'_, P> {
             .iter()
             .flat_map(|i| i.sources)
             .map(|s| s.count as usize);
+        self.sweep = Some(sweep);
         if longest.max().unwrap_or(0) <= MAX_SOURCE_ROWS && self.reserve_sweep_rows(sweeps.len()) {
             let dropped = vec![0; slots.len()];
             let written = self.run_frame(t0, &frame, &dropped, |local, t, p| {
@@ -87,8 +99,8 @@ impl<P: LocalProposer> TrajTrackBatch<'_, P> {
     }
 
     /// One frame of `slots` on the shared `cloud`: [`propose_sweep`](Self::propose_sweep),
-    /// the configured refinement, and each output committed with `cloud`
-    /// (kept once, as every slot's previous frame).
+    /// the configured refinement, and each output committed
+    /// ([`commit_sweep`](Self::commit_sweep)).
     pub fn step_sweep(
         &mut self,
         slots: &[usize],
@@ -97,16 +109,30 @@ impl<P: LocalProposer> TrajTrackBatch<'_, P> {
         let proposals = self.propose_sweep(slots, cloud)?;
         let t = Instant::now();
         let refinement = self.config.refinement;
-        let sweep = Arc::new(cloud.points().to_vec());
         let mut out = Vec::with_capacity(slots.len());
         for (p, &slot) in proposals.into_iter().zip(slots) {
             let d = decide(refinement, &p.local, &p.global, &p.evidence());
-            let prev = Prev::Sweep(Arc::clone(&sweep));
-            self.record_output(slot, d.pred, prev, p.crop_points[1]);
+            self.commit_sweep(slot, d.pred, p.crop_points[1])?;
             out.push((p, d));
         }
         self.timings.fusion_ms += t.elapsed().as_secs_f64() * 1e3;
         Ok(out)
+    }
+
+    /// [`commit`](Self::commit) for a frame of
+    /// [`propose_sweep`](Self::propose_sweep): `pred` becomes `slot`'s output
+    /// and the last proposed sweep its previous frame, kept once for every
+    /// slot committed with it.
+    pub fn commit_sweep(
+        &mut self,
+        slot: usize,
+        pred: Box3,
+        current_points: u32,
+    ) -> Result<(), TrackerError> {
+        self.check_slot(slot, true)?;
+        let sweep = self.sweep.clone().ok_or(TrackerError::NoSweep)?;
+        self.record_output(slot, pred, Prev::Sweep(sweep), current_points);
+        Ok(())
     }
 
     /// Makes room for `rows` sweep rows (the next power of two), rebuilding
