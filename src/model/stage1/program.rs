@@ -135,7 +135,7 @@ pub struct Stage1Spec<'w> {
     pub read_crops: bool,
     /// Rows of shared sweeps the step can gather its items from on the GPU
     /// (`ops::sweep`, [`Stage1Tensors::write_sweeps`]); 0: the host cuts
-    /// and uploads every item's points ([`Stage1Tensors::write`]).
+    /// and uploads every item's points ([`GpuStep::write`]).
     pub sweep_rows: usize,
 }
 

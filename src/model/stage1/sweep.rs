@@ -2,7 +2,7 @@
 //! target crops the same sweep. The host uploads the sweeps once and names
 //! each target's source rows; the GPU cuts every target's points
 //! (`ops::sweep`, the same disc as [`near_box`]) into the crop's input, so
-//! the step computes what [`Stage1Tensors::write`] of the host's cuts
+//! the step computes what [`GpuStep::write`](crate::model::step::GpuStep::write) of the host's cuts
 //! computes, without the host cutting or uploading per target. A step
 //! recorded with [`Stage1Spec::sweep_rows`] takes either input, frame by
 //! frame.
@@ -32,7 +32,7 @@ impl Stage1Tensors {
     /// target. Unused targets get empty crops. Keeps the reference boxes
     /// for the step's read, which fails with [`Stage1Error::SweepOverflow`]
     /// when the items needed more rows than the step holds (then nothing
-    /// ran on them: cut on the host, [`write`](Stage1Tensors::write)).
+    /// ran on them: cut on the host, [`GpuStep::write`](crate::model::step::GpuStep::write)).
     pub fn write_sweeps(
         &self,
         p: &Program,
