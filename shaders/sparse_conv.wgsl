@@ -362,37 +362,40 @@ struct Bev {
 }
 
 @group(0) @binding(0) var<storage, read> bev: Bev;
-@group(0) @binding(1) var<storage, read_write> bev_out: array<f32>;
 @group(0) @binding(1) var<storage, read> bev_feat: array<f32>;
-@group(0) @binding(2) var<storage, read> bev_keys: array<u32>;
-@group(0) @binding(3) var<storage, read> bev_count: array<u32>;
-@group(0) @binding(4) var<storage, read_write> bev_dense: array<f32>;
+@group(0) @binding(2) var<storage, read> bev_bits: array<u32>;
+@group(0) @binding(3) var<storage, read> bev_prefix: array<u32>;
+@group(0) @binding(4) var<storage, read> bev_count: array<u32>;
+@group(0) @binding(5) var<storage, read_write> bev_dense: array<f32>;
 
-// Strides by the dispatch's invocations: a large BEV has more elements than
-// one dispatch has workgroups of 64.
+// One invocation per dense element, striding by the dispatch's invocations
+// (a large BEV has more elements than one dispatch has workgroups of 64):
+// element ((b·C + c)·D + z)·H·W + yx is the feature c of the site with key
+// ((b·D + z)·H·W + yx) when the set has it (its index: the set bits before
+// its bit, the active set's perfect hash), else 0. No zeroing pass, no
+// scatter: one dispatch, and every element written once.
 @compute @workgroup_size(64)
-fn bev_zero(
+fn bev_gather(
     @builtin(global_invocation_id) gid: vec3<u32>,
     @builtin(num_workgroups) groups: vec3<u32>,
 ) {
-    for (var i = gid.x; i < bev.total; i += groups.x * 64u) {
-        bev_out[i] = 0.0;
-    }
-}
-
-@compute @workgroup_size(64)
-fn bev_scatter(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let o = gid.x;
-    if o >= bev_count[0] {
-        return;
-    }
-    // key = ((b·D + z)·H + y)·W + x; dense index ((b·C + c)·D + z)·H·W + y·W + x.
-    let key = bev_keys[o];
     let plane = bev.h * bev.w;
-    let yx = key % plane;
-    let z = (key / plane) % bev.d;
-    let b = key / (plane * bev.d);
-    for (var c = 0u; c < bev.c; c++) {
-        bev_dense[((b * bev.c + c) * bev.d + z) * plane + yx] = bev_feat[o * bev.c + c];
+    let kept = bev_count[0];
+    for (var i = gid.x; i < bev.total; i += groups.x * 64u) {
+        let yx = i % plane;
+        let z = (i / plane) % bev.d;
+        let c = (i / (plane * bev.d)) % bev.c;
+        let b = i / (plane * bev.d * bev.c);
+        let key = (b * bev.d + z) * plane + yx;
+        let word = bev_bits[key / 32u];
+        let bit = key % 32u;
+        var v = 0.0;
+        if ((word >> bit) & 1u) != 0u {
+            let site = bev_prefix[key / 32u] + countOneBits(word & ((1u << bit) - 1u));
+            if site < kept {
+                v = bev_feat[site * bev.c + c];
+            }
+        }
+        bev_dense[i] = v;
     }
 }

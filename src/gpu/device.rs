@@ -46,8 +46,8 @@ pub const IMM_WEIGHTS_ENV: &str = "TRAJTRACK_IMM_WEIGHTS";
 /// dispatch: it copies the three workgroup counts and turns the dispatch
 /// into a no-op when one exceeds `max_compute_workgroups_per_dimension`
 /// (exceeding it is undefined behaviour without the check). A tracker frame
-/// holds 33 indirect dispatches among its 432 (`Program::counts`), so the
-/// check adds 33 dispatches and as many pipeline switches.
+/// holds 32 indirect dispatches among its 431 (`Program::counts`), so the
+/// check adds 32 dispatches and as many pipeline switches.
 ///
 /// It is skipped (the flag cleared) unless `backends` includes DX12 and this
 /// build has the DX12 backend (Windows), because
@@ -90,7 +90,7 @@ pub struct AdapterRequest {
     /// Whether programs on this device write a GPU timestamp around every
     /// step, for [`Program::profile`](super::Program::profile), where the
     /// adapter can ([`Gpu::timestamps`]). Off by default: a tracker frame
-    /// (432 dispatches) would write 433 of them.
+    /// (431 dispatches) would write 432 of them.
     pub profile: bool,
     /// How the kernel variant is chosen ([`Gpu::kernel_variant`]); by default by
     /// the adapter's device type.

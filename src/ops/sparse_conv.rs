@@ -81,18 +81,11 @@ wgsl_struct! {
     }
 }
 
-/// Zeroes the dense BEV.
-pub const BEV_ZERO: Kernel<BevParams, 1> = Kernel::new(
+/// Gathers the dense BEV from the sites' features, zeros elsewhere.
+pub const BEV_GATHER: Kernel<BevParams, 5> = Kernel::new(
     shader!("sparse_conv.wgsl", super::PRELUDE),
-    "bev_zero",
-    ["bev_out"],
-);
-
-/// Scatters the sites' features into the dense BEV.
-pub const BEV_SCATTER: Kernel<BevParams, 4> = Kernel::new(
-    shader!("sparse_conv.wgsl", super::PRELUDE),
-    "bev_scatter",
-    ["bev_feat", "bev_keys", "bev_count", "bev_dense"],
+    "bev_gather",
+    ["bev_feat", "bev_bits", "bev_prefix", "bev_count", "bev_dense"],
 );
 
 /// Channels and epilogue of one sparse convolution.
@@ -271,8 +264,9 @@ pub fn sparse_conv_ref(
     }
 }
 
-/// Appends the scatter of `feat` (`[set.cap, channels]`) to the dense BEV
-/// tensor `dense` of shape (batch, channels·D, H, W): element
+/// Appends the dense BEV of `feat` (`[set.cap, channels]`, one dispatch
+/// that gathers every element through the set's bitmap and prefix counts)
+/// into `dense` of shape (batch, channels·D, H, W): element
 /// `((b·C + c)·D + d)·H·W + y·W + x`, i.e. BEV channel `c·D + d` (spconv's
 /// `.dense()` followed by `.view(N, C·D, H, W)`). Inactive cells are zero.
 pub fn to_dense_bev(
@@ -300,11 +294,10 @@ pub fn to_dense_bev(
         w: g.w as u32,
         total: total as u32,
     };
-    // At most one dispatch of workgroups; `bev_zero` strides over the rest.
+    // At most one dispatch of workgroups; `bev_gather` strides over the rest.
     let grid = Dispatch::Direct([groups(total, 64).min(MAX_GROUPS as u32), 1, 1]);
-    BEV_ZERO.step(b, "to_bev", &[], &p, [dense], grid)?;
-    let bind = [feat, set.keys, set.count, dense];
-    BEV_SCATTER.step(b, "to_bev", &[], &p, bind, set.per_site())
+    let bind = [feat, set.bits, set.prefix, set.count, dense];
+    BEV_GATHER.step(b, "to_bev", &[], &p, bind, grid)
 }
 
 /// CPU reference of [`to_dense_bev`]: (batch, C·D, H, W) with zeros off the sites.

@@ -20,23 +20,23 @@ use trajtrack::ops::variant::KernelVariant;
 use trajtrack::tracker::trajtrack::{TrajTrackBatch, TrajTrackConfig, TrajTrackModel};
 
 /// (configuration, batch, dispatches, indirect, pipelines) per frame with
-/// the `lavapipe` kernels: Stage 1's 75 and the unfused IMM's 357.
+/// the `lavapipe` kernels: Stage 1's 74 and the unfused IMM's 357.
 const PINNED: [(&str, usize, usize, usize, usize); 4] = [
-    ("lite", 1, 432, 33, 34),
-    ("lite", 8, 432, 33, 34),
-    ("full", 1, 432, 33, 32),
-    ("full", 8, 432, 33, 32),
+    ("lite", 1, 431, 32, 33),
+    ("lite", 8, 431, 32, 33),
+    ("full", 1, 431, 32, 31),
+    ("full", 8, 431, 32, 31),
 ];
 
-/// The same with the `tiled` kernels on a hardware adapter: Stage 1's 75
+/// The same with the `tiled` kernels on a hardware adapter: Stage 1's 74
 /// and the fused IMM's one (`ops::rowwise`). The pipelines depend on the
 /// batch: the tiled conv2d's plan (`ops::conv2d::TiledPlan`) follows the
 /// pixel count.
 const PINNED_TILED: [(&str, usize, usize, usize, usize); 4] = [
-    ("lite", 1, 76, 33, 25),
-    ("lite", 8, 76, 33, 28),
-    ("full", 1, 76, 33, 27),
-    ("full", 8, 76, 33, 29),
+    ("lite", 1, 75, 32, 24),
+    ("lite", 8, 75, 32, 27),
+    ("full", 1, 75, 32, 26),
+    ("full", 8, 75, 32, 28),
 ];
 
 /// Extra IMM dispatches of the `tiled` kernels on a software adapter

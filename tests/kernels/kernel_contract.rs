@@ -406,8 +406,7 @@ fn sparse_conv_wgsl() {
     check_shader(&[
         sparse_conv::SPARSE_CONV.contract(),
         sparse_conv::SPARSE_CONV_TILED.contract(),
-        sparse_conv::BEV_ZERO.contract(),
-        sparse_conv::BEV_SCATTER.contract(),
+        sparse_conv::BEV_GATHER.contract(),
     ]);
 }
 
