@@ -210,9 +210,10 @@ fn conv(
 
 // ---- the tiled variant, for hardware adapters (docs/gpu-runtime.md §5.3) ----
 //
-// The same sums as `conv`, in the same order (k = 0..26 over the offsets
-// some site of the tile has, then ci = 0..cin−1, one invocation per
-// output), on a different schedule: a workgroup of TILED_LANES lanes owns a
+// The same sums as `conv`, in the same order with SLICES = 1 (k = 0..26
+// over the offsets some site of the tile has, then ci = 0..cin−1, one
+// invocation per output; with SLICES = 2 the even and the odd offsets
+// are summed apart and then added), on a different schedule: a workgroup of TILED_LANES lanes owns a
 // tile of TILED_SITES consecutive output sites. It reads the tile's 27 rows
 // of the neighbour table once into workgroup memory, then, per offset and
 // per chunk of TILED_K input channels, stages the gathered activations
@@ -221,10 +222,16 @@ fn conv(
 // of output channels each) × TILED_LANES / QUADS rows; a lane sums its quad
 // for the sites row, row + rows, … of the tile (TILED_SITES·QUADS /
 // TILED_LANES sites). Layers wider than TILED_QUADS quads take their
-// channels in several channel tiles.
+// channels in several channel tiles. With SLICES = 2 (split-K over the
+// offsets, for the small sets of batch 1) the workgroup has twice the
+// lanes: slice s sums the tile's offsets s, s + 2, … with its own staging,
+// and slice 1 hands its sums to slice 0 at the end (channel tiles of at
+// most TILED_QUADS / 2 quads, so both slices' weights fit).
 
-// Quads of output channels per channel tile: a power of two, 2..TILED_QUADS.
+// Quads of output channels per channel tile: a power of two, 2..TILED_QUADS / SLICES.
 override QUADS: u32 = 8u;
+// Slices of the sum over offsets: 1 or 2, each of TILED_LANES lanes.
+override SLICES: u32 = 1u;
 // Input channels per staged chunk.
 const TILED_K: u32 = 8u;
 
@@ -236,14 +243,15 @@ var<workgroup> tl_used: array<u32, 27>;
 // The offsets some site has, ascending, and how many.
 var<workgroup> tl_taps: array<u32, 27>;
 var<workgroup> tl_ntaps: u32;
-// Activations [TILED_SITES, TILED_K] and weights [TILED_K, QUADS] of one chunk.
-var<workgroup> tl_x: array<f32, TILED_SITES * TILED_K>;
+// Activations [TILED_SITES, TILED_K] and weights [TILED_K, QUADS] of one
+// chunk, per slice; after the offsets, tl_w carries slice 1's sums.
+var<workgroup> tl_x: array<f32, 2u * TILED_SITES * TILED_K>;
 var<workgroup> tl_w: array<vec4<f32>, TILED_K * TILED_QUADS>;
 
 // Reads the neighbour rows of the tile at o0 (valid sites) into tl_rows and
 // returns the number of offsets some site has, listed in tl_taps (uniform).
 fn stage_tile(l: u32, o0: u32, valid: u32) -> u32 {
-    for (var e = l; e < 27u * TILED_SITES; e += TILED_LANES) {
+    for (var e = l; e < 27u * TILED_SITES; e += TILED_LANES * SLICES) {
         let j = e % TILED_SITES;
         var r = NONE;
         if j < valid {
@@ -276,11 +284,13 @@ fn stage_tile(l: u32, o0: u32, valid: u32) -> u32 {
     return workgroupUniformLoad(&tl_ntaps);
 }
 
-// Stages input channels ci0 .. ci0 + TILED_K − 1 of offset k: the tile's
-// activations (0 for no neighbour or past cin) and the weights of quads
-// c0 .. c0 + QUADS − 1 (0 past cin or cout).
-fn stage_chunk(l: u32, k: u32, ci0: u32, c0: u32) {
+// Stages, for slice s (its lane l), input channels ci0 .. ci0 + TILED_K − 1
+// of offset k: the tile's activations (0 for no neighbour or past cin) and
+// the weights of quads c0 .. c0 + QUADS − 1 (0 past cin or cout).
+fn stage_chunk(l: u32, s: u32, k: u32, ci0: u32, c0: u32) {
     let cq = (p.cout + 3u) / 4u;
+    let xo = s * TILED_SITES * TILED_K;
+    let wo = s * TILED_K * QUADS;
     for (var e = l; e < TILED_SITES * TILED_K; e += TILED_LANES) {
         let r = tl_rows[k * TILED_SITES + e / TILED_K];
         let ci = ci0 + e % TILED_K;
@@ -288,7 +298,7 @@ fn stage_chunk(l: u32, k: u32, ci0: u32, c0: u32) {
         if r != NONE && ci < p.cin {
             v = x[r + ci];
         }
-        tl_x[e] = v;
+        tl_x[xo + e] = v;
     }
     for (var e = l; e < TILED_K * QUADS; e += TILED_LANES) {
         let ci = ci0 + e / QUADS;
@@ -297,50 +307,74 @@ fn stage_chunk(l: u32, k: u32, ci0: u32, c0: u32) {
         if ci < p.cin && q < cq {
             v = wt[(k * p.cin + ci) * cq + q];
         }
-        tl_w[e] = v;
+        tl_w[wo + e] = v;
     }
 }
 
-@compute @workgroup_size(TILED_LANES)
+@compute @workgroup_size(TILED_LANES * SLICES)
 fn conv_tiled(
     @builtin(local_invocation_id) lid: vec3<u32>,
     @builtin(workgroup_id) wid: vec3<u32>,
     @builtin(num_workgroups) groups: vec3<u32>,
 ) {
-    let l = lid.x;
+    let lg = lid.x;
+    let s = lg / TILED_LANES;
+    let l = lg % TILED_LANES;
     let n = count[0];
     let cq = (p.cout + 3u) / 4u;
     let col = l % QUADS;
     let row = l / QUADS;
     let rows = TILED_LANES / QUADS;
     let per_lane = TILED_SITES / rows;
+    let xo = s * TILED_SITES * TILED_K;
+    let wo = s * TILED_K * QUADS;
     // Workgroup g takes tiles g, g + groups, … (more tiles than one dispatch holds).
     for (var o0 = wid.x * TILED_SITES; o0 < n; o0 += groups.x * TILED_SITES) {
         let valid = min(n - o0, TILED_SITES);
-        let taps = stage_tile(l, o0, valid);
+        let taps = stage_tile(lg, o0, valid);
         for (var c0 = 0u; c0 < cq; c0 += QUADS) {
             var acc: array<vec4<f32>, TILED_SITES * TILED_QUADS / TILED_LANES>;
-            for (var t = 0u; t < taps; t++) {
-                let k = tl_taps[t];
+            // Slice s takes offsets t0 + s; the bound is the same for all lanes.
+            for (var t0 = 0u; t0 < taps; t0 += SLICES) {
+                let t = t0 + s;
+                let mine = t < taps;
+                let k = tl_taps[min(t, taps - 1u)];
                 for (var ci0 = 0u; ci0 < p.cin; ci0 += TILED_K) {
-                    stage_chunk(l, k, ci0, c0);
+                    if mine {
+                        stage_chunk(l, s, k, ci0, c0);
+                    }
                     workgroupBarrier();
-                    let chunk = min(TILED_K, p.cin - ci0);
-                    for (var c = 0u; c < chunk; c++) {
-                        let wv = tl_w[c * QUADS + col];
-                        for (var s = 0u; s < per_lane; s++) {
-                            acc[s] += wv * tl_x[(row + s * rows) * TILED_K + c];
+                    if mine {
+                        let chunk = min(TILED_K, p.cin - ci0);
+                        for (var c = 0u; c < chunk; c++) {
+                            let wv = tl_w[wo + c * QUADS + col];
+                            for (var j = 0u; j < per_lane; j++) {
+                                acc[j] += wv * tl_x[xo + (row + j * rows) * TILED_K + c];
+                            }
                         }
                     }
                     workgroupBarrier();
                 }
             }
+            if SLICES > 1u {
+                // Slice 1's sums into slice 0's, one accumulator at a time.
+                for (var j = 0u; j < per_lane; j++) {
+                    if s == 1u {
+                        tl_w[l] = acc[j];
+                    }
+                    workgroupBarrier();
+                    if s == 0u {
+                        acc[j] += tl_w[l];
+                    }
+                    workgroupBarrier();
+                }
+            }
             let q = c0 + col;
-            if q < cq {
-                for (var s = 0u; s < per_lane; s++) {
-                    let j = row + s * rows;
-                    if j < valid {
-                        store4(o0 + j, q, acc[s], residual4(o0 + j, q));
+            if s == 0u && q < cq {
+                for (var j = 0u; j < per_lane; j++) {
+                    let site = row + j * rows;
+                    if site < valid {
+                        store4(o0 + site, q, acc[j], residual4(o0 + site, q));
                     }
                 }
             }

@@ -13,7 +13,7 @@
 //! and [`SPARSE_CONV_TILED`] for hardware adapters. Both sum every output
 //! in the same order, so they agree to rounding.
 
-use super::sparse::{ActiveSet, MAX_GROUPS, SparseGrid, SparseRef, TAPS, TILED_QUADS};
+use super::sparse::{ActiveSet, MAX_GROUPS, SparseGrid, SparseRef, TAPS, TILED_QUADS, TILED_SITES};
 use super::variant::KernelVariant;
 use super::{Kernel, Optional, check_len, groups};
 use crate::gpu::{Dispatch, GpuError, ProgramBuilder, TensorId};
@@ -85,7 +85,13 @@ wgsl_struct! {
 pub const BEV_GATHER: Kernel<BevParams, 5> = Kernel::new(
     shader!("sparse_conv.wgsl", super::PRELUDE),
     "bev_gather",
-    ["bev_feat", "bev_bits", "bev_prefix", "bev_count", "bev_dense"],
+    [
+        "bev_feat",
+        "bev_bits",
+        "bev_prefix",
+        "bev_count",
+        "bev_dense",
+    ],
 );
 
 /// Channels and epilogue of one sparse convolution.
@@ -183,12 +189,27 @@ pub fn sparse_conv(
             SPARSE_CONV.step(b, "sparse_conv", &constants, &p, bind, out.per_tile())
         }
         KernelVariant::Tiled => {
-            // Channel tiles of a power of two quads, 2..=TILED_QUADS.
-            let tile = quads.next_power_of_two().clamp(2, TILED_QUADS);
-            let constants = [("QUADS", tile as f64)];
+            // Channel tiles of a power of two quads, 2..=TILED_QUADS / slices.
+            let slices = tiled_slices(out.cap);
+            let tile = quads.next_power_of_two().clamp(2, TILED_QUADS / slices);
+            let constants = [("QUADS", tile as f64), ("SLICES", slices as f64)];
             SPARSE_CONV_TILED.step(b, "sparse_conv", &constants, &p, bind, out.per_tile())
         }
     }
+}
+
+/// Output sets of fewer sites than this get the tiled conv's split-K over
+/// the offsets ([`tiled_slices`]): at most 256 tiles, too few workgroups
+/// of [`TILED_LANES`](super::sparse::TILED_LANES) lanes to fill a large GPU.
+pub const TILED_SPLIT_BELOW: usize = 256 * TILED_SITES;
+
+/// Slices of the tiled conv's sum over the 27 offsets for an output set
+/// of capacity `cap`: 2 (twice the lanes per workgroup, each half summing
+/// every other offset of the tile) below [`TILED_SPLIT_BELOW`], else 1.
+/// It follows the capacity, fixed when the program is recorded, so a
+/// program sums in one order run after run.
+pub fn tiled_slices(cap: usize) -> usize {
+    if cap < TILED_SPLIT_BELOW { 2 } else { 1 }
 }
 
 /// How the output sites of a reference conv relate to its input sites.

@@ -31,11 +31,11 @@ const PINNED: [(&str, usize, usize, usize, usize); 4] = [
 /// The same with the `tiled` kernels on a hardware adapter: Stage 1's 74
 /// and the fused IMM's one (`ops::rowwise`). The pipelines depend on the
 /// batch: the tiled conv2d's plan (`ops::conv2d::TiledPlan`) follows the
-/// pixel count.
+/// pixel count, the tiled sparse conv's split (`tiled_slices`) the set's capacity.
 const PINNED_TILED: [(&str, usize, usize, usize, usize); 4] = [
     ("lite", 1, 75, 32, 24),
-    ("lite", 8, 75, 32, 27),
-    ("full", 1, 75, 32, 26),
+    ("lite", 8, 75, 32, 28),
+    ("full", 1, 75, 32, 25),
     ("full", 8, 75, 32, 28),
 ];
 

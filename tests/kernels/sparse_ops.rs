@@ -20,8 +20,8 @@ use trajtrack::ops::sparse::{
     subm_table, subm_table_ref,
 };
 use trajtrack::ops::sparse_conv::{
-    ConvKind, SparseConvShape, pack_weights, sparse_conv, sparse_conv_ref, to_dense_bev,
-    to_dense_bev_ref,
+    ConvKind, SparseConvShape, pack_weights, sparse_conv, sparse_conv_ref, tiled_slices,
+    to_dense_bev, to_dense_bev_ref,
 };
 use trajtrack::ops::variant::KernelVariant;
 use trajtrack::ops::voxelize::{
@@ -983,6 +983,7 @@ fn conv_by_variants(
 #[test]
 fn subm_conv_variants_match_the_reference_and_each_other() {
     let mut r = rng("subm conv variants");
+    let mut slices = Vec::new();
     // Odd site counts (several 64-site tiles, the last one partial), batch
     // 3 and 2; channels below, at and above one staged chunk (8) and one
     // channel tile (32 quads), odd ones included.
@@ -994,8 +995,11 @@ fn subm_conv_variants_match_the_reference_and_each_other() {
         (grid(3, 5, 7, 9), 0.25, 6, 3, false, true),
         (grid(2, 21, 32, 32), 0.03, 8, 8, true, false),
         (grid(2, 11, 16, 16), 0.1, 32, 32, true, true),
+        // Over TILED_SPLIT_BELOW sites: the tiled conv without split-K.
+        (grid(2, 21, 64, 64), 0.1, 4, 16, true, false),
     ] {
         let keys = random_keys(&mut r, &grid, density);
+        slices.push(tiled_slices(keys.len() + 1));
         let s = SparseConvShape { cin, cout, relu };
         let (input, x) = random_features(&mut r, grid, &keys, cin);
         let (res, res_rows) = random_features(&mut r, grid, &keys, cout);
@@ -1005,6 +1009,8 @@ fn subm_conv_variants_match_the_reference_and_each_other() {
         let (x, w) = ((&input, &x[..]), (&w[..], &bias[..]));
         conv_by_variants("subm", grid, &keys, &s, x, w, residual, None);
     }
+    // The tiled kernel ran with and without its split over the offsets.
+    assert!(slices.contains(&1) && slices.contains(&2), "{slices:?}");
 }
 
 #[test]
