@@ -338,8 +338,12 @@ fn a_dense_crop_grows_the_program_and_is_never_cut() {
     assert_eq!(p.crop_points[1] as usize, n);
 }
 
-/// Two cars on ground points that scatter over ±30 m (deterministic).
+/// Two cars on ground points that scatter over ±30 m (deterministic);
+/// frame 4 is empty (a dropped sweep), frame 5 carries NaN rows.
 fn street(t: usize) -> PointCloud {
+    if t == 4 {
+        return PointCloud::from_points(Vec::new());
+    }
     let (a, b) = boxes(t);
     let mut points = frame(&[a, b]).points().to_vec();
     for i in 0..1_500u32 {
@@ -352,6 +356,9 @@ fn street(t: usize) -> PointCloud {
             0.05 * w,
             9.0,
         ]);
+        if t == 5 && i % 100 == 0 {
+            points.push([f32::NAN, 1.0, 0.0, 9.0]);
+        }
     }
     PointCloud::from_points(points)
 }
@@ -360,8 +367,9 @@ fn street(t: usize) -> PointCloud {
 /// engine's host path cuts them on the CPU. The boxes, crops and samples
 /// must be the same bit for bit, with a point budget both fit (GPU cut) and
 /// one the crops overflow (the stream falls back to the host cut, which
-/// subsamples), and with a target added after the first frame (its
-/// previous frame a host cut, the others' the shared sweep).
+/// subsamples), with a target added after the first frame (its previous
+/// frame a host cut, the others' the shared sweep), an empty sweep and one
+/// with NaN rows.
 #[test]
 fn a_shared_sweep_cut_on_the_gpu_equals_the_host_cuts() {
     let model = model();
@@ -399,6 +407,7 @@ fn a_shared_sweep_cut_on_the_gpu_equals_the_host_cuts() {
             let want = batch.step_refined(&inputs).unwrap();
             cut_on.push(got.cut_on_gpu);
             assert_eq!(got.targets.len(), want.len());
+            assert_eq!(got.dropped_points, if t == 5 { 15 } else { 0 });
             for (g, (p, d)) in got.targets.iter().zip(&want) {
                 let what = format!("budget {max_points}, frame {t}, target {}", g.id);
                 assert_eq!(
