@@ -332,7 +332,8 @@ struct Run<'g, 'i> {
     targets: usize,
     step: usize,
     crop_points: u64,
-    cut: CutArg,
+    /// Crops cut on the GPU from the shared sweep (`--cut`, resolved).
+    gpu_cut: bool,
     cut_on_gpu: usize,
 }
 
@@ -349,10 +350,10 @@ impl<'g, 'i> Run<'g, 'i> {
             ..TrajTrackConfig::default()
         };
         let mut batch = TrajTrackBatch::new(gpu, model, config)?;
-        let cut = match cut {
-            CutArg::Auto if batch.prefers_sweep_cut() => CutArg::Gpu,
-            CutArg::Auto => CutArg::Host,
-            c => c,
+        let gpu_cut = match cut {
+            CutArg::Auto => batch.prefers_sweep_cut(),
+            CutArg::Gpu => true,
+            CutArg::Host => false,
         };
         for slot in 0..targets {
             let car = &inputs.cars[slot % inputs.cars.len()];
@@ -364,7 +365,7 @@ impl<'g, 'i> Run<'g, 'i> {
             targets,
             step: 0,
             crop_points: 0,
-            cut,
+            gpu_cut,
             cut_on_gpu: 0,
         })
     }
@@ -376,12 +377,11 @@ impl<'g, 'i> Run<'g, 'i> {
         let cloud = &self.inputs.clouds[f];
         let slots: Vec<usize> = (0..self.targets).collect();
         let start = Instant::now();
-        let proposals = match self.cut {
-            CutArg::Gpu => self.batch.propose_sweep(&slots, cloud)?,
-            CutArg::Host | CutArg::Auto => {
-                let inputs: Vec<(usize, &PointCloud)> = slots.iter().map(|&s| (s, cloud)).collect();
-                self.batch.propose(&inputs)?
-            }
+        let proposals = if self.gpu_cut {
+            self.batch.propose_sweep(&slots, cloud)?
+        } else {
+            let inputs: Vec<(usize, &PointCloud)> = slots.iter().map(|&s| (s, cloud)).collect();
+            self.batch.propose(&inputs)?
         };
         self.cut_on_gpu += usize::from(self.batch.cut_on_gpu());
         let refinement = self.batch.config().refinement;
@@ -390,11 +390,10 @@ impl<'g, 'i> Run<'g, 'i> {
             let d = decide(refinement, &p.local, &p.global, &p.evidence());
             boxes.push(d.pred);
             let truth = self.inputs.cars[slot % self.inputs.cars.len()][f];
-            match self.cut {
-                CutArg::Gpu => self.batch.commit_sweep(slot, truth, p.crop_points[1])?,
-                CutArg::Host | CutArg::Auto => {
-                    self.batch.commit(slot, truth, cloud, p.crop_points[1])?
-                }
+            if self.gpu_cut {
+                self.batch.commit_sweep(slot, truth, p.crop_points[1])?;
+            } else {
+                self.batch.commit(slot, truth, cloud, p.crop_points[1])?;
             }
             self.crop_points += u64::from(p.crop_points[1]);
         }
@@ -507,7 +506,11 @@ fn measure(
         frames,
         warmup,
         imm_samples: samples,
-        cut: run.cut,
+        cut: if run.gpu_cut {
+            CutArg::Gpu
+        } else {
+            CutArg::Host
+        },
         frames_cut_on_gpu: run.cut_on_gpu,
         latency_ms: Latency {
             median: quantile(&latencies, 0.5),

@@ -14,7 +14,8 @@ mod program;
 mod shader;
 
 pub use device::{
-    ADAPTER_ENV, AdapterRequest, Gpu, IMM_WEIGHTS_ENV, KERNELS_ENV, PROFILE_ENV, instance_descriptor,
+    ADAPTER_ENV, AdapterRequest, Gpu, IMM_WEIGHTS_ENV, KERNELS_ENV, PROFILE_ENV,
+    instance_descriptor,
 };
 pub use error::GpuError;
 pub use profile::{Profile, host_rss_bytes};

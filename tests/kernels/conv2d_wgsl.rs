@@ -208,7 +208,10 @@ fn conv2d_wgsl_is_generated_from_this_file() {
     let tail = committed
         .find(HAND_WRITTEN)
         .map_or("", |at| &committed[at..]);
-    assert!(!tail.is_empty(), "shaders/conv2d.wgsl lacks the tiled variant");
+    assert!(
+        !tail.is_empty(),
+        "shaders/conv2d.wgsl lacks the tiled variant"
+    );
     let text = generated + tail;
     if std::env::var_os("TRAJTRACK_WRITE_CONV2D").is_some() {
         std::fs::write(path, &text).unwrap();

@@ -117,15 +117,26 @@ fn conv2d_variants_match_reference() {
         let mut outs = Vec::new();
         for v in KernelVariant::ALL {
             let out = run_conv2d(variant_gpu(v), &s, &x, &wt, &bias);
-            assert!(out.iter().all(|y| y.is_finite()), "conv2d {s:?}, {v}: NaN left");
+            assert!(
+                out.iter().all(|y| y.is_finite()),
+                "conv2d {s:?}, {v}: NaN left"
+            );
             assert_close(&format!("conv2d {s:?}, {v}"), &out, &reference, TOL);
             outs.push(out);
         }
         let lavapipe: Vec<f64> = outs[0].iter().map(|&y| y as f64).collect();
-        assert_close(&format!("conv2d {s:?}, tiled vs lavapipe"), &outs[1], &lavapipe, TOL);
+        assert_close(
+            &format!("conv2d {s:?}, tiled vs lavapipe"),
+            &outs[1],
+            &lavapipe,
+            TOL,
+        );
     }
     for want in [1, 4, 16] {
-        assert!(slices.contains(&want), "no case with {want} slices: {slices:?}");
+        assert!(
+            slices.contains(&want),
+            "no case with {want} slices: {slices:?}"
+        );
     }
 }
 

@@ -44,30 +44,19 @@ impl<P: LocalProposer> TrajTrackBatch<'_, P> {
             .collect::<Result<Vec<_>, _>>()?;
         // The sweeps buffer: this cloud, then each previous frame once.
         let sweep = Arc::new(cloud.points().to_vec());
-        let mut sweeps: Vec<[f32; 4]> = sweep.to_vec();
-        let this = Source {
-            first: 0,
-            count: sweeps.len() as u32,
-        };
+        let mut sweeps: Vec<[f32; 4]> = Vec::with_capacity(2 * sweep.len());
+        let this = append_source(&mut sweeps, &sweep);
         let mut shared: Vec<(*const Vec<[f32; 4]>, Source)> = Vec::new();
         let mut items = Vec::with_capacity(slots.len());
         for (&slot, f) in slots.iter().zip(&frame) {
             let s = self.slots[slot].as_ref().expect("checked");
-            let append = |sweeps: &mut Vec<[f32; 4]>, points: &[[f32; 4]]| {
-                let first = sweeps.len() as u32;
-                sweeps.extend_from_slice(points);
-                Source {
-                    first,
-                    count: points.len() as u32,
-                }
-            };
             let prev = match &s.prev {
-                Prev::Cut(points) => append(&mut sweeps, points),
+                Prev::Cut(points) => append_source(&mut sweeps, points),
                 Prev::Sweep(sweep) => match shared.iter().find(|(at, _)| *at == Arc::as_ptr(sweep))
                 {
                     Some(&(_, source)) => source,
                     None => {
-                        let source = append(&mut sweeps, sweep);
+                        let source = append_source(&mut sweeps, sweep);
                         shared.push((Arc::as_ptr(sweep), source));
                         source
                     }
@@ -149,5 +138,15 @@ impl<P: LocalProposer> TrajTrackBatch<'_, P> {
             ..sizes
         })
         .is_ok()
+    }
+}
+
+/// Appends `points` to the sweeps buffer and returns their rows.
+fn append_source(sweeps: &mut Vec<[f32; 4]>, points: &[[f32; 4]]) -> Source {
+    let first = sweeps.len() as u32;
+    sweeps.extend_from_slice(points);
+    Source {
+        first,
+        count: points.len() as u32,
     }
 }
