@@ -1,6 +1,7 @@
 """Writes the IMM golden fixtures under tests/fixtures/imm/.
 
-For each variant (trajformer, mlp) it writes
+For each variant (trajformer, mlp), and the trajformer in the heading
+frame (`trajformer_heading`, `ImmConfig.frame = "heading_residual"`), it writes
 - `<variant>_small.safetensors`: small-width weights under the official
   `imm.*` names (future encoder included, as in a real checkpoint), with the
   `imm` config in the `config` metadata;
@@ -35,6 +36,10 @@ SMALL = dict(
     alignment={"current_future_index": 3},
 )
 
+#: (file name, variant, frame) of each fixture.
+FIXTURES = (("trajformer", "trajformer", "released"), ("mlp", "mlp", "released"),
+            ("trajformer_heading", "trajformer", "heading_residual"))
+
 
 def randomize(model: torch.nn.Module, gen: torch.Generator) -> None:
     """Unit-scale random weights: Linear W ~ N(0, 1/fan_in), biases and
@@ -64,14 +69,14 @@ def targets() -> tuple[np.ndarray, np.ndarray]:
 
 def main(out_dir: Path) -> None:
     out_dir.mkdir(parents=True, exist_ok=True)
-    for variant in ("trajformer", "mlp"):
-        cfg = ImmConfig(variant=variant, **SMALL)
-        gen = torch.Generator().manual_seed(20261213 + len(variant))
+    for name, variant, frame in FIXTURES:
+        cfg = ImmConfig(variant=variant, frame=frame, **SMALL)
+        gen = torch.Generator().manual_seed(20261213 + len(name))
         model = IMM(cfg)
         randomize(model, gen)
         model.eval()
         weights = {k: v.detach().float().contiguous() for k, v in model.inference_state_dict().items()}
-        save_file(weights, str(out_dir / f"{variant}_small.safetensors"),
+        save_file(weights, str(out_dir / f"{name}_small.safetensors"),
                   metadata={"config": json.dumps({"imm": cfg.to_json_dict()})})
 
         history, heading = targets()
@@ -94,12 +99,12 @@ def main(out_dir: Path) -> None:
             "expected_f64": out64.contiguous(),
             "expected_mean_f64": mean64.contiguous(),
         }
-        save_file(io, str(out_dir / f"{variant}_small_io.safetensors"))
+        save_file(io, str(out_dir / f"{name}_small_io.safetensors"))
         origin = torch.from_numpy(pre32[:, -1].double().numpy() * METRES_PER_IMM_UNIT)[:, None, None]
         reach = (out64 - origin).abs().max().item()
         samples = (out64 - out64[:, :1]).abs().max().item()
         steps = (out64[:, :, 1:] - out64[:, :, :-1]).abs().max().item()
-        print(f"{variant}: {len(weights)} tensors, max offset {reach:.3f} m, "
+        print(f"{name}: {len(weights)} tensors, max offset {reach:.3f} m, "
               f"max sample spread {samples:.3f} m, max step {steps:.3f} m, "
               f"f32 vs f64 max diff {(out32.double() - out64).abs().max().item():.2e} m")
 

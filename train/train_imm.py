@@ -41,7 +41,7 @@ from safetensors.torch import load_file, save_file
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from train import IMM_PRESETS, param_groups  # noqa: E402
 from trajtrack_ref.data import Box, trajectory_window  # noqa: E402
-from trajtrack_ref.imm import IMM, IMM_SCOPE, METRES_PER_IMM_UNIT, ImmConfig  # noqa: E402
+from trajtrack_ref.imm import FRAMES, IMM, IMM_SCOPE, METRES_PER_IMM_UNIT, ImmConfig  # noqa: E402
 
 KEYS = ("history", "future", "future_mask", "heading", "future_index")
 
@@ -73,9 +73,10 @@ def windows(trajectories, cfg: ImmConfig, cfi: int) -> dict:
     return {k: np.stack([np.asarray(r[k]) for r in rows]) for k in KEYS}
 
 
-def imm_config(cfi: int) -> ImmConfig:
+def imm_config(cfi: int, frame: str = "released") -> ImmConfig:
     preset = dict(IMM_PRESETS["lite"])
     preset["alignment"] = {"current_future_index": cfi}
+    preset["frame"] = frame
     return ImmConfig(**preset)
 
 
@@ -167,6 +168,8 @@ def main(argv=None) -> dict:
     p.add_argument("--evaluate", nargs="+", type=Path, help="held-out JSON lines to evaluate")
     p.add_argument("--category", default="car")
     p.add_argument("--alignment", type=int, default=0, help="current_future_index (0: online t−1, 3: released)")
+    p.add_argument("--frame", default="released", choices=FRAMES,
+                   help="the network's coordinates for a new IMM (docs/imm.md §2.1)")
     p.add_argument("--weights", type=Path, help="evaluate this file's IMM (else the trained one)")
     p.add_argument("--batch-size", type=int, default=256)
     p.add_argument("--lr", type=float, default=1e-3)
@@ -192,7 +195,7 @@ def main(argv=None) -> dict:
     torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
     result = {}
-    imm = load_imm(args.weights) if args.weights else IMM(imm_config(args.alignment))
+    imm = load_imm(args.weights) if args.weights else IMM(imm_config(args.alignment, args.frame))
     if args.trajectories:
         tr = read_trajectories(args.trajectories, args.category)
         w = windows(tr, imm.cfg, imm.cfg.alignment["current_future_index"])

@@ -2,7 +2,7 @@
 //! alignment (docs/imm.md §7.1) and config validation.
 
 use trajtrack::model::imm::{
-    HistoryWindow, ImmConfig, ImmConfigError, ImmVariant, tensor_selection, tensor_specs,
+    HistoryWindow, ImmConfig, ImmConfigError, ImmFrame, ImmVariant, tensor_selection, tensor_specs,
 };
 
 #[test]
@@ -207,4 +207,20 @@ fn macs_match_the_spec_for_the_released_config() {
 #[test]
 fn lite_config_is_valid() {
     ImmConfig::lite().validate().unwrap();
+}
+
+#[test]
+fn frame_defaults_to_released_and_rejects_unknown_names() {
+    let mut json = serde_json::to_value(ImmConfig::lite()).unwrap();
+    assert_eq!(json["frame"], "released");
+    // Files written before the field existed are the released frame.
+    json.as_object_mut().unwrap().remove("frame");
+    let old: ImmConfig = serde_json::from_value(json.clone()).unwrap();
+    assert_eq!(old.frame, ImmFrame::Released);
+    json["frame"] = "heading_residual".into();
+    let heading: ImmConfig = serde_json::from_value(json.clone()).unwrap();
+    assert_eq!(heading.frame, ImmFrame::HeadingResidual);
+    json["frame"] = "heading".into();
+    let err = serde_json::from_value::<ImmConfig>(json).expect_err("unknown frame");
+    assert!(err.to_string().contains("heading_residual"), "{err}");
 }

@@ -9,7 +9,7 @@
 use crate::imm_common;
 
 use imm_common::{load, relative_error};
-use trajtrack::model::imm::{ImmConfig, ImmError, ImmVariant, Latent, sample_eps};
+use trajtrack::model::imm::{ImmConfig, ImmError, ImmFrame, ImmVariant, Latent, sample_eps};
 
 /// The PyTorch float32 run differs from f64 by rounding only.
 const F32_TOLERANCE: f64 = 1e-4;
@@ -54,6 +54,18 @@ fn trajformer_matches_pytorch_golden() {
 #[test]
 fn mlp_variant_matches_pytorch_golden() {
     check_golden("mlp", ImmVariant::Mlp);
+}
+
+#[test]
+fn heading_frame_matches_pytorch_golden() {
+    // The network's coordinates rotated into each target's heading and its
+    // outputs offsets from constant velocity (docs/imm.md §2.1); the
+    // fixture's targets head three ways, one of them turning.
+    assert_eq!(
+        load("trajformer_heading").model.config().frame,
+        ImmFrame::HeadingResidual
+    );
+    check_golden("trajformer_heading", ImmVariant::Trajformer);
 }
 
 #[test]

@@ -204,3 +204,29 @@ def test_prior_mean_loss_step_weights_scale_each_step():
         plain = model.prior_mean_loss(pre, heading, fut, mask)
     assert torch.allclose(got, want, rtol=1e-6)
     assert torch.allclose(got - plain, 9.0 * err[:, 3].sum() / 2, rtol=1e-5)
+
+
+def test_heading_frame_starts_at_constant_velocity_and_round_trips():
+    from trajtrack_ref.imm import ModelFrame
+
+    torch.manual_seed(3)
+    model = IMM(ImmConfig(frame="heading_residual", **SMALL)).eval()
+    pre, heading = inputs(b=3)
+    v = pre[:, -1] - pre[:, -2]
+    cv = pre[:, -1:] + v[:, None] * torch.arange(1, 13.0).view(1, 12, 1)
+    with torch.no_grad():
+        out = model.infer(pre, heading, sample_num=2)
+    # The untrained decoder outputs 0: every sample is constant velocity.
+    torch.testing.assert_close(out, cv[:, None].expand(-1, 2, -1, -1), atol=1e-5, rtol=0)
+    # inputs → back is the identity on a future, and the heading input is 0.
+    frame = ModelFrame("heading_residual", pre, heading)
+    fut = torch.randn(3, 12, 2) * 5 + pre[:, -1:]
+    hist, head, fut_in = frame.inputs(pre, heading, fut)
+    assert torch.all(head == 0) and torch.allclose(hist[:, -1], torch.zeros(3, 2))
+    torch.testing.assert_close(frame.back(fut_in[:, None]), fut[:, None], atol=1e-5, rtol=0)
+    # The history's newest step points along x in the heading frame when ψ is its direction.
+    along = ModelFrame("heading_residual", pre, torch.atan2(v[:, 1], v[:, 0]))
+    assert torch.allclose(along.velocity[:, 1], torch.zeros(3), atol=1e-5)
+    assert torch.all(along.velocity[:, 0] > 0)
+    with pytest.raises(ValueError):
+        IMM(ImmConfig(frame="heading", **SMALL))

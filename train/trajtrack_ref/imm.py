@@ -52,6 +52,11 @@ class ImmConfig:
     num_samples: int = 5
     seed: int = 0
     alignment: dict = field(default_factory=lambda: {"current_future_index": 3})
+    #: The coordinates the network works in (docs/imm.md §2.1): "released"
+    #: (global axes, positions relative to the newest history centre) or
+    #: "heading_residual" (the newest heading's axes, and the decoder's
+    #: outputs are offsets from constant velocity).
+    frame: str = "released"
 
     def to_json_dict(self) -> dict:
         return asdict(self)
@@ -238,6 +243,58 @@ class Normal:
         term1 = (self.mu - p.mu) / (p.sigma + 1e-8)
         term2 = self.sigma / (p.sigma + 1e-8)
         return 0.5 * (term1 * term1 + term2 * term2) - 0.5 - torch.log(term2)
+
+
+FRAMES = ("released", "heading_residual")
+
+
+class ModelFrame:
+    """The map between global IMM units and the network's coordinates
+    (`ImmConfig.frame`, docs/imm.md §2.1). For "heading_residual", with o the
+    newest history centre, R the rotation by −ψ and v = R(p_{H−1} − p_{H−2}):
+    history p ↦ R(p − o), future step j (from 0) f_j ↦ R(f_j − o) − (j+1)·v,
+    heading ↦ 0; `back` inverts it on [B, K, T, 2] outputs. "released" is
+    the identity."""
+
+    def __init__(self, frame: str, pre_motion, heading):
+        if frame not in FRAMES:
+            raise ValueError(f"unknown IMM frame {frame!r}")
+        self.identity = frame == "released"
+        if self.identity:
+            return
+        self.origin = pre_motion[:, -1:]
+        c, s = torch.cos(heading).to(pre_motion.dtype), torch.sin(heading).to(pre_motion.dtype)
+        self.rot = torch.stack([torch.stack([c, s], -1), torch.stack([-s, c], -1)], 1)  # [B, 2, 2]
+        rel = self.rotate(pre_motion - self.origin)
+        self.history = rel
+        self.velocity = rel[:, -1] - rel[:, -2]  # [B, 2]
+
+    def rotate(self, x, inverse=False):
+        """R·x (or Rᵀ·x) for x [B, ..., 2]."""
+        r = self.rot.transpose(1, 2) if inverse else self.rot
+        shape = x.shape
+        return torch.einsum("bij,bnj->bni", r, x.reshape(shape[0], -1, 2)).reshape(shape)
+
+    def constant_velocity(self, horizon: int):
+        """(j+1)·v for j < horizon: [B, T, 2]."""
+        steps = torch.arange(1, horizon + 1, dtype=self.velocity.dtype)
+        return self.velocity[:, None] * steps[None, :, None]
+
+    def inputs(self, pre_motion, heading, fut_motion=None):
+        """The network's (history, heading, future)."""
+        if self.identity:
+            return pre_motion, heading, fut_motion
+        fut = None
+        if fut_motion is not None:
+            fut = self.rotate(fut_motion - self.origin) - self.constant_velocity(fut_motion.shape[1])
+        return self.history, torch.zeros_like(heading), fut
+
+    def back(self, motion):
+        """Global IMM units of the network's [B, K, T, 2] output."""
+        if self.identity:
+            return motion
+        cv = self.constant_velocity(motion.shape[2])[:, None]
+        return self.rotate(motion + cv, inverse=True) + self.origin[:, None]
 
 
 def prepare(pre_motion, heading, fut_motion=None):
@@ -438,6 +495,12 @@ class IMM(nn.Module):
             self.future_decoder = MlpFutureDecoder(cfg)
         else:
             raise ValueError(f"unknown IMM variant {cfg.variant!r}")
+        if cfg.frame not in FRAMES:
+            raise ValueError(f"unknown IMM frame {cfg.frame!r}")
+        if cfg.frame == "heading_residual":
+            # The untrained decoder outputs 0 there: constant velocity.
+            nn.init.zeros_(self.decoder.out_fc.weight)
+            nn.init.zeros_(self.decoder.out_fc.bias)
 
     @property
     def encoder(self):
@@ -452,6 +515,12 @@ class IMM(nn.Module):
         `heading` [B]. z = μ + σ·ε with `eps` [B, K, nz] if given, ε = 0 if
         `use_mean`, else `randn`. Returns `infer_dec_motion` [B, K, T, 2]
         (absolute, IMM units)."""
+        frame = ModelFrame(self.cfg.frame, pre_motion, heading)
+        pre, head, _ = frame.inputs(pre_motion, heading)
+        return frame.back(self._infer(pre, head, sample_num, eps, use_mean))
+
+    def _infer(self, pre_motion, heading, sample_num=None, eps=None, use_mean=False):
+        """`infer` in the network's coordinates."""
         data = prepare(pre_motion, heading)
         self.encoder(data)
         if eps is not None:
@@ -476,6 +545,10 @@ class IMM(nn.Module):
         broadcast of every posterior against every prior)."""
         from .losses import imm_losses  # losses.py does not import this module
 
+        # In the network's coordinates: a rotation and a shift per step, so
+        # every squared error equals the global one.
+        frame = ModelFrame(self.cfg.frame, pre_motion, heading)
+        pre_motion, heading, fut_motion = frame.inputs(pre_motion, heading, fut_motion)
         data = prepare(pre_motion, heading, fut_motion)
         self.encoder(data)
         self.future_encoder(data)
@@ -483,7 +556,7 @@ class IMM(nn.Module):
         data["p_z_dist"] = self.decoder.prior(data, 1)
         seq_train = self.decoder.decode(data, data["q_z_samp"].view(b, 1, -1), 1)
         train_motion = (seq_train + data["scene_orig"].unsqueeze(2)).squeeze(-2)
-        infer_motion = self.infer(pre_motion, heading, sample_num=sample_k)
+        infer_motion = self._infer(pre_motion, heading, sample_num=sample_k)
         out = imm_losses(fut_motion, fut_mask, train_motion, infer_motion, data["q_z_dist"], data["p_z_dist"])
         if kl_pairing == "all_pairs":
             # q has μ [B, nz], p has μ [B, 1, nz]: the released KL broadcasts
@@ -502,7 +575,9 @@ class IMM(nn.Module):
         `train_imm.py --mean-weight` adds it (docs/deviations.md)."""
         from .losses import masked_squared_error  # losses.py does not import this module
 
-        mean = self.infer(pre_motion, heading, sample_num=1, use_mean=True)[:, 0]
+        frame = ModelFrame(self.cfg.frame, pre_motion, heading)
+        pre_motion, heading, fut_motion = frame.inputs(pre_motion, heading, fut_motion)
+        mean = self._infer(pre_motion, heading, sample_num=1, use_mean=True)[:, 0]
         return masked_squared_error(fut_motion, fut_mask, mean, step_weights)
 
     def inference_state_dict(self):

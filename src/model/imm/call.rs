@@ -3,7 +3,7 @@
 //! targets, their model inputs (docs/imm.md §2), the trajectories and the
 //! errors.
 
-use super::config::{ImmConfig, ImmConfigError};
+use super::config::{ImmConfig, ImmConfigError, ImmFrame};
 use super::latent::{Latent, sample_eps};
 use super::network::PAST_FEATURES;
 use crate::model::weights::WeightsError;
@@ -132,10 +132,48 @@ pub(crate) fn prepare_batch(
 pub(crate) struct PreparedTarget {
     /// Past feature rows `[history_len, 6]`: s_t, v̄_t, h.
     pub(crate) features: Vec<f64>,
-    /// (cos ψ, sin ψ) of the f32-rounded yaw.
+    /// The network's heading input: (cos ψ, sin ψ) of the f32-rounded yaw, or
+    /// (1, 0) in the heading frame.
     pub(crate) heading_vec: [f64; 2],
     /// Newest history position in IMM units.
     origin: [f64; 2],
+    /// From the network's coordinates back to global offsets.
+    frame: FrameMap,
+}
+
+/// The map from the network's outputs to global offsets (docs/imm.md §2.1).
+enum FrameMap {
+    /// [`ImmFrame::Released`]: the outputs are the offsets.
+    Identity,
+    /// [`ImmFrame::HeadingResidual`]: offset_j = Rᵀ(y_j + (j+1)·v).
+    HeadingResidual {
+        /// (cos ψ, sin ψ) of the f32-rounded yaw: R rotates by −ψ.
+        axes: [f64; 2],
+        /// The newest velocity in the heading's axes, IMM units.
+        velocity: [f64; 2],
+    },
+}
+
+impl FrameMap {
+    /// R·x: global axes to the heading's.
+    fn to_heading([c, s]: [f64; 2], [x, y]: [f64; 2]) -> [f64; 2] {
+        [c * x + s * y, -s * x + c * y]
+    }
+
+    /// The global offset (IMM units) of output `y` at future step `step`.
+    fn offset(&self, step: usize, y: [f64; 2]) -> [f64; 2] {
+        match *self {
+            Self::Identity => y,
+            Self::HeadingResidual {
+                axes: [c, s],
+                velocity: [vx, vy],
+            } => {
+                let n = (step + 1) as f64;
+                let (x, y) = (y[0] + n * vx, y[1] + n * vy);
+                [c * x - s * y, s * x + c * y]
+            }
+        }
+    }
 }
 
 impl PreparedTarget {
@@ -153,7 +191,12 @@ impl PreparedTarget {
             origin: self.origin.map(|o| o * METRES_PER_IMM_UNIT),
             offsets: scene_norm
                 .chunks_exact(2)
-                .map(|y| [y[0] * METRES_PER_IMM_UNIT, y[1] * METRES_PER_IMM_UNIT])
+                .enumerate()
+                .map(|(i, y)| {
+                    self.frame
+                        .offset(i % horizon, [y[0], y[1]])
+                        .map(|v| v * METRES_PER_IMM_UNIT)
+                })
                 .collect(),
         }
     }
@@ -178,20 +221,33 @@ impl PreparedTarget {
             .collect();
         let o = p[p.len() - 1];
         let yaw = f64::from(target.heading as f32);
-        let heading_vec = [yaw.cos(), yaw.sin()];
+        let axes = [yaw.cos(), yaw.sin()];
         let diff = |a: [f32; 2], b: [f32; 2]| [f64::from(a[0] - b[0]), f64::from(a[1] - b[1])];
+        let (heading_vec, frame) = match config.frame {
+            ImmFrame::Released => (axes, FrameMap::Identity),
+            ImmFrame::HeadingResidual => {
+                let newest = diff(o, p[p.len() - 2]);
+                let velocity = FrameMap::to_heading(axes, newest);
+                ([1.0, 0.0], FrameMap::HeadingResidual { axes, velocity })
+            }
+        };
+        let seen = |x: [f64; 2]| match frame {
+            FrameMap::Identity => x,
+            FrameMap::HeadingResidual { axes, .. } => FrameMap::to_heading(axes, x),
+        };
         let mut features = Vec::with_capacity(p.len() * PAST_FEATURES);
         for t in 0..p.len() {
             // v̄ = [v_1, v_1, v_2, …]: the first velocity is duplicated.
             let v = diff(p[t.max(1)], p[t.max(1) - 1]);
-            features.extend(diff(p[t], o));
-            features.extend(v);
+            features.extend(seen(diff(p[t], o)));
+            features.extend(seen(v));
             features.extend(heading_vec);
         }
         Ok(Self {
             features,
             heading_vec,
             origin: o.map(f64::from),
+            frame,
         })
     }
 }

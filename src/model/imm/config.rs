@@ -12,6 +12,20 @@ pub enum ImmVariant {
     Mlp,
 }
 
+/// The coordinates the network works in (docs/imm.md §2.1).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ImmFrame {
+    /// The released model's: global axes, positions relative to the newest
+    /// history centre, and the decoder's outputs are those positions.
+    #[default]
+    Released,
+    /// The newest heading's axes (the heading input is then 0), and the
+    /// decoder's outputs are offsets from constant velocity: an untrained
+    /// decoder that outputs 0 predicts constant velocity.
+    HeadingResidual,
+}
+
 /// How the history window lines up with the predicted future.
 ///
 /// The newest history box is `current_future_index + 1` frames before the
@@ -73,6 +87,10 @@ pub struct ImmConfig {
     pub seed: u64,
     /// History / future alignment.
     pub alignment: HistoryAlignment,
+    /// The network's coordinates; files without the field are
+    /// [`ImmFrame::Released`].
+    #[serde(default)]
+    pub frame: ImmFrame,
 }
 
 /// A configuration that cannot describe a working IMM.
@@ -137,6 +155,7 @@ impl ImmConfig {
             alignment: HistoryAlignment {
                 current_future_index: 3,
             },
+            frame: ImmFrame::Released,
         }
     }
 

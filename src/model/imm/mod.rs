@@ -23,7 +23,9 @@ mod reference;
 mod weights;
 
 pub use call::{ImmError, ImmTarget, METRES_PER_IMM_UNIT, Trajectories};
-pub use config::{HistoryAlignment, HistoryWindow, ImmConfig, ImmConfigError, ImmVariant};
+pub use config::{
+    HistoryAlignment, HistoryWindow, ImmConfig, ImmConfigError, ImmFrame, ImmVariant,
+};
 pub use gpu::{ImmGpuTensors, ImmSpec, PreparedCall};
 pub use latent::{Latent, sample_eps};
 pub use network::IMM_SCOPE;
