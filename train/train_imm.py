@@ -183,6 +183,10 @@ def main(argv=None) -> dict:
     p.add_argument("--export", type=Path, help="output file (default: --into)")
     p.add_argument("--mean-weight", type=float, default=1.0,
                    help="weight of the prior-mean loss (0: the released losses only)")
+    p.add_argument("--mean-norm", default="squared", choices=("squared", "euclidean"),
+                   help="the prior-mean loss's error: squared, or the Euclidean distance the ADE measures")
+    p.add_argument("--distance-delta", type=float, default=0.05,
+                   help="δ of the smoothed distance √(d² + δ²) − δ, IMM units (0.05: 0.5 m)")
     p.add_argument("--at-t-weight", type=float, default=0.0,
                    help="extra weight, in the prior-mean loss, of the step that targets frame t "
                         "(what b_global is made of; 0: every step alike)")
@@ -225,7 +229,8 @@ def main(argv=None) -> dict:
             losses = imm.losses(hist, heading, fut, mask, sample_k=imm.cfg.num_samples)
             total = losses["mse_loss"] + losses["kld_loss"] + losses["sample_loss"]
             if args.mean_weight > 0:
-                losses["mean_loss"] = imm.prior_mean_loss(hist, heading, fut, mask, step_weights)
+                losses["mean_loss"] = imm.prior_mean_loss(hist, heading, fut, mask, step_weights,
+                                                           args.mean_norm, args.distance_delta)
                 total = total + args.mean_weight * losses["mean_loss"]
             optim.zero_grad(set_to_none=True)
             total.backward()
@@ -249,7 +254,9 @@ def main(argv=None) -> dict:
         state["elapsed_s"] += time.time() - start
         result["training"] = {"category": args.category, "files": [str(x) for x in args.trajectories],
                               "trajectories": len(tr), "windows": n, "batch_size": args.batch_size,
-                              "mean_weight": args.mean_weight, "at_t_weight": args.at_t_weight,
+                              "mean_weight": args.mean_weight, "mean_norm": args.mean_norm,
+                              "distance_delta": args.distance_delta,
+                              "at_t_weight": args.at_t_weight, "frame": imm.cfg.frame,
                               **state}
         print(json.dumps(result["training"]), flush=True)
         if args.into:

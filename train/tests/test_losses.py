@@ -8,7 +8,8 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from trajtrack_ref.imm import Normal  # noqa: E402
-from trajtrack_ref.losses import RealNVP, RLELoss, gaussian_kl, imm_losses, total_loss  # noqa: E402
+from trajtrack_ref.losses import (  # noqa: E402
+    RealNVP, RLELoss, gaussian_kl, imm_losses, masked_distance, total_loss)
 
 
 def identity_flow(loss: RLELoss) -> None:
@@ -114,3 +115,26 @@ def test_total_is_regression_plus_weighted_imm():
               {"regression_loss": 1.0, "mse_loss": 2.0, "kld_loss": 3.0, "sample_loss": 4.0}.items()}
     assert total_loss(losses).item() == 10.0
     assert total_loss(losses, 0.5).item() == 5.5
+
+
+def test_masked_distance_is_the_summed_euclidean_error():
+    fut = torch.zeros(2, 3, 2)
+    motion = torch.tensor([[[3.0, 4.0], [0.0, 0.0], [1.0, 0.0]], [[0.0, 2.0], [6.0, 8.0], [0.0, 0.0]]])
+    mask = torch.tensor([[1.0, 1.0, 0.0], [1.0, 1.0, 1.0]])
+    # (5 + 0) + (2 + 10 + 0), over a batch of 2; the masked step counts nothing.
+    assert math.isclose(float(masked_distance(fut, mask, motion)), 8.5, rel_tol=1e-5)
+    weights = torch.tensor([1.0, 3.0, 1.0])
+    assert math.isclose(float(masked_distance(fut, mask, motion, weights)), 18.5, rel_tol=1e-5)
+    motion.requires_grad_(True)
+    masked_distance(fut, mask, motion).backward()
+    assert torch.isfinite(motion.grad).all()  # finite at a zero error too
+
+
+def test_masked_distance_rounds_the_kink_by_delta():
+    fut = torch.zeros(1, 2, 2)
+    motion = torch.tensor([[[3.0, 4.0], [0.0, 0.0]]], requires_grad=True)
+    mask = torch.ones(1, 2)
+    loss = masked_distance(fut, mask, motion, delta=1.0)
+    assert math.isclose(float(loss), math.sqrt(26.0) - 1.0, rel_tol=1e-6)  # the zero step adds 0
+    loss.backward()
+    assert torch.all(motion.grad[0, 1] == 0)  # smooth at 0: no pull from a window already right

@@ -566,19 +566,27 @@ class IMM(nn.Module):
             raise ValueError(f"unknown kl_pairing {kl_pairing!r}")
         return out
 
-    def prior_mean_loss(self, pre_motion, heading, fut_motion, fut_mask, step_weights=None):
-        """Masked squared error of the prior-mean trajectory (z = μ of p(z), the
-        decode `prior-mean` b_global uses), summed over steps and axes and
-        averaged over the batch like `mse_loss`, each step scaled by
-        `step_weights` [T] (None: all 1). Not in the released recipe,
-        which trains only the posterior decode and the best of K prior samples;
-        `train_imm.py --mean-weight` adds it (docs/deviations.md)."""
-        from .losses import masked_squared_error  # losses.py does not import this module
+    def prior_mean_loss(self, pre_motion, heading, fut_motion, fut_mask, step_weights=None, norm="squared",
+                        delta=0.05):
+        """Masked error of the prior-mean trajectory (z = μ of p(z), the
+        decode `prior-mean` b_global uses), summed over steps and averaged
+        over the batch like `mse_loss`, each step scaled by `step_weights`
+        [T] (None: all 1): the squared error (`norm="squared"`) or the
+        Euclidean distance (`"euclidean"`, what the ADE measures), smoothed
+        by `delta` (IMM units; `losses.masked_distance`). Not in the
+        released recipe, which trains only the posterior decode and the best
+        of K prior samples; `train_imm.py --mean-weight` adds it
+        (docs/deviations.md)."""
+        from .losses import masked_distance, masked_squared_error  # losses.py does not import this module
 
+        errors = {"squared": masked_squared_error,
+                  "euclidean": lambda *a: masked_distance(*a, delta=delta)}
+        if norm not in errors:
+            raise ValueError(f"unknown prior-mean loss norm {norm!r}")
         frame = ModelFrame(self.cfg.frame, pre_motion, heading)
         pre_motion, heading, fut_motion = frame.inputs(pre_motion, heading, fut_motion)
         mean = self._infer(pre_motion, heading, sample_num=1, use_mean=True)[:, 0]
-        return masked_squared_error(fut_motion, fut_mask, mean, step_weights)
+        return errors[norm](fut_motion, fut_mask, mean, step_weights)
 
     def inference_state_dict(self):
         """The state dict under the official `imm.*` names."""

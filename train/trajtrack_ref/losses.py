@@ -105,6 +105,23 @@ def masked_squared_error(fut_motion, fut_mask, motion, step_weights=None):
     return ((fut_motion - motion).pow(2) * mask.unsqueeze(-1)).sum() / fut_motion.shape[0]
 
 
+def masked_distance(fut_motion, fut_mask, motion, step_weights=None, delta=0.0):
+    """Smoothed Euclidean distance √(d² + δ²) − δ of `motion` [B,T,2] from
+    `fut_motion` over the valid steps of `fut_mask` [B,T], summed over steps,
+    averaged over B: the ADE's own measure, which a few far-off windows do
+    not dominate as they do the squared error. `step_weights` [T] as in
+    `masked_squared_error`. δ (`delta`, in the inputs' units) rounds the
+    kink at 0: with δ = 0, a model whose windows mostly sit at zero error
+    (parked cars under constant velocity) gets a gradient of full size from
+    each of them, and does not move off it (docs/imm.md §8)."""
+    mask = fut_mask.to(fut_motion.dtype)
+    if step_weights is not None:
+        mask = mask * step_weights.to(mask)
+    d2 = max(delta * delta, 1e-12)  # keeps the gradient at 0 finite
+    dist = ((fut_motion - motion).pow(2).sum(-1) + d2).sqrt() - math.sqrt(d2)
+    return (dist * mask).sum() / fut_motion.shape[0]
+
+
 def imm_losses(fut_motion, fut_mask, train_motion, infer_motion, q, p):
     """IMM losses (docs/imm.md §8.3, weights 1) with the one-to-one KL (docs/deviations.md §3).
 
