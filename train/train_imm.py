@@ -190,6 +190,9 @@ def main(argv=None) -> dict:
     p.add_argument("--at-t-weight", type=float, default=0.0,
                    help="extra weight, in the prior-mean loss, of the step that targets frame t "
                         "(what b_global is made of; 0: every step alike)")
+    p.add_argument("--history-noise", type=float, default=0.0,
+                   help="σ in metres of Gaussian noise added to each history centre in training (the "
+                        "tracker's own boxes are not ground truth); the targets stay exact")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--log-every", type=int, default=50)
@@ -226,6 +229,8 @@ def main(argv=None) -> dict:
                 break
             idx = rng.integers(n, size=args.batch_size)
             hist, heading, fut, mask = tensors(w, idx)
+            if args.history_noise > 0:
+                hist = hist + torch.randn(hist.shape) * (args.history_noise / METRES_PER_IMM_UNIT)
             losses = imm.losses(hist, heading, fut, mask, sample_k=imm.cfg.num_samples)
             total = losses["mse_loss"] + losses["kld_loss"] + losses["sample_loss"]
             if args.mean_weight > 0:
@@ -256,6 +261,7 @@ def main(argv=None) -> dict:
                               "trajectories": len(tr), "windows": n, "batch_size": args.batch_size,
                               "mean_weight": args.mean_weight, "mean_norm": args.mean_norm,
                               "distance_delta": args.distance_delta,
+                              "history_noise_m": args.history_noise,
                               "at_t_weight": args.at_t_weight, "frame": imm.cfg.frame,
                               **state}
         print(json.dumps(result["training"]), flush=True)

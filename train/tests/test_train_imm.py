@@ -107,3 +107,17 @@ def test_checkpoint_is_written_during_the_run(trajectories, tmp_path, monkeypatc
     assert saves[:4] == [1, 2, 3, 4]
     state = torch.load(ck, weights_only=False)["state"]
     assert state["step"] >= 4 and state["elapsed_s"] > 0
+
+
+def test_heading_frame_run_with_the_distance_loss_and_noisy_histories(trajectories, tmp_path):
+    # The recipe of the fourth session of 2026-12-22: it starts at constant
+    # velocity, trains, and its record says how.
+    result = train_imm.main(["--trajectories", str(trajectories), "--category", "car", "--max-steps", "6",
+                             "--batch-size", "16", "--frame", "heading_residual", "--mean-weight", "10",
+                             "--mean-norm", "euclidean", "--history-noise", "0.1",
+                             "--checkpoint", str(tmp_path / "imm.pt"), "--evaluate", str(trajectories)])
+    record = result["training"]
+    assert record["frame"] == "heading_residual" and record["mean_norm"] == "euclidean"
+    assert record["history_noise_m"] == 0.1 and record["step"] == 6
+    ev = result["evaluation"][0]
+    assert np.isfinite(ev["mean_ade_m"]) and ev["mean_ade_m"] != ev["cv_ade_m"]  # it moved off CV
