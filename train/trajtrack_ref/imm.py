@@ -254,20 +254,17 @@ class ModelFrame:
     newest history centre, R the rotation by −ψ and v = R(p_{H−1} − p_{H−2}):
     history p ↦ R(p − o), future step j (from 0) f_j ↦ R(f_j − o) − (j+1)·v,
     heading ↦ 0; `back` inverts it on [B, K, T, 2] outputs. "released" is
-    the identity."""
+    the identity. `IMM` checks the frame's name."""
 
     def __init__(self, frame: str, pre_motion, heading):
-        if frame not in FRAMES:
-            raise ValueError(f"unknown IMM frame {frame!r}")
         self.identity = frame == "released"
         if self.identity:
             return
         self.origin = pre_motion[:, -1:]
         c, s = torch.cos(heading).to(pre_motion.dtype), torch.sin(heading).to(pre_motion.dtype)
         self.rot = torch.stack([torch.stack([c, s], -1), torch.stack([-s, c], -1)], 1)  # [B, 2, 2]
-        rel = self.rotate(pre_motion - self.origin)
-        self.history = rel
-        self.velocity = rel[:, -1] - rel[:, -2]  # [B, 2]
+        self.history = self.rotate(pre_motion - self.origin)
+        self.velocity = self.history[:, -1] - self.history[:, -2]  # [B, 2]
 
     def rotate(self, x, inverse=False):
         """R·x (or Rᵀ·x) for x [B, ..., 2]."""
@@ -579,14 +576,14 @@ class IMM(nn.Module):
         (docs/deviations.md)."""
         from .losses import masked_distance, masked_squared_error  # losses.py does not import this module
 
-        errors = {"squared": masked_squared_error,
-                  "euclidean": lambda *a: masked_distance(*a, delta=delta)}
-        if norm not in errors:
+        if norm not in ("squared", "euclidean"):
             raise ValueError(f"unknown prior-mean loss norm {norm!r}")
         frame = ModelFrame(self.cfg.frame, pre_motion, heading)
         pre_motion, heading, fut_motion = frame.inputs(pre_motion, heading, fut_motion)
         mean = self._infer(pre_motion, heading, sample_num=1, use_mean=True)[:, 0]
-        return errors[norm](fut_motion, fut_mask, mean, step_weights)
+        if norm == "squared":
+            return masked_squared_error(fut_motion, fut_mask, mean, step_weights)
+        return masked_distance(fut_motion, fut_mask, mean, step_weights, delta=delta)
 
     def inference_state_dict(self):
         """The state dict under the official `imm.*` names."""

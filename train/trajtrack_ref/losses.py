@@ -94,14 +94,19 @@ def gaussian_kl(mu_q, logvar_q, mu_p, logvar_p):
     return 0.5 * (term1 * term1 + term2 * term2) - 0.5 - torch.log(term2)
 
 
+def step_mask(fut_motion, fut_mask, step_weights=None):
+    """`fut_mask` [B,T] in `fut_motion`'s dtype, each step scaled by
+    `step_weights` [T] (None: all 1)."""
+    mask = fut_mask.to(fut_motion.dtype)
+    return mask if step_weights is None else mask * step_weights.to(mask)
+
+
 def masked_squared_error(fut_motion, fut_mask, motion, step_weights=None):
     """Squared error of `motion` [B,T,2] against `fut_motion` over the valid
     steps of `fut_mask` [B,T], summed over steps and axes, averaged over B
     (the released `mse` loss); `step_weights` [T] scales each step's error
     (None: all 1)."""
-    mask = fut_mask.to(fut_motion.dtype)
-    if step_weights is not None:
-        mask = mask * step_weights.to(mask)
+    mask = step_mask(fut_motion, fut_mask, step_weights)
     return ((fut_motion - motion).pow(2) * mask.unsqueeze(-1)).sum() / fut_motion.shape[0]
 
 
@@ -114,9 +119,7 @@ def masked_distance(fut_motion, fut_mask, motion, step_weights=None, delta=0.0):
     kink at 0: with δ = 0, a model whose windows mostly sit at zero error
     (parked cars under constant velocity) gets a gradient of full size from
     each of them, and does not move off it (docs/imm.md §8)."""
-    mask = fut_mask.to(fut_motion.dtype)
-    if step_weights is not None:
-        mask = mask * step_weights.to(mask)
+    mask = step_mask(fut_motion, fut_mask, step_weights)
     d2 = max(delta * delta, 1e-12)  # keeps the gradient at 0 finite
     dist = ((fut_motion - motion).pow(2).sum(-1) + d2).sqrt() - math.sqrt(d2)
     return (dist * mask).sum() / fut_motion.shape[0]

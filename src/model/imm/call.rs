@@ -156,8 +156,16 @@ enum FrameMap {
 
 impl FrameMap {
     /// R·x: global axes to the heading's.
-    fn to_heading([c, s]: [f64; 2], [x, y]: [f64; 2]) -> [f64; 2] {
+    fn rotate_in([c, s]: [f64; 2], [x, y]: [f64; 2]) -> [f64; 2] {
         [c * x + s * y, -s * x + c * y]
+    }
+
+    /// A global difference `x` (IMM units) as the network sees it.
+    fn inward(&self, x: [f64; 2]) -> [f64; 2] {
+        match *self {
+            Self::Identity => x,
+            Self::HeadingResidual { axes, .. } => Self::rotate_in(axes, x),
+        }
     }
 
     /// The global offset (IMM units) of output `y` at future step `step`.
@@ -226,21 +234,16 @@ impl PreparedTarget {
         let (heading_vec, frame) = match config.frame {
             ImmFrame::Released => (axes, FrameMap::Identity),
             ImmFrame::HeadingResidual => {
-                let newest = diff(o, p[p.len() - 2]);
-                let velocity = FrameMap::to_heading(axes, newest);
+                let velocity = FrameMap::rotate_in(axes, diff(o, p[p.len() - 2]));
                 ([1.0, 0.0], FrameMap::HeadingResidual { axes, velocity })
             }
-        };
-        let seen = |x: [f64; 2]| match frame {
-            FrameMap::Identity => x,
-            FrameMap::HeadingResidual { axes, .. } => FrameMap::to_heading(axes, x),
         };
         let mut features = Vec::with_capacity(p.len() * PAST_FEATURES);
         for t in 0..p.len() {
             // v̄ = [v_1, v_1, v_2, …]: the first velocity is duplicated.
             let v = diff(p[t.max(1)], p[t.max(1) - 1]);
-            features.extend(seen(diff(p[t], o)));
-            features.extend(seen(v));
+            features.extend(frame.inward(diff(p[t], o)));
+            features.extend(frame.inward(v));
             features.extend(heading_vec);
         }
         Ok(Self {
