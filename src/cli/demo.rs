@@ -95,6 +95,7 @@ pub fn run(args: Args) -> CliResult {
             lambda: 0.5,
             global_rule: GlobalRule::default(),
             blend: BlendSettings::default(),
+            deadband: 0.0,
             batch: args.batch,
             format: DatasetFormat::Nuscenes,
         };

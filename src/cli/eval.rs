@@ -25,6 +25,14 @@ use trajtrack::tracker::refine::{BlendSettings, GlobalRule};
 /// Worst tracklets drawn by `--plot`.
 const WORST: usize = 5;
 
+/// A finite, non-negative length in metres.
+fn metres(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() && v >= 0.0 => Ok(v),
+        _ => Err(format!("`{s}`: need a finite number of metres, at least 0")),
+    }
+}
+
 /// Arguments of `trajtrack eval`.
 #[derive(clap::Args)]
 #[command(args_conflicts_with_subcommands = true)]
@@ -58,6 +66,11 @@ pub struct Args {
     /// doubles, b_global's floor (m), spread scale (default: the shipped tuning).
     #[arg(long)]
     blend: Option<BlendSettings>,
+    /// With `paper`, `none` or `blend`: Stage 1's deadband, m (a b_local
+    /// within this of the last box in the ground plane keeps the last box;
+    /// 0: off, as in the paper).
+    #[arg(long, default_value_t = 0.0, value_parser = metres)]
+    deadband: f64,
     /// Writes success/precision curves and bird's-eye views of the worst tracklets here.
     #[arg(long)]
     plot: Option<PathBuf>,
@@ -339,6 +352,7 @@ pub fn run(args: Args) -> CliResult {
         lambda: args.lambda,
         global_rule: args.global_rule,
         blend: args.blend.unwrap_or_default(),
+        deadband: args.deadband,
         batch: args.batch,
         format,
     };

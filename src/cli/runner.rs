@@ -56,6 +56,8 @@ pub struct RunSettings {
     pub global_rule: GlobalRule,
     /// The blend's settings (`Method::Blend`).
     pub blend: BlendSettings,
+    /// Stage 1's deadband, m ([`TrajTrackConfig::deadband`]).
+    pub deadband: f64,
     /// Tracklets in flight at once.
     pub batch: usize,
     /// The dataset's layout (picks the shipped weights).
@@ -213,6 +215,7 @@ pub fn run_tracker(
             },
             global_rule: settings.global_rule,
             capacity: batch,
+            deadband: settings.deadband,
             ..TrajTrackConfig::default()
         };
         let t = std::time::Instant::now();

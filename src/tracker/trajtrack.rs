@@ -100,6 +100,11 @@ pub struct TrajTrackConfig {
     /// A target whose current crop is empty this many frames in a row is
     /// reported lost (it keeps being tracked until removed).
     pub lost_after: usize,
+    /// Stage 1's deadband, m: a b_local whose centre lies less than this
+    /// from the reference box's in the ground plane is taken to be the
+    /// reference box itself ([`Proposal::local_estimate`]). 0 (the paper)
+    /// turns it off.
+    pub deadband: f64,
 }
 
 impl TrajTrackConfig {
@@ -122,6 +127,7 @@ impl Default for TrajTrackConfig {
             capacity: 1,
             max_points: MAX_SLOTS,
             lost_after: 5,
+            deadband: 0.0,
         }
     }
 }
@@ -189,6 +195,8 @@ struct SlotFrame {
 /// Both estimates of one target for one frame, before the refinement.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Proposal {
+    /// The box Stage 1 cropped around: the target's last output.
+    pub reference: Box3,
     /// b_local from Stage 1.
     pub local: Box3,
     /// b_global under the configured rule.
@@ -208,6 +216,25 @@ impl Proposal {
     /// What the refinement may weigh: point count, Stage 1's σ, the samples' spread.
     pub fn evidence(&self) -> Evidence {
         Evidence::new(self.crop_points[1], self.sigma_logits, &self.samples)
+    }
+
+    /// b_local, or the reference box where b_local's centre lies within
+    /// `deadband` (m, in the ground plane) of the reference's
+    /// ([`TrajTrackConfig::deadband`]).
+    pub fn local_estimate(&self, deadband: f64) -> Box3 {
+        let step = (self.local.center - self.reference.center).truncate();
+        if step.length() < deadband {
+            self.reference
+        } else {
+            self.local
+        }
+    }
+
+    /// `refinement` applied to this proposal's local estimate (under
+    /// `deadband`) and b_global.
+    pub fn decide(&self, refinement: Refinement, deadband: f64) -> Decision {
+        let local = self.local_estimate(deadband);
+        decide(refinement, &local, &self.global, &self.evidence())
     }
 }
 
@@ -623,6 +650,7 @@ impl<'g, P: LocalProposer> TrajTrackBatch<'g, P> {
                     .collect();
                 let xy = self.config.global_rule.pick(&samples, &s1.local);
                 Proposal {
+                    reference: f.reference,
                     local: s1.local,
                     global: global_box(&f.reference, xy),
                     samples,
@@ -684,10 +712,8 @@ impl<'g, P: LocalProposer> TrajTrackBatch<'g, P> {
         &mut self,
         inputs: &[(usize, &PointCloud)],
     ) -> Result<Vec<(Proposal, Decision)>, TrackerError> {
-        let refinement = self.config.refinement;
-        self.step_with(inputs, |_, p| {
-            decide(refinement, &p.local, &p.global, &p.evidence())
-        })
+        let (refinement, deadband) = (self.config.refinement, self.config.deadband);
+        self.step_with(inputs, |_, p| p.decide(refinement, deadband))
     }
 
     /// One frame: [`propose`](Self::propose), then for each input `decide`
@@ -736,7 +762,13 @@ impl<P: LocalProposer> BatchTracker for TrajTrackBatch<'_, P> {
     type Error = TrackerError;
 
     fn label(&self) -> String {
-        match self.config.refinement {
+        let deadband = self.config.deadband;
+        let gate = if deadband > 0.0 {
+            format!(" + deadband {deadband} m")
+        } else {
+            String::new()
+        };
+        let rule = match self.config.refinement {
             Refinement::Paper { lambda } => {
                 format!(
                     "trajtrack paper (lambda {lambda}, {})",
@@ -752,7 +784,8 @@ impl<P: LocalProposer> BatchTracker for TrajTrackBatch<'_, P> {
                 b.spread_scale,
                 self.config.global_rule.value_name()
             ),
-        }
+        };
+        format!("{rule}{gate}")
     }
 
     fn start(

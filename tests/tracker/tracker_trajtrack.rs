@@ -146,6 +146,48 @@ fn track_car_a(model: &TrajTrackModel, cfg: TrajTrackConfig, mut check: impl FnM
     }
 }
 
+/// The deadband: a b_local within it of the last output (in the ground
+/// plane) outputs the last output unchanged, anything farther passes.
+/// Checked against the previous output frame by frame at three widths: one
+/// that holds every frame of the tiny weights' track (whose b_local is not
+/// the first box: the test could fail), one that holds none, and one
+/// between them.
+#[test]
+fn the_deadband_holds_small_steps_and_passes_large_ones() {
+    let model = model();
+    let (a0, _) = boxes(0);
+    let mut steps = Vec::new();
+    for deadband in [1e6, 0.0, 0.5] {
+        let cfg = TrajTrackConfig {
+            refinement: Refinement::None,
+            deadband,
+            ..config(1)
+        };
+        let mut previous = a0;
+        let (mut held, mut passed) = (0, 0);
+        track_car_a(&model, cfg, |o| {
+            let step = (o.local.center - previous.center).truncate().length();
+            if deadband == 1e6 {
+                steps.push(step);
+            }
+            if step < deadband {
+                assert_eq!(o.pred, previous, "deadband {deadband}, step {step}");
+                held += 1;
+            } else {
+                assert_eq!(o.pred, o.local, "deadband {deadband}, step {step}");
+                passed += 1;
+            }
+            previous = o.pred;
+        });
+        match deadband {
+            1e6 => assert_eq!((held, passed), (3, 0)),
+            0.0 => assert_eq!((held, passed), (0, 3)),
+            _ => assert_eq!(held + passed, 3),
+        }
+    }
+    assert!(steps.iter().all(|&s| s > 0.0), "b_local moved: {steps:?}");
+}
+
 /// `Blend` runs the IMM with its K samples whatever the global rule, and
 /// outputs b_local's z, size and yaw at a point on the segment from
 /// b_global's to b_local's centre in (x, y).

@@ -14,7 +14,7 @@ use crate::model::stage1::sweep::SweepItem;
 use crate::ops::sweep::{MAX_SOURCE_ROWS, Source};
 use crate::ops::variant::KernelVariant;
 use crate::tracker::local::{LocalProposer, LocalSizes};
-use crate::tracker::refine::{Decision, decide};
+use crate::tracker::refine::Decision;
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -100,7 +100,7 @@ impl<P: LocalProposer> TrajTrackBatch<'_, P> {
         let refinement = self.config.refinement;
         let mut out = Vec::with_capacity(slots.len());
         for (p, &slot) in proposals.into_iter().zip(slots) {
-            let d = decide(refinement, &p.local, &p.global, &p.evidence());
+            let d = p.decide(refinement, self.config.deadband);
             self.commit_sweep(slot, d.pred, p.crop_points[1])?;
             out.push((p, d));
         }
