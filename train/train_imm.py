@@ -73,10 +73,36 @@ def windows(trajectories, cfg: ImmConfig, cfi: int) -> dict:
     return {k: np.stack([np.asarray(r[k]) for r in rows]) for k in KEYS}
 
 
-def imm_config(cfi: int, frame: str = "released") -> ImmConfig:
+#: Default learning rate per network frame. The released recipe's 1e-3
+#: trains the released frame. In `heading_residual`, whose targets are small
+#: offsets from constant velocity, AdamW at 1e-3 drives every ReLU unit of
+#: the decoder's `out_mlp` negative within about 25 steps (batch 64, car
+#: windows): the head then passes no gradient, and the IMM stays exactly at
+#: constant velocity however long it trains. At 1e-4 a quarter of the units
+#: stay live and the prior mean moves below constant velocity
+#: (assets/README.md, 2026-12-24).
+LEARNING_RATES = {"released": 1e-3, "heading_residual": 1e-4}
+
+
+class HeadMonitor:
+    """The share of live (positive) outputs of the decoder's `out_mlp` in its
+    latest forward pass: 0 means the head is dead and the decoder's output a
+    constant."""
+
+    def __init__(self, imm: IMM):
+        self.live = float("nan")
+        if imm.decoder.out_mlp is not None:
+            imm.decoder.out_mlp.register_forward_hook(self._record)
+
+    def _record(self, _module, _inputs, output):
+        self.live = float((output > 0).float().mean())
+
+
+def imm_config(cfi: int, frame: str = "released", variant: str = "trajformer") -> ImmConfig:
     preset = dict(IMM_PRESETS["lite"])
     preset["alignment"] = {"current_future_index": cfi}
     preset["frame"] = frame
+    preset["variant"] = variant
     return ImmConfig(**preset)
 
 
@@ -87,12 +113,13 @@ def tensors(w: dict, idx) -> tuple:
 
 @torch.no_grad()
 def evaluate(imm: IMM, w: dict, batch: int = 2048, seed: int = 0) -> dict:
-    """Metres: prior-mean and best-of-K ADE/FDE over the masked future steps,
-    constant velocity's, and each one's error at the step targeting frame t."""
+    """Metres: the ADE/FDE over the masked future steps of the prior mean, the
+    best of K samples, their average (`kmean`, the `mean` global rule) and
+    constant velocity, and each one's error at the step targeting frame t."""
     imm.eval()
     torch.manual_seed(seed)
     n = len(w["heading"])
-    names = ("mean", "best", "cv")
+    names = ("mean", "best", "kmean", "cv")
     sums = {f"{name}_{k}": 0.0 for name in names for k in ("ade", "fde", "t")}
     counts = {"ade": 0.0, "fde": 0.0, "t": 0.0}  # valid steps, last steps, valid frame-t steps
     for s in range(0, n, batch):
@@ -110,7 +137,7 @@ def evaluate(imm: IMM, w: dict, batch: int = 2048, seed: int = 0) -> dict:
         ade_k = (e_k * mask[:, None]).sum(-1) / mask.sum(-1, keepdim=True).clamp_min(1)
         e_best = e_k[rows, ade_k.argmin(1)]
         valid_t = mask[rows, fi] > 0
-        for name, e in zip(names, (err(mean), e_best, err(cv))):
+        for name, e in zip(names, (err(mean), e_best, err(samples.mean(1)), err(cv))):
             sums[f"{name}_ade"] += float((e * mask).sum())
             sums[f"{name}_fde"] += float((e * last).sum())
             sums[f"{name}_t"] += float((e[rows, fi] * valid_t).sum())
@@ -170,9 +197,13 @@ def main(argv=None) -> dict:
     p.add_argument("--alignment", type=int, default=0, help="current_future_index (0: online t−1, 3: released)")
     p.add_argument("--frame", default="released", choices=FRAMES,
                    help="the network's coordinates for a new IMM (docs/imm.md §2.1)")
+    p.add_argument("--variant", default="trajformer", choices=("trajformer", "mlp"),
+                   help="the network of a new IMM: the TrajFormer, or the paper's MLP ablation (docs/imm.md §10)")
     p.add_argument("--weights", type=Path, help="evaluate this file's IMM (else the trained one)")
     p.add_argument("--batch-size", type=int, default=256)
-    p.add_argument("--lr", type=float, default=1e-3)
+    p.add_argument("--lr", type=float, default=None,
+                   help="learning rate (default: the frame's, LEARNING_RATES: the released 1e-3, and 1e-4 "
+                        "for heading_residual, where 1e-3 kills every unit of the decoder's out_mlp)")
     p.add_argument("--max-minutes", type=float, default=10.0)
     p.add_argument("--max-steps", type=int, default=None)
     p.add_argument("--checkpoint", type=Path)
@@ -202,14 +233,16 @@ def main(argv=None) -> dict:
     torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
     result = {}
-    imm = load_imm(args.weights) if args.weights else IMM(imm_config(args.alignment, args.frame))
+    imm = load_imm(args.weights) if args.weights else IMM(imm_config(args.alignment, args.frame, args.variant))
     if args.trajectories:
         tr = read_trajectories(args.trajectories, args.category)
         w = windows(tr, imm.cfg, imm.cfg.alignment["current_future_index"])
         n = len(w["heading"])
         print(f"{args.category}: {len(tr)} trajectories, {n} windows, alignment "
               f"{imm.cfg.alignment['current_future_index']}", flush=True)
-        optim = torch.optim.AdamW(param_groups(imm, 1e-5), lr=args.lr)
+        lr = args.lr if args.lr is not None else LEARNING_RATES[imm.cfg.frame]
+        optim = torch.optim.AdamW(param_groups(imm, 1e-5), lr=lr)
+        head = HeadMonitor(imm)
         state = {"step": 0, "samples": 0, "elapsed_s": 0.0}
         if args.resume and args.checkpoint and args.checkpoint.exists():
             ck = torch.load(args.checkpoint, weights_only=False)
@@ -245,6 +278,7 @@ def main(argv=None) -> dict:
             state["samples"] += args.batch_size
             for k, v in losses.items():
                 sums[k] = sums.get(k, 0.0) + float(v.detach())
+            sums["head_live"] = sums.get("head_live", 0.0) + head.live
             count += 1
             if args.checkpoint and time.time() - saved > 60 * args.checkpoint_minutes:
                 save_checkpoint(args.checkpoint, imm, optim, state, time.time() - start)
@@ -262,7 +296,8 @@ def main(argv=None) -> dict:
                               "mean_weight": args.mean_weight, "mean_norm": args.mean_norm,
                               "distance_delta": args.distance_delta,
                               "history_noise_m": args.history_noise,
-                              "at_t_weight": args.at_t_weight, "frame": imm.cfg.frame,
+                              "at_t_weight": args.at_t_weight, "frame": imm.cfg.frame, "variant": imm.cfg.variant,
+                              "lr": optim.param_groups[0]["lr"], "head_live": head.live,
                               **state}
         print(json.dumps(result["training"]), flush=True)
         if args.into:

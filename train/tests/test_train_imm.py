@@ -25,14 +25,20 @@ from trajtrack_ref.stage1 import preset  # noqa: E402
 BINARY = ROOT / "target/release/trajtrack"
 
 
-@pytest.fixture(scope="module")
-def trajectories(tmp_path_factory):
+def simulate_trajectories(tmp_path_factory, scenes: int, frames: int) -> Path:
+    """nuScenes-preset trajectories of seed 7 (JSON lines)."""
     if not BINARY.exists():
         pytest.skip("needs target/release/trajtrack (cargo build --release)")
     out = tmp_path_factory.mktemp("traj") / "t.jsonl"
-    subprocess.run([str(BINARY), "simulate", "--preset", "nuscenes", "--scenes", "3", "--frames", "20",
-                    "--seed", "7", "--trajectories-only", "--out", str(out)], check=True, capture_output=True)
+    subprocess.run([str(BINARY), "simulate", "--preset", "nuscenes", "--scenes", str(scenes), "--frames",
+                    str(frames), "--seed", "7", "--trajectories-only", "--out", str(out)],
+                   check=True, capture_output=True)
     return out
+
+
+@pytest.fixture(scope="module")
+def trajectories(tmp_path_factory):
+    return simulate_trajectories(tmp_path_factory, 3, 20)
 
 
 def test_windows_follow_the_tracker_rule(trajectories):
@@ -121,3 +127,29 @@ def test_heading_frame_run_with_the_distance_loss_and_noisy_histories(trajectori
     assert record["history_noise_m"] == 0.1 and record["step"] == 6
     ev = result["evaluation"][0]
     assert np.isfinite(ev["mean_ade_m"]) and ev["mean_ade_m"] != ev["cv_ade_m"]  # it moved off CV
+
+
+
+@pytest.fixture(scope="module")
+def car_trajectories(tmp_path_factory):
+    """20 scenes: enough car windows for the head's collapse to show."""
+    return simulate_trajectories(tmp_path_factory, 20, 40)
+
+
+@pytest.mark.parametrize("lr", [None, "1e-3"])
+def test_the_heading_frame_head_stays_live_at_its_default_rate(car_trajectories, lr):
+    # At the released 1e-3 nearly every unit of the decoder's out_mlp dies
+    # within a hundred steps in the heading frame (all of them on the full
+    # training set, where the IMM then stays exactly at constant velocity);
+    # the frame's default rate (1e-4) keeps most of them live. Measured
+    # 2026-12-24, seed 0: 0.054 and 0.718 after 120 and 60 steps.
+    args = ["--trajectories", str(car_trajectories), "--category", "car", "--max-steps", "80",
+            "--batch-size", "64", "--frame", "heading_residual", "--mean-weight", "10",
+            "--mean-norm", "euclidean", "--log-every", "1000", "--seed", "0"]
+    torch.manual_seed(0)
+    record = train_imm.main(args + (["--lr", lr] if lr else []))["training"]
+    print(f"lr {record['lr']}: live share of out_mlp {record['head_live']:.3f}")
+    if lr is None:
+        assert record["lr"] == 1e-4 and record["head_live"] > 0.3, record
+    else:
+        assert record["lr"] == 1e-3 and record["head_live"] < 0.15, record
