@@ -69,7 +69,7 @@ pub struct Args {
     /// With `paper`, `none` or `blend`: Stage 1's deadband, m (a b_local
     /// within this of the last box in the ground plane keeps the last box;
     /// 0: off, as in the paper).
-    #[arg(long, default_value_t = 0.0, value_parser = metres)]
+    #[arg(long, default_value_t = 0.0, value_parser = metres, allow_negative_numbers = true)]
     deadband: f64,
     /// Writes success/precision curves and bird's-eye views of the worst tracklets here.
     #[arg(long)]

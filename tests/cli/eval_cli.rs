@@ -355,6 +355,15 @@ fn eval_rejects_bad_arguments_with_a_message() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent-dir"));
     let out = trajtrack(&["eval", "--data", "/tmp", "--shard", "3/2"]);
     assert!(!out.status.success());
+    for deadband in ["-0.1", "NaN", "inf", "half"] {
+        let out = trajtrack(&["eval", "--data", "/tmp", "--deadband", deadband]);
+        assert!(!out.status.success(), "--deadband {deadband} was accepted");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            err.contains("finite number of metres"),
+            "--deadband {deadband}: {err}"
+        );
+    }
 }
 
 /// Simulates one validation scene of two frames in `format` (`nuscenes` or
