@@ -36,7 +36,6 @@ use trajtrack::gpu::{AdapterRequest, DispatchCounts, Gpu, host_rss_bytes};
 use trajtrack::model::imm::ImmConfig;
 use trajtrack::model::stage1::Stage1Config;
 use trajtrack::sim::{self, AgentKind, Difficulty, SensorPreset, SimConfig};
-use trajtrack::tracker::refine::decide;
 use trajtrack::tracker::trajtrack::{TrajTrackBatch, TrajTrackConfig, TrajTrackModel};
 
 /// Which model configurations to time.
@@ -384,10 +383,10 @@ impl<'g, 'i> Run<'g, 'i> {
             self.batch.propose(&inputs)?
         };
         self.cut_on_gpu += usize::from(self.batch.cut_on_gpu());
-        let refinement = self.batch.config().refinement;
+        let config = *self.batch.config();
         let mut boxes = Vec::with_capacity(self.targets);
         for (slot, p) in proposals.iter().enumerate() {
-            let d = decide(refinement, &p.local, &p.global, &p.evidence());
+            let d = p.decide(&config);
             boxes.push(d.pred);
             let truth = self.inputs.cars[slot % self.inputs.cars.len()][f];
             if self.gpu_cut {

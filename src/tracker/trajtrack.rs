@@ -230,11 +230,11 @@ impl Proposal {
         }
     }
 
-    /// `refinement` applied to this proposal's local estimate (under
-    /// `deadband`) and b_global.
-    pub fn decide(&self, refinement: Refinement, deadband: f64) -> Decision {
-        let local = self.local_estimate(deadband);
-        decide(refinement, &local, &self.global, &self.evidence())
+    /// `config`'s refinement applied to this proposal's local estimate
+    /// (under `config`'s deadband) and b_global.
+    pub fn decide(&self, config: &TrajTrackConfig) -> Decision {
+        let local = self.local_estimate(config.deadband);
+        decide(config.refinement, &local, &self.global, &self.evidence())
     }
 }
 
@@ -712,8 +712,8 @@ impl<'g, P: LocalProposer> TrajTrackBatch<'g, P> {
         &mut self,
         inputs: &[(usize, &PointCloud)],
     ) -> Result<Vec<(Proposal, Decision)>, TrackerError> {
-        let (refinement, deadband) = (self.config.refinement, self.config.deadband);
-        self.step_with(inputs, |_, p| p.decide(refinement, deadband))
+        let config = self.config;
+        self.step_with(inputs, |_, p| p.decide(&config))
     }
 
     /// One frame: [`propose`](Self::propose), then for each input `decide`

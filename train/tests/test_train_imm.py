@@ -129,7 +129,6 @@ def test_heading_frame_run_with_the_distance_loss_and_noisy_histories(trajectori
     assert np.isfinite(ev["mean_ade_m"]) and ev["mean_ade_m"] != ev["cv_ade_m"]  # it moved off CV
 
 
-
 @pytest.fixture(scope="module")
 def car_trajectories(tmp_path_factory):
     """20 scenes: enough car windows for the head's collapse to show."""

@@ -97,10 +97,9 @@ impl<P: LocalProposer> TrajTrackBatch<'_, P> {
     ) -> Result<Vec<(Proposal, Decision)>, TrackerError> {
         let proposals = self.propose_sweep(slots, cloud)?;
         let t = Instant::now();
-        let refinement = self.config.refinement;
         let mut out = Vec::with_capacity(slots.len());
         for (p, &slot) in proposals.into_iter().zip(slots) {
-            let d = p.decide(refinement, self.config.deadband);
+            let d = p.decide(&self.config);
             self.commit_sweep(slot, d.pred, p.crop_points[1])?;
             out.push((p, d));
         }
