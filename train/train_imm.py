@@ -20,6 +20,11 @@ best-of-K; AdamW 1e-3), plus by default the prior-mean loss
 (`--mean-weight`, `IMM.prior_mean_loss`): b_global is the prior-mean
 decode, which the released losses never train directly; `--at-t-weight`
 weighs its step that targets frame t more. `--resume` continues from `--checkpoint`.
+`--cvae-weight 0` trains the prior-mean loss alone (a deterministic
+regression, several times faster per step), `--warmup-steps` ramps the
+learning rate from 0 and `--dropout` sets the training dropout; the shipped
+KITTI IMM was trained that way, then resumed with `--cvae-weight 1`
+(train/README.md).
 `--evaluate` prints, per file, the prior-mean ADE/FDE over the 12 steps,
 best-of-K ADE/FDE, constant velocity's, and the error at the step that
 targets frame t (what b_global is made of), in metres.
@@ -41,7 +46,7 @@ from safetensors.torch import load_file, save_file
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from train import IMM_PRESETS, param_groups  # noqa: E402
 from trajtrack_ref.data import Box, trajectory_window  # noqa: E402
-from trajtrack_ref.imm import FRAMES, IMM, IMM_SCOPE, METRES_PER_IMM_UNIT, ImmConfig  # noqa: E402
+from trajtrack_ref.imm import FRAMES, IMM, IMM_SCOPE, METRES_PER_IMM_UNIT, TF_DROPOUT, ImmConfig  # noqa: E402
 
 KEYS = ("history", "future", "future_mask", "heading", "future_index")
 
@@ -96,6 +101,19 @@ class HeadMonitor:
 
     def _record(self, _module, _inputs, output):
         self.live = float((output > 0).float().mean())
+
+
+def warmed_up_rate(lr: float, step: int, warmup_steps: int) -> float:
+    """The learning rate of step `step` (from 0): `lr`, ramped linearly over
+    the first `warmup_steps` steps."""
+    return lr if warmup_steps <= 0 else lr * min(1.0, (step + 1) / warmup_steps)
+
+
+def set_dropout(imm: IMM, p: float) -> None:
+    """Every dropout of `imm` (transformer blocks, positional encodings) at `p`."""
+    for module in imm.modules():
+        if isinstance(module, torch.nn.Dropout):
+            module.p = p
 
 
 def imm_config(cfi: int, frame: str = "released", variant: str = "trajformer") -> ImmConfig:
@@ -204,6 +222,11 @@ def main(argv=None) -> dict:
     p.add_argument("--lr", type=float, default=None,
                    help="learning rate (default: the frame's, LEARNING_RATES: the released 1e-3, and 1e-4 "
                         "for heading_residual, where 1e-3 kills every unit of the decoder's out_mlp)")
+    p.add_argument("--warmup-steps", type=int, default=0,
+                   help="raise the learning rate linearly from 0 over this many steps (0: none)")
+    p.add_argument("--dropout", type=float, default=None,
+                   help="dropout of the transformer blocks and positional encodings in training "
+                        "(default: the released 0.1); inference has none either way")
     p.add_argument("--max-minutes", type=float, default=10.0)
     p.add_argument("--max-steps", type=int, default=None)
     p.add_argument("--checkpoint", type=Path)
@@ -214,6 +237,9 @@ def main(argv=None) -> dict:
     p.add_argument("--export", type=Path, help="output file (default: --into)")
     p.add_argument("--mean-weight", type=float, default=1.0,
                    help="weight of the prior-mean loss (0: the released losses only)")
+    p.add_argument("--cvae-weight", type=float, default=1.0,
+                   help="weight of the released losses (mse + KL + best-of-K; 0: the prior-mean loss "
+                        "alone, a deterministic regression that skips them and runs several times faster)")
     p.add_argument("--mean-norm", default="squared", choices=("squared", "euclidean"),
                    help="the prior-mean loss's error: squared, or the Euclidean distance the ADE measures")
     p.add_argument("--distance-delta", type=float, default=0.05,
@@ -230,6 +256,10 @@ def main(argv=None) -> dict:
     p.add_argument("--max-windows", type=int, default=None,
                    help="evaluate this many windows per file (a fixed draw, seed 0)")
     args = p.parse_args(argv)
+    if args.cvae_weight <= 0 and args.mean_weight <= 0:
+        p.error("--cvae-weight and --mean-weight are both 0: nothing to train")
+    if args.dropout is not None and not 0.0 <= args.dropout < 1.0:
+        p.error(f"--dropout {args.dropout}: a probability in [0, 1) is needed")
     torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
     result = {}
@@ -242,6 +272,8 @@ def main(argv=None) -> dict:
               f"{imm.cfg.alignment['current_future_index']}", flush=True)
         lr = args.lr if args.lr is not None else LEARNING_RATES[imm.cfg.frame]
         optim = torch.optim.AdamW(param_groups(imm, 1e-5), lr=lr)
+        if args.dropout is not None:
+            set_dropout(imm, args.dropout)
         head = HeadMonitor(imm)
         state = {"step": 0, "samples": 0, "elapsed_s": 0.0}
         if args.resume and args.checkpoint and args.checkpoint.exists():
@@ -264,8 +296,10 @@ def main(argv=None) -> dict:
             hist, heading, fut, mask = tensors(w, idx)
             if args.history_noise > 0:
                 hist = hist + torch.randn(hist.shape) * (args.history_noise / METRES_PER_IMM_UNIT)
-            losses = imm.losses(hist, heading, fut, mask, sample_k=imm.cfg.num_samples)
-            total = losses["mse_loss"] + losses["kld_loss"] + losses["sample_loss"]
+            losses, total = {}, torch.zeros(())
+            if args.cvae_weight > 0:
+                losses = imm.losses(hist, heading, fut, mask, sample_k=imm.cfg.num_samples)
+                total = args.cvae_weight * (losses["mse_loss"] + losses["kld_loss"] + losses["sample_loss"])
             if args.mean_weight > 0:
                 losses["mean_loss"] = imm.prior_mean_loss(hist, heading, fut, mask, step_weights,
                                                            args.mean_norm, args.distance_delta)
@@ -273,6 +307,8 @@ def main(argv=None) -> dict:
             optim.zero_grad(set_to_none=True)
             total.backward()
             torch.nn.utils.clip_grad_norm_(imm.parameters(), 35.0)
+            for group in optim.param_groups:
+                group["lr"] = warmed_up_rate(lr, state["step"], args.warmup_steps)
             optim.step()
             state["step"] += 1
             state["samples"] += args.batch_size
@@ -293,11 +329,13 @@ def main(argv=None) -> dict:
         state["elapsed_s"] += time.time() - start
         result["training"] = {"category": args.category, "files": [str(x) for x in args.trajectories],
                               "trajectories": len(tr), "windows": n, "batch_size": args.batch_size,
-                              "mean_weight": args.mean_weight, "mean_norm": args.mean_norm,
+                              "mean_weight": args.mean_weight, "cvae_weight": args.cvae_weight, "mean_norm": args.mean_norm,
                               "distance_delta": args.distance_delta,
                               "history_noise_m": args.history_noise,
                               "at_t_weight": args.at_t_weight, "frame": imm.cfg.frame, "variant": imm.cfg.variant,
-                              "lr": optim.param_groups[0]["lr"], "head_live": head.live,
+                              "lr": lr, "warmup_steps": args.warmup_steps,
+                              "dropout": args.dropout if args.dropout is not None else TF_DROPOUT,
+                              "head_live": head.live,
                               **state}
         print(json.dumps(result["training"]), flush=True)
         if args.into:

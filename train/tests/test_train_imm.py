@@ -152,3 +152,37 @@ def test_the_heading_frame_head_stays_live_at_its_default_rate(car_trajectories,
         assert record["lr"] == 1e-4 and record["head_live"] > 0.3, record
     else:
         assert record["lr"] == 1e-3 and record["head_live"] < 0.15, record
+
+
+def test_warmup_ramps_the_rate_and_then_holds_it():
+    rates = [train_imm.warmed_up_rate(1e-3, s, 4) for s in range(6)]
+    np.testing.assert_allclose(rates, [2.5e-4, 5e-4, 7.5e-4, 1e-3, 1e-3, 1e-3])
+    assert train_imm.warmed_up_rate(1e-3, 0, 0) == 1e-3
+
+
+def test_prior_mean_only_run_without_dropout(trajectories, tmp_path):
+    # The fast recipe of 2026-12-24: the released losses weighted 0, no
+    # dropout, a warmed-up 1e-3. The record says so, the modules' dropout is
+    # off, and the prior mean moved off constant velocity.
+    result = train_imm.main(["--trajectories", str(trajectories), "--category", "car", "--max-steps", "6",
+                             "--batch-size", "16", "--frame", "heading_residual", "--variant", "mlp",
+                             "--lr", "1e-3", "--warmup-steps", "3", "--dropout", "0", "--cvae-weight", "0",
+                             "--mean-weight", "10", "--mean-norm", "euclidean", "--evaluate", str(trajectories)])
+    record = result["training"]
+    assert (record["cvae_weight"], record["dropout"], record["warmup_steps"], record["step"]) == (0, 0, 3, 6)
+    ev = result["evaluation"][0]
+    assert np.isfinite(ev["mean_ade_m"]) and ev["mean_ade_m"] != ev["cv_ade_m"]
+
+
+@pytest.mark.parametrize("bad", [["--cvae-weight", "0", "--mean-weight", "0"], ["--dropout", "1"],
+                                 ["--dropout", "-0.1"]])
+def test_nothing_to_train_and_bad_dropout_are_refused(trajectories, bad):
+    with pytest.raises(SystemExit):
+        train_imm.main(["--trajectories", str(trajectories)] + bad)
+
+
+def test_set_dropout_reaches_every_dropout_module():
+    imm = train_imm.IMM(train_imm.imm_config(0))
+    train_imm.set_dropout(imm, 0.0)
+    ps = [m.p for m in imm.modules() if isinstance(m, torch.nn.Dropout)]
+    assert ps and all(p == 0.0 for p in ps)
