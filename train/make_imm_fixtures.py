@@ -1,7 +1,8 @@
 """Writes the IMM golden fixtures under tests/fixtures/imm/.
 
-For each variant (trajformer, mlp), and the trajformer in the heading
-frame (`trajformer_heading`, `ImmConfig.frame = "heading_residual"`), it writes
+For each variant (trajformer, mlp), and each in the heading frame
+(`trajformer_heading`, `mlp_heading`: `ImmConfig.frame = "heading_residual"`;
+the shipped KITTI IMM is the latter), it writes
 - `<variant>_small.safetensors`: small-width weights under the official
   `imm.*` names (future encoder included, as in a real checkpoint), with the
   `imm` config in the `config` metadata;
@@ -38,7 +39,7 @@ SMALL = dict(
 
 #: (file name, variant, frame) of each fixture.
 FIXTURES = (("trajformer", "trajformer", "released"), ("mlp", "mlp", "released"),
-            ("trajformer_heading", "trajformer", "heading_residual"))
+            ("trajformer_heading", "trajformer", "heading_residual"), ("mlp_heading", "mlp", "heading_residual"))
 
 
 def randomize(model: torch.nn.Module, gen: torch.Generator) -> None:

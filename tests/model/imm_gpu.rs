@@ -81,7 +81,7 @@ fn f16_weights_match_the_f32_path_within_half_precision() {
 #[test]
 fn gpu_matches_reference_and_pytorch_on_fixtures() {
     for v in KernelVariant::ALL {
-        for variant in ["trajformer", "mlp", "trajformer_heading"] {
+        for variant in ["trajformer", "mlp", "trajformer_heading", "mlp_heading"] {
             let f = load(variant);
             let (latent, k) = (fixture_latent(&f), f.model.config().num_samples);
             let spec = spec(f.model.weights(), f.targets.len(), k);

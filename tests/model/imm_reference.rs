@@ -69,6 +69,17 @@ fn heading_frame_matches_pytorch_golden() {
 }
 
 #[test]
+fn mlp_ablation_in_the_heading_frame_matches_pytorch_golden() {
+    // The network of the shipped KITTI IMM (assets/README.md): the MLP
+    // ablation in the heading frame.
+    assert_eq!(
+        load("mlp_heading").model.config().frame,
+        ImmFrame::HeadingResidual
+    );
+    check_golden("mlp_heading", ImmVariant::Mlp);
+}
+
+#[test]
 fn batch_equals_each_target_alone() {
     for variant in ["trajformer", "mlp"] {
         let f = load(variant);
