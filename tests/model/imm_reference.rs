@@ -60,23 +60,19 @@ fn mlp_variant_matches_pytorch_golden() {
 fn heading_frame_matches_pytorch_golden() {
     // The network's coordinates rotated into each target's heading and its
     // outputs offsets from constant velocity (docs/imm.md §2.1); the
-    // fixture's targets head three ways, one of them turning.
-    assert_eq!(
-        load("trajformer_heading").model.config().frame,
-        ImmFrame::HeadingResidual
-    );
-    check_golden("trajformer_heading", ImmVariant::Trajformer);
-}
-
-#[test]
-fn mlp_ablation_in_the_heading_frame_matches_pytorch_golden() {
-    // The network of the shipped KITTI IMM (assets/README.md): the MLP
-    // ablation in the heading frame.
-    assert_eq!(
-        load("mlp_heading").model.config().frame,
-        ImmFrame::HeadingResidual
-    );
-    check_golden("mlp_heading", ImmVariant::Mlp);
+    // fixture's targets head three ways, one of them turning. Both
+    // networks: the MLP ablation in this frame is the shipped KITTI IMM's
+    // (assets/README.md).
+    for (fixture, variant) in [
+        ("trajformer_heading", ImmVariant::Trajformer),
+        ("mlp_heading", ImmVariant::Mlp),
+    ] {
+        assert_eq!(
+            load(fixture).model.config().frame,
+            ImmFrame::HeadingResidual
+        );
+        check_golden(fixture, variant);
+    }
 }
 
 #[test]
