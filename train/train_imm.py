@@ -84,8 +84,9 @@ def windows(trajectories, cfg: ImmConfig, cfi: int) -> dict:
 #: the decoder's `out_mlp` negative within about 25 steps (batch 64, car
 #: windows): the head then passes no gradient, and the IMM stays exactly at
 #: constant velocity however long it trains. At 1e-4 a quarter of the units
-#: stay live and the prior mean moves below constant velocity
-#: (assets/README.md, 2026-12-24).
+#: stay live, but the prior mean needs 5,000 steps or more to leave constant
+#: velocity. The shipped KITTI IMM used 1e-3 with `--warmup-steps 200`
+#: instead (assets/README.md, 2026-12-24).
 LEARNING_RATES = {"released": 1e-3, "heading_residual": 1e-4}
 
 
@@ -329,7 +330,8 @@ def main(argv=None) -> dict:
         state["elapsed_s"] += time.time() - start
         result["training"] = {"category": args.category, "files": [str(x) for x in args.trajectories],
                               "trajectories": len(tr), "windows": n, "batch_size": args.batch_size,
-                              "mean_weight": args.mean_weight, "cvae_weight": args.cvae_weight, "mean_norm": args.mean_norm,
+                              "mean_weight": args.mean_weight, "cvae_weight": args.cvae_weight,
+                              "mean_norm": args.mean_norm,
                               "distance_delta": args.distance_delta,
                               "history_noise_m": args.history_noise,
                               "at_t_weight": args.at_t_weight, "frame": imm.cfg.frame, "variant": imm.cfg.variant,

@@ -162,8 +162,8 @@ def test_warmup_ramps_the_rate_and_then_holds_it():
 
 def test_prior_mean_only_run_without_dropout(trajectories, tmp_path):
     # The fast recipe of 2026-12-24: the released losses weighted 0, no
-    # dropout, a warmed-up 1e-3. The record says so, the modules' dropout is
-    # off, and the prior mean moved off constant velocity.
+    # dropout, a warmed-up 1e-3. The record says so, and the prior mean
+    # moved off constant velocity (`set_dropout` has its own test).
     result = train_imm.main(["--trajectories", str(trajectories), "--category", "car", "--max-steps", "6",
                              "--batch-size", "16", "--frame", "heading_residual", "--variant", "mlp",
                              "--lr", "1e-3", "--warmup-steps", "3", "--dropout", "0", "--cvae-weight", "0",
