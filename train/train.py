@@ -270,7 +270,8 @@ def main(argv=None) -> dict:
     if distributed:
         net = nn.parallel.DistributedDataParallel(
             model, device_ids=[device.index] if args.device == "cuda" else None,
-            find_unused_parameters=imm_cfg.variant == "mlp")  # the ablation builds unused stacks
+            # The ablation builds unused stacks; with --imm-batch 0 the IMM gets no gradient.
+            find_unused_parameters=imm_cfg.variant == "mlp" or args.imm_batch == 0)
     if rank == 0:
         n = sum(p.numel() for p in model.stage1.parameters())
         print(f"{args.category}: {len(tracklets)} tracklets, {len(sampler)} sampler items, "

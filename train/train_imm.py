@@ -117,11 +117,16 @@ def set_dropout(imm: IMM, p: float) -> None:
             module.p = p
 
 
-def imm_config(cfi: int, frame: str = "released", variant: str = "trajformer") -> ImmConfig:
+def imm_config(cfi: int, frame: str = "released", variant: str = "trajformer",
+               history_len: int | None = None) -> ImmConfig:
+    """The lite IMM with this alignment, frame, network and history length
+    (None: the preset's 4 boxes)."""
     preset = dict(IMM_PRESETS["lite"])
     preset["alignment"] = {"current_future_index": cfi}
     preset["frame"] = frame
     preset["variant"] = variant
+    if history_len is not None:
+        preset["history_len"] = history_len
     return ImmConfig(**preset)
 
 
@@ -218,6 +223,9 @@ def main(argv=None) -> dict:
                    help="the network's coordinates for a new IMM (docs/imm.md §2.1)")
     p.add_argument("--variant", default="trajformer", choices=("trajformer", "mlp"),
                    help="the network of a new IMM: the TrajFormer, or the paper's MLP ablation (docs/imm.md §10)")
+    p.add_argument("--history-len", type=int, default=None,
+                   help="past boxes a new IMM reads (default: the lite preset's 4; the tracker reads the "
+                        "length from the file's config)")
     p.add_argument("--weights", type=Path, help="evaluate this file's IMM (else the trained one)")
     p.add_argument("--batch-size", type=int, default=256)
     p.add_argument("--lr", type=float, default=None,
@@ -261,10 +269,15 @@ def main(argv=None) -> dict:
         p.error("--cvae-weight and --mean-weight are both 0: nothing to train")
     if args.dropout is not None and not 0.0 <= args.dropout < 1.0:
         p.error(f"--dropout {args.dropout}: a probability in [0, 1) is needed")
+    if args.history_len is not None and args.history_len < 2:
+        p.error(f"--history-len {args.history_len}: at least 2 boxes are needed (a velocity)")
+    if args.history_len is not None and args.weights:
+        p.error("--history-len is for a new IMM; --weights brings its own config")
     torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
     result = {}
-    imm = load_imm(args.weights) if args.weights else IMM(imm_config(args.alignment, args.frame, args.variant))
+    imm = (load_imm(args.weights) if args.weights
+           else IMM(imm_config(args.alignment, args.frame, args.variant, args.history_len)))
     if args.trajectories:
         tr = read_trajectories(args.trajectories, args.category)
         w = windows(tr, imm.cfg, imm.cfg.alignment["current_future_index"])
@@ -335,6 +348,7 @@ def main(argv=None) -> dict:
                               "distance_delta": args.distance_delta,
                               "history_noise_m": args.history_noise,
                               "at_t_weight": args.at_t_weight, "frame": imm.cfg.frame, "variant": imm.cfg.variant,
+                              "history_len": imm.cfg.history_len,
                               "lr": lr, "warmup_steps": args.warmup_steps,
                               "dropout": args.dropout if args.dropout is not None else TF_DROPOUT,
                               "head_live": head.live,

@@ -148,12 +148,15 @@ def test_loss_decreases_resumes_and_exports(sim, tmp_path):
     assert torch.equal(a, b)
 
 
-def test_ddp_gloo_world_size_one(sim, tmp_path, monkeypatch):
+@pytest.mark.parametrize("extra", [[], ["--imm-batch", "0"]])
+def test_ddp_gloo_world_size_one(sim, tmp_path, monkeypatch, extra):
+    # With --imm-batch 0 (Stage 1 alone) the IMM gets no gradient, which DDP
+    # must be told of or it stops at the second step.
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     for k, v in {"WORLD_SIZE": "1", "RANK": "0", "LOCAL_RANK": "0", "MASTER_ADDR": "127.0.0.1",
                  "MASTER_PORT": str(port)}.items():
         monkeypatch.setenv(k, v)
-    state = run(sim, tmp_path, "--max-steps", "2")
-    assert state["step"] == 2
+    state = run(sim, tmp_path, "--max-steps", "3", *extra)
+    assert state["step"] == 3

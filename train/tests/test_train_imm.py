@@ -174,11 +174,43 @@ def test_prior_mean_only_run_without_dropout(trajectories, tmp_path):
     assert np.isfinite(ev["mean_ade_m"]) and ev["mean_ade_m"] != ev["cv_ade_m"]
 
 
+def test_a_longer_history_trains_and_travels_in_the_file(trajectories, tmp_path):
+    # --history-len 8: the windows hold 8 boxes, the file's config says 8,
+    # and constant velocity (the newest two boxes) scores the same windows
+    # as with the preset's 4.
+    model = train.TrajTrackTrain(preset("lite-pedestrian"), train_imm.imm_config(0))
+    stage1_file = tmp_path / "s1.safetensors"
+    train.export(model, stage1_file)
+    out = tmp_path / "h8.safetensors"
+    result = train_imm.main(["--trajectories", str(trajectories), "--category", "car", "--max-steps", "4",
+                             "--batch-size", "16", "--frame", "heading_residual", "--variant", "mlp",
+                             "--history-len", "8", "--cvae-weight", "0", "--mean-weight", "10",
+                             "--into", str(stage1_file), "--export", str(out), "--evaluate", str(trajectories)])
+    assert result["training"]["history_len"] == 8
+    imm = train_imm.load_imm(out)
+    assert imm.cfg.history_len == 8
+    w = train_imm.windows(train_imm.read_trajectories([trajectories], "car"), imm.cfg, 0)
+    assert w["history"].shape[1:] == (8, 2)
+    short = train_imm.main(["--evaluate", str(trajectories), "--category", "car", "--frame", "heading_residual",
+                            "--variant", "mlp"])
+    long_ev, short_ev = result["evaluation"][0], short["evaluation"][0]
+    assert long_ev["windows"] == short_ev["windows"]
+    assert long_ev["cv_ade_m"] == pytest.approx(short_ev["cv_ade_m"], rel=1e-6)
+
+
 @pytest.mark.parametrize("bad", [["--cvae-weight", "0", "--mean-weight", "0"], ["--dropout", "1"],
-                                 ["--dropout", "-0.1"]])
+                                 ["--dropout", "-0.1"], ["--history-len", "1"]])
 def test_nothing_to_train_and_bad_dropout_are_refused(trajectories, bad):
     with pytest.raises(SystemExit):
         train_imm.main(["--trajectories", str(trajectories)] + bad)
+
+
+def test_history_len_is_refused_beside_a_files_config(trajectories, tmp_path):
+    model = train.TrajTrackTrain(preset("lite-pedestrian"), train_imm.imm_config(0))
+    path = tmp_path / "s1.safetensors"
+    train.export(model, path)
+    with pytest.raises(SystemExit):
+        train_imm.main(["--weights", str(path), "--history-len", "8", "--evaluate", str(trajectories)])
 
 
 def test_set_dropout_reaches_every_dropout_module():
