@@ -305,7 +305,7 @@ def main(argv=None) -> dict:
             el = state["elapsed_s"] + time.time() - start
             avg = {k: sums[k] / count for k in LOSS_KEYS}
             state["history"].append({"step": state["step"], "elapsed_s": round(el, 1), **avg})
-            rate = count * args.batch_size / max(time.time() - last_log, 1e-9)
+            rate = count * args.batch_size * world / max(time.time() - last_log, 1e-9)
             last_log = time.time()
             print(f"step {state['step']}/{total_steps} {el / 60:6.1f} min {rate:5.1f} samples/s | "
                   + " ".join(f"{k.replace('_loss', '')} {v:8.4f}" for k, v in avg.items()), flush=True)
