@@ -101,17 +101,30 @@ def collate(samples, cfg, device):
 
 
 class OnlineBatches:
-    """Batches cut, augmented and voxelised from the sampler as they are drawn."""
+    """Batches cut, augmented and voxelised from the sampler as they are drawn.
 
-    def __init__(self, sampler: TrainSampler, cfg, batch_size: int, world: int = 1, rank: int = 0):
+    `weights` (one per sampler index, `TrainSampler.draw_weights`) makes the
+    draw non-uniform; without it every index of the shard is equally likely,
+    the released stream of samples."""
+
+    def __init__(self, sampler: TrainSampler, cfg, batch_size: int, world: int = 1, rank: int = 0,
+                 weights: np.ndarray | None = None):
         self.sampler, self.cfg, self.batch_size = sampler, cfg, batch_size
         self.world, self.rank = world, rank
+        n = len(sampler) // world
+        # Each rank draws from its own shard of the sampler's indices: r, r + world, ...
+        self.shard_p = None if weights is None else weights[rank::world][:n] / weights[rank::world][:n].sum()
+
+    def draw(self) -> np.ndarray:
+        """The sampler indices of the next batch."""
+        n = len(self.sampler) // self.world
+        rng = self.sampler.rng
+        draw = rng.integers(n, size=self.batch_size) if self.shard_p is None else \
+            rng.choice(n, size=self.batch_size, p=self.shard_p)
+        return draw * self.world + self.rank
 
     def next(self, device):
-        # Each rank draws from its own shard of the sampler's indices.
-        n = len(self.sampler) // self.world
-        idx = self.sampler.rng.integers(n, size=self.batch_size) * self.world + self.rank
-        return collate([self.sampler[int(i)] for i in idx], self.cfg, device)
+        return collate([self.sampler[int(i)] for i in self.draw()], self.cfg, device)
 
 
 def param_groups(model, weight_decay):
@@ -218,6 +231,8 @@ def parse_args(argv=None):
     p.add_argument("--threads", type=int, default=1, help="torch threads (spconv CPU needs 1)")
     p.add_argument("--reverse", type=float, default=0.0,
                    help="share of Stage 1 pairs run backwards in time (0: the released sampler)")
+    p.add_argument("--moving-weight", type=float, default=1.0,
+                   help="draw pairs whose GT centre moved > 0.5 m this many times as often (1: the released uniform draw)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--log-every", type=int, default=10)
     p.add_argument("--log-file", type=Path, default=None, help="append JSON lines of the losses here")
@@ -281,7 +296,8 @@ def main(argv=None) -> dict:
     total_steps = int(args.epochs * len(sampler) / (args.batch_size * world))
     if args.max_steps is not None:
         total_steps = min(total_steps, args.max_steps)
-    batches = OnlineBatches(sampler, s1cfg, args.batch_size, world, rank)
+    weights = sampler.draw_weights(args.moving_weight) if args.moving_weight != 1.0 else None
+    batches = OnlineBatches(sampler, s1cfg, args.batch_size, world, rank, weights)
     start = time.time()
     last_ck = last_log = start
     sums = {k: 0.0 for k in LOSS_KEYS}

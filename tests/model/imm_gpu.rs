@@ -21,9 +21,10 @@ use trajtrack::ops::variant::{KernelVariant, WeightFormat};
 /// f32 GPU against the f64 reference.
 const TOLERANCE: f64 = 1e-4;
 
-/// The fused IMM with f16 weight matrices against the f64 reference: a
-/// half has an 11-bit significand (relative rounding ≤ 2⁻¹¹ ≈ 4.9e-4 per
-/// weight), and the errors of a few hundred of them add up in each sum.
+/// The fused IMM with the PyTorch fixtures' weight matrices in f16 against
+/// the f64 reference: a half has an 11-bit significand (relative rounding
+/// ≤ 2⁻¹¹ ≈ 4.9e-4 per weight), and the errors of a few hundred of them
+/// add up in each sum. The fixtures are fixed, so this is not a draw.
 const HALF_TOLERANCE: f64 = 5e-3;
 
 /// The fixture's injected latent noise, for its K samples.
@@ -34,9 +35,11 @@ fn fixture_latent(f: &Fixture) -> Latent<'_> {
     }
 }
 
-/// The f16 weights against the f32 path and the f64 reference, on the
-/// PyTorch fixtures, at the released widths and at odd sizes (an odd input
-/// width leaves the last pair half empty); every output finite.
+/// The f16 weights against the f32 path and the f64 reference: on the
+/// PyTorch fixtures within half precision, and with random weights on the
+/// half-exact grid (`ImmWeights::random_half_exact`) at f32 tolerance, at
+/// the released widths and at odd sizes (an odd input width leaves the last
+/// pair half empty); every output finite.
 #[test]
 fn f16_weights_match_the_f32_path_within_half_precision() {
     let half = half_gpu();
@@ -68,13 +71,18 @@ fn f16_weights_match_the_f32_path_within_half_precision() {
         );
         assert!(vs_cpu > 0.0, "{variant}: f16 weights changed nothing");
     }
+    // f16 stores these weights exactly, so any error beyond f32 rounding is
+    // the packing's (a random draw of real weights is only within a
+    // tolerance that depends on how the draw amplifies rounding).
     for (config, targets, what) in [
         (ImmConfig::released(), 2, "released widths"),
         (odd_config(), 3, "odd sizes"),
     ] {
-        let (err, _) = against_reference_on(half, &config, targets, &format!("f16 {what}"));
-        println!("f16 weights, {what}: vs CPU {err:.2e}");
-        assert!(err <= HALF_TOLERANCE, "f16 {what}: vs CPU {err:.3e}");
+        let name = format!("f16 {what}");
+        let weights = ImmWeights::random_half_exact(config, &mut rng(&name)).unwrap();
+        let (err, _) = against_reference_on(half, &weights, targets, &name);
+        println!("f16 weights on the half-exact grid, {what}: vs CPU {err:.2e}");
+        assert!(err <= TOLERANCE, "f16 {what}: vs CPU {err:.3e}");
     }
 }
 
@@ -189,20 +197,21 @@ fn against_reference(
     targets: usize,
     name: &str,
 ) -> (f64, usize) {
-    against_reference_on(variant_gpu(v), config, targets, name)
+    let weights = ImmWeights::random(config.clone(), &mut rng(name)).unwrap();
+    against_reference_on(variant_gpu(v), &weights, targets, name)
 }
 
-/// [`against_reference`] on device `gpu`.
+/// [`against_reference`] with `weights`, on device `gpu`.
 fn against_reference_on(
     gpu: &'static Gpu,
-    config: &ImmConfig,
+    weights: &ImmWeights,
     targets: usize,
     name: &str,
 ) -> (f64, usize) {
     let v = gpu.kernel_variant;
-    let weights = ImmWeights::random(config.clone(), &mut rng(name)).unwrap();
+    let config = weights.config();
     let batch = synthetic_targets(targets, config.history_len);
-    let spec = spec(&weights, batch.len(), config.num_samples);
+    let spec = spec(weights, batch.len(), config.num_samples);
     let mut imm = Standalone::<ImmGpuTensors>::new(gpu, spec).unwrap();
     let step = imm.step();
     let (output, words) = (
@@ -223,7 +232,7 @@ fn against_reference_on(
             }
         }
     }
-    let cpu = ImmReference::new(weights)
+    let cpu = ImmReference::new(weights.clone())
         .predict(&batch, &Latent::Sampled)
         .unwrap();
     (relative_error(&out, &flatten(&cpu)), imm.dispatch_count())

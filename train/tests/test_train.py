@@ -95,6 +95,33 @@ def test_reverse_runs_the_pair_backwards(sim):
     assert checked >= 5
 
 
+def test_moving_weight_draws_moving_pairs_more_often(sim):
+    # draw_weights: W where the GT centre moved > 0.5 m from the previous
+    # frame, 1 elsewhere; OnlineBatches then draws the moving indices W times
+    # as often per index, on each rank's own shard.
+    tracklets, store = load_nuscenes(sim, "pedestrian", "train")
+    cfg = preset("lite-pedestrian")
+    sampler = TrainSampler(tracklets, store, cfg.point_cloud_range, seed=1)
+    weights = sampler.draw_weights(4.0)
+    moving = np.zeros(len(sampler), bool)
+    for i in range(len(sampler)):
+        tr, this, _ = sampler.locate(i)
+        step = np.linalg.norm(tr.boxes[this].center[:2] - tr.boxes[max(this - 1, 0)].center[:2])
+        moving[i] = step > 0.5
+    assert moving.any() and not moving.all()
+    np.testing.assert_array_equal(weights, np.where(moving, 4.0, 1.0))
+    world, rank = 2, 1
+    batches = train.OnlineBatches(sampler, cfg, 4000, world, rank, weights)
+    idx = batches.draw()
+    assert np.all(idx % world == rank) and idx.max() < len(sampler)
+    shard = moving[rank::world][: len(sampler) // world]
+    expected = 4.0 * shard.sum() / (4.0 * shard.sum() + (~shard).sum())
+    share = moving[idx].mean()
+    assert abs(share - expected) < 0.05, (share, expected)
+    uniform = train.OnlineBatches(sampler, cfg, 4000, world, rank).draw()
+    assert moving[uniform].mean() < share - 0.1
+
+
 def test_imm_window_matches_the_rust_rule():
     # ImmConfig::window, H = 4, current_future_index = 3 (src/model/imm/config.rs).
     assert imm_window(1, 4, 3) == ([0, 0, 0, 0], 0)

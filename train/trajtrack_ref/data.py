@@ -471,6 +471,21 @@ class TrainSampler:
         sample.update(self.trajectory(tr, this))
         return sample
 
+    def draw_weights(self, moving_weight: float, threshold: float = 0.5) -> np.ndarray:
+        """A draw weight per sampler index (not in the released sampler):
+        `moving_weight` where the ground-truth centre moved more than
+        `threshold` m in xy from the previous frame to this one, else 1.
+
+        Parked and slow pairs are most of a nuScenes car split, and the RLE
+        loss falls most by shrinking σ on them; weighting the moving pairs
+        gives the fast ones their share of the gradient."""
+        steps = []
+        for tr in self.tracklets:
+            xy = np.array([b.center[:2] for b in tr.boxes], np.float64)
+            steps.append(np.r_[0.0, np.linalg.norm(np.diff(xy, axis=0), axis=1)])
+        weight = np.where(np.concatenate(steps) > threshold, moving_weight, 1.0)
+        return np.repeat(weight, self.num_candidates)
+
     @staticmethod
     def _count(points: np.ndarray) -> int:
         """Points in a crop, not counting the empty-crop sentinel."""

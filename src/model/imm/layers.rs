@@ -13,14 +13,24 @@ use crate::model::weights::WeightsError;
 /// Random unit-scale parameters, for timing and tests: matrices
 /// U(±√(3/fan_in)), LayerNorm weights 1 ± 0.2, other vectors U(±0.2), and
 /// the sinusoidal `pe` buffers as the released code computes them.
-pub(crate) struct RandomSource<'r, R: rand::Rng>(pub &'r mut R);
+pub(crate) struct RandomSource<'r, R: rand::Rng> {
+    pub rng: &'r mut R,
+    /// Matrix entries rounded to k/8 with |k| ≤ 2 ([`HALF_EXACT_STEP`]).
+    pub half_exact: bool,
+}
+
+/// The grid of half-exact matrix entries: k · 2⁻³, |k| ≤ 2. A sum of d
+/// products of two such entries is a multiple of 2⁻⁶ below 4d · 2⁻⁶, which
+/// has at most 11 significant bits, so it is exact in f16, for d ≤ 512.
+pub(crate) const HALF_EXACT_STEP: f64 = 0.125;
 
 impl<R: rand::Rng> ParamSource<f64> for RandomSource<'_, R> {
     type Error = WeightsError;
 
     fn take(&mut self, name: &str, shape: &[usize]) -> Result<Vec<f64>, WeightsError> {
         let n: usize = shape.iter().product();
-        let rng = &mut *self.0;
+        let rng = &mut *self.rng;
+        let half_exact = self.half_exact;
         Ok(if name.ends_with(".pe") {
             let d = shape[shape.len() - 1];
             (0..n)
@@ -36,7 +46,13 @@ impl<R: rand::Rng> ParamSource<f64> for RandomSource<'_, R> {
                 .collect()
         } else if shape.len() == 2 {
             let bound = (3.0 / shape[1] as f64).sqrt();
-            (0..n).map(|_| rng.random_range(-bound..bound)).collect()
+            let entry = |v: f64| match half_exact {
+                true => (v / HALF_EXACT_STEP).round().clamp(-2.0, 2.0) * HALF_EXACT_STEP,
+                false => v,
+            };
+            (0..n)
+                .map(|_| entry(rng.random_range(-bound..bound)))
+                .collect()
         } else if name.contains(".norm") && name.ends_with(".weight") {
             (0..n).map(|_| 1.0 + rng.random_range(-0.2..0.2)).collect()
         } else {

@@ -67,11 +67,31 @@ impl ImmWeights {
     /// full widths: matrices U(±√(3/fan_in)), LayerNorm weights 1 ± 0.2,
     /// other vectors U(±0.2), and the sinusoidal `pe` buffers.
     pub fn random(config: ImmConfig, rng: &mut impl rand::Rng) -> Result<Self, ImmError> {
+        Self::random_source(config, rng, false)
+    }
+
+    /// [`Self::random`] with every weight matrix on a coarse grid (k/8,
+    /// |k| ≤ 2), for checking the f16 weight format: the matrices, and the
+    /// products of two of them that the fused kernel composes for the
+    /// embeddings, are then exact in f16 for `model_dim` ≤ 512, so the f16
+    /// path must compute what the f32 path does, to f32 rounding.
+    pub fn random_half_exact(
+        config: ImmConfig,
+        rng: &mut impl rand::Rng,
+    ) -> Result<Self, ImmError> {
+        Self::random_source(config, rng, true)
+    }
+
+    fn random_source(
+        config: ImmConfig,
+        rng: &mut impl rand::Rng,
+        half_exact: bool,
+    ) -> Result<Self, ImmError> {
         config.validate().map_err(|source| ImmError::Config {
             path: "random weights".into(),
             source,
         })?;
-        let network = ImmNetwork::load(&mut RandomSource(rng), &config)?;
+        let network = ImmNetwork::load(&mut RandomSource { rng, half_exact }, &config)?;
         Ok(Self { config, network })
     }
 
