@@ -111,14 +111,14 @@ class OnlineBatches:
                  weights: np.ndarray | None = None):
         self.sampler, self.cfg, self.batch_size = sampler, cfg, batch_size
         self.world, self.rank = world, rank
-        n = len(sampler) // world
         # Each rank draws from its own shard of the sampler's indices: r, r + world, ...
-        self.shard_p = None if weights is None else weights[rank::world][:n] / weights[rank::world][:n].sum()
+        self.shard_len = len(sampler) // world
+        shard = None if weights is None else weights[rank::world][:self.shard_len]
+        self.shard_p = None if shard is None else shard / shard.sum()
 
     def draw(self) -> np.ndarray:
         """The sampler indices of the next batch."""
-        n = len(self.sampler) // self.world
-        rng = self.sampler.rng
+        rng, n = self.sampler.rng, self.shard_len
         draw = rng.integers(n, size=self.batch_size) if self.shard_p is None else \
             rng.choice(n, size=self.batch_size, p=self.shard_p)
         return draw * self.world + self.rank

@@ -476,9 +476,8 @@ class TrainSampler:
         `moving_weight` where the ground-truth centre moved more than
         `threshold` m in xy from the previous frame to this one, else 1.
 
-        Parked and slow pairs are most of a nuScenes car split, and the RLE
-        loss falls most by shrinking σ on them; weighting the moving pairs
-        gives the fast ones their share of the gradient."""
+        Parked and slow pairs are most of a nuScenes car split; weighting
+        the moving pairs gives them more of the gradient."""
         steps = []
         for tr in self.tracklets:
             xy = np.array([b.center[:2] for b in tr.boxes], np.float64)

@@ -15,14 +15,18 @@ use crate::model::weights::WeightsError;
 /// the sinusoidal `pe` buffers as the released code computes them.
 pub(crate) struct RandomSource<'r, R: rand::Rng> {
     pub rng: &'r mut R,
-    /// Matrix entries rounded to k/8 with |k| ≤ 2 ([`HALF_EXACT_STEP`]).
+    /// Matrix entries rounded to the half-exact grid ([`HALF_EXACT_STEP`]).
     pub half_exact: bool,
 }
 
-/// The grid of half-exact matrix entries: k · 2⁻³, |k| ≤ 2. A sum of d
-/// products of two such entries is a multiple of 2⁻⁶ below 4d · 2⁻⁶, which
-/// has at most 11 significant bits, so it is exact in f16, for d ≤ 512.
-pub(crate) const HALF_EXACT_STEP: f64 = 0.125;
+/// The grid of half-exact matrix entries: k · 2⁻³, |k| ≤ 2
+/// ([`HALF_EXACT_MAX_K`]). A sum of d products of two such entries is a
+/// multiple of 2⁻⁶ below 4d · 2⁻⁶, which has at most 11 significant bits,
+/// so it is exact in f16, for d ≤ 512.
+const HALF_EXACT_STEP: f64 = 0.125;
+
+/// The largest |k| of the half-exact grid.
+const HALF_EXACT_MAX_K: f64 = 2.0;
 
 impl<R: rand::Rng> ParamSource<f64> for RandomSource<'_, R> {
     type Error = WeightsError;
@@ -46,9 +50,13 @@ impl<R: rand::Rng> ParamSource<f64> for RandomSource<'_, R> {
                 .collect()
         } else if shape.len() == 2 {
             let bound = (3.0 / shape[1] as f64).sqrt();
-            let entry = |v: f64| match half_exact {
-                true => (v / HALF_EXACT_STEP).round().clamp(-2.0, 2.0) * HALF_EXACT_STEP,
-                false => v,
+            let entry = |v: f64| {
+                if half_exact {
+                    let k = (v / HALF_EXACT_STEP).round();
+                    k.clamp(-HALF_EXACT_MAX_K, HALF_EXACT_MAX_K) * HALF_EXACT_STEP
+                } else {
+                    v
+                }
             };
             (0..n)
                 .map(|_| entry(rng.random_range(-bound..bound)))
