@@ -19,6 +19,7 @@ use trajtrack::gpu::Gpu;
 use trajtrack::render::curves::{CurveSeries, curves_png};
 use trajtrack::sim::{Difficulty, SensorPreset, SimConfig, generate_scene, scene_tracklets};
 use trajtrack::tracker::refine::{BlendSettings, GlobalRule};
+use trajtrack::tracker::search::SearchCentre;
 
 /// Arguments of `trajtrack demo`.
 #[derive(clap::Args)]
@@ -96,6 +97,7 @@ pub fn run(args: Args) -> CliResult {
             global_rule: GlobalRule::default(),
             blend: BlendSettings::default(),
             deadband: 0.0,
+            search: SearchCentre::Last,
             batch: args.batch,
             format: DatasetFormat::Nuscenes,
         };

@@ -21,6 +21,7 @@ use trajtrack::eval::travel::static_share;
 use trajtrack::eval::{CategoryScore, frame_weighted_mean};
 use trajtrack::gpu::Gpu;
 use trajtrack::tracker::refine::{BlendSettings, GlobalRule};
+use trajtrack::tracker::search::SearchCentre;
 
 /// Worst tracklets drawn by `--plot`.
 const WORST: usize = 5;
@@ -71,6 +72,12 @@ pub struct Args {
     /// 0: off, as in the paper).
     #[arg(long, default_value_t = 0.0, value_parser = metres, allow_negative_numbers = true)]
     deadband: f64,
+    /// With `paper`, `none` or `blend`: where Stage 1 crops the current
+    /// frame: around the last box (`last`, the paper), or the last box moved
+    /// ahead by G times its own last step (`velocity:G`, G in [0, 1];
+    /// `velocity` is G = 1, constant velocity).
+    #[arg(long, default_value = "last")]
+    search: SearchCentre,
     /// Writes success/precision curves and bird's-eye views of the worst tracklets here.
     #[arg(long)]
     plot: Option<PathBuf>,
@@ -353,6 +360,7 @@ pub fn run(args: Args) -> CliResult {
         global_rule: args.global_rule,
         blend: args.blend.unwrap_or_default(),
         deadband: args.deadband,
+        search: args.search,
         batch: args.batch,
         format,
     };

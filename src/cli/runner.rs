@@ -12,6 +12,7 @@ use trajtrack::gpu::Gpu;
 use trajtrack::model::trajtrack::TrajTrackModel;
 use trajtrack::tracker::kalman::{KalmanConfig, KalmanTracker};
 use trajtrack::tracker::refine::{BlendSettings, GlobalRule, Refinement};
+use trajtrack::tracker::search::SearchCentre;
 use trajtrack::tracker::trajtrack::{TrajTrackBatch, TrajTrackConfig};
 use trajtrack::tracker::zero::ZeroTracker;
 
@@ -58,6 +59,8 @@ pub struct RunSettings {
     pub blend: BlendSettings,
     /// Stage 1's deadband, m ([`TrajTrackConfig::deadband`]).
     pub deadband: f64,
+    /// Where Stage 1 crops the current frame ([`TrajTrackConfig::search`]).
+    pub search: SearchCentre,
     /// Tracklets in flight at once.
     pub batch: usize,
     /// The dataset's layout (picks the shipped weights).
@@ -216,6 +219,7 @@ pub fn run_tracker(
             global_rule: settings.global_rule,
             capacity: batch,
             deadband: settings.deadband,
+            search: settings.search,
             ..TrajTrackConfig::default()
         };
         let t = std::time::Instant::now();

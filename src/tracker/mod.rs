@@ -8,6 +8,7 @@
 pub mod kalman;
 pub mod local;
 pub mod refine;
+pub mod search;
 mod stream;
 pub mod trajtrack;
 pub mod zero;

@@ -10,6 +10,7 @@ use std::time::Instant;
 
 use super::local::{LocalProposer, LocalRead, LocalSizes};
 use super::refine::{Decision, Evidence, GlobalRule, Refinement, decide, global_box};
+use super::search::SearchCentre;
 use super::{BatchTracker, StepOutput};
 use crate::geometry::{Box3, PointCloud};
 use crate::gpu::{DispatchCounts, Gpu, GpuError, Program, ProgramBuilder};
@@ -105,6 +106,9 @@ pub struct TrajTrackConfig {
     /// reference box itself ([`Proposal::local_estimate`]). 0 (the paper)
     /// turns it off.
     pub deadband: f64,
+    /// Where Stage 1 crops the current frame ([`SearchCentre`]); the
+    /// paper's `Last` by default.
+    pub search: SearchCentre,
 }
 
 impl TrajTrackConfig {
@@ -128,6 +132,7 @@ impl Default for TrajTrackConfig {
             max_points: MAX_SLOTS,
             lost_after: 5,
             deadband: 0.0,
+            search: SearchCentre::Last,
         }
     }
 }
@@ -184,10 +189,12 @@ pub struct StageTimings {
 }
 
 /// What a frame needs of one slot besides its points: the reference box
-/// (its last output), the IMM's input and which future step is this frame.
+/// (its last output), the search box, the IMM's input and which future
+/// step is this frame.
 #[derive(Clone, Debug)]
 struct SlotFrame {
     reference: Box3,
+    search: Box3,
     imm: ImmTarget,
     future: usize,
 }
@@ -195,8 +202,12 @@ struct SlotFrame {
 /// Both estimates of one target for one frame, before the refinement.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Proposal {
-    /// The box Stage 1 cropped around: the target's last output.
+    /// The box Stage 1 cropped the previous frame around: the target's
+    /// last output.
     pub reference: Box3,
+    /// The box Stage 1 cropped the current frame around
+    /// ([`TrajTrackConfig::search`]): the reference box in the paper.
+    pub search: Box3,
     /// b_local from Stage 1.
     pub local: Box3,
     /// b_global under the configured rule.
@@ -541,7 +552,7 @@ impl<'g, P: LocalProposer> TrajTrackBatch<'g, P> {
         for &(slot, cloud) in inputs {
             check_cloud(cloud)?;
             let f = self.slot_frame(slot)?;
-            currents.push(self.cut(cloud, &f.reference));
+            currents.push(self.cut(cloud, &f.search));
             frame.push(f);
         }
         // Both crops of every input, whole: previous, current.
@@ -573,6 +584,7 @@ impl<'g, P: LocalProposer> TrajTrackBatch<'g, P> {
             .zip(crops.chunks_exact(2))
             .map(|(f, c)| Stage1Item {
                 reference: f.reference,
+                search: f.search,
                 prev: &c[0],
                 this: &c[1],
             })
@@ -597,8 +609,10 @@ impl<'g, P: LocalProposer> TrajTrackBatch<'g, P> {
                 [b.center.x, b.center.y]
             })
             .collect();
+        let before = s.history.len().checked_sub(2).map(|i| &s.history[i]);
         Ok(SlotFrame {
             reference: s.last(),
+            search: self.config.search.search_box(&s.last(), before),
             imm: ImmTarget {
                 history,
                 heading: s.output(*window.frames.last().expect("history")).yaw,
@@ -651,6 +665,7 @@ impl<'g, P: LocalProposer> TrajTrackBatch<'g, P> {
                 let xy = self.config.global_rule.pick(&samples, &s1.local);
                 Proposal {
                     reference: f.reference,
+                    search: f.search,
                     local: s1.local,
                     global: global_box(&f.reference, xy),
                     samples,
@@ -763,11 +778,14 @@ impl<P: LocalProposer> BatchTracker for TrajTrackBatch<'_, P> {
 
     fn label(&self) -> String {
         let deadband = self.config.deadband;
-        let gate = if deadband > 0.0 {
+        let mut gate = if deadband > 0.0 {
             format!(" + deadband {deadband} m")
         } else {
             String::new()
         };
+        if self.config.search != SearchCentre::Last {
+            gate.push_str(&format!(" + search {}", self.config.search));
+        }
         let rule = match self.config.refinement {
             Refinement::Paper { lambda } => {
                 format!(

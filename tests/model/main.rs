@@ -20,6 +20,7 @@ mod imm_reference;
 mod imm_weights;
 mod stage1_dense;
 mod stage1_golden;
+mod stage1_search;
 mod stage1_sweep;
 mod train_export;
 mod train_inference_input;

@@ -81,6 +81,7 @@ fn a_sweep_fed_step_without_room_is_a_typed_error() {
     // More sweep rows than recorded, a source past the rows given, no gather.
     let item = |first, count| SweepItem {
         reference: a,
+        search: a,
         sources: [Source { first, count }, Source { first, count }],
     };
     let rows = vec![[0.0f32; 4]; sweep_rows + 1];

@@ -15,6 +15,7 @@ use trajtrack::geometry::{Box3, PointCloud};
 use trajtrack::model::stage1::program::near_box;
 use trajtrack::ops::variant::KernelVariant;
 use trajtrack::tracker::refine::{BlendSettings, GlobalRule, Refinement};
+use trajtrack::tracker::search::SearchCentre;
 use trajtrack::tracker::trajtrack::{
     TrackerError, TrajTrackBatch, TrajTrackConfig, TrajTrackModel, fit_rows,
 };
@@ -415,10 +416,16 @@ fn street(t: usize) -> PointCloud {
 #[test]
 fn a_shared_sweep_cut_on_the_gpu_equals_the_host_cuts() {
     let model = model();
-    for (max_points, all_on_gpu) in [(8_192, true), (300, false)] {
+    let runs = [
+        (8_192, true, SearchCentre::Last),
+        (300, false, SearchCentre::Last),
+        (8_192, true, SearchCentre::Velocity { gain: 0.5 }),
+    ];
+    for (max_points, all_on_gpu, search) in runs {
         let mut cut_on = Vec::new();
         let cfg = TrajTrackConfig {
             max_points,
+            search,
             ..config(3)
         };
         // The tiled kernels: the stream cuts on the GPU (on lavapipe's own
@@ -451,7 +458,10 @@ fn a_shared_sweep_cut_on_the_gpu_equals_the_host_cuts() {
             assert_eq!(got.targets.len(), want.len());
             assert_eq!(got.dropped_points, if t == 5 { 15 } else { 0 });
             for (g, (p, d)) in got.targets.iter().zip(&want) {
-                let what = format!("budget {max_points}, frame {t}, target {}", g.id);
+                let what = format!(
+                    "budget {max_points}, search {search}, frame {t}, target {}",
+                    g.id
+                );
                 assert_eq!(
                     (g.pred, g.local, g.global),
                     (d.pred, p.local, p.global),
@@ -476,4 +486,99 @@ fn a_shared_sweep_cut_on_the_gpu_equals_the_host_cuts() {
             "budget {max_points}: cut on the GPU {cut_on:?}"
         );
     }
+}
+
+#[test]
+fn the_velocity_search_crops_the_current_frame_ahead_of_the_last_box() {
+    let model = model();
+    let range = model.stage1.config.point_cloud_range;
+    for search in [SearchCentre::Last, SearchCentre::Velocity { gain: 0.5 }] {
+        let cfg = TrajTrackConfig {
+            search,
+            ..config(1)
+        };
+        let mut batch = TrajTrackBatch::new(gpu(), &model, cfg).unwrap();
+        let a0 = boxes(0).0;
+        let mut clouds = vec![frame(&[a0])];
+        batch.start_slot(0, 7, &a0, &clouds[0]).unwrap();
+        let mut outputs = vec![a0];
+        for t in 1..5 {
+            let last = outputs[t - 1];
+            let mut step = match (search, t) {
+                (SearchCentre::Velocity { gain }, 2..) => {
+                    gain * (last.center - outputs[t - 2].center)
+                }
+                _ => DVec3::ZERO,
+            };
+            step.z = 0.0;
+            let want = Box3::new(last.center + step, last.size, last.yaw);
+            // The car, and a point 0.1 m inside each corner of the crop
+            // around the expected search box: the farthest from the last
+            // box falls outside a cut around the last box (`near_box`'s
+            // disc, 1 mm past the crop's corners) once the crop moves
+            // ahead by more than about 0.15 m.
+            let mut points = frame(&[boxes(t).0]).points().to_vec();
+            let z = 0.5 * f64::from(range[2] + range[5]);
+            for (x, y) in [
+                (range[0], range[1]),
+                (range[0], range[4]),
+                (range[3], range[1]),
+                (range[3], range[4]),
+            ] {
+                let inward = |v: f32| f64::from(v) - 0.1 * f64::from(v).signum();
+                let g = want.to_parent(DVec3::new(inward(x), inward(y), z));
+                points.push([g.x as f32, g.y as f32, g.z as f32, 0.5]);
+            }
+            clouds.push(PointCloud::from_points(points));
+            let cloud = &clouds[t];
+            let (p, d) = batch.step_refined(&[(0, cloud)]).unwrap().remove(0);
+            let what = format!("search {search}, frame {t}");
+            assert_eq!(p.reference, last, "{what}");
+            assert!(
+                (p.search.center - want.center).length() < 1e-12,
+                "{what}: {:?}",
+                p.search
+            );
+            assert_eq!((p.search.size, p.search.yaw), (last.size, last.yaw));
+            // The current frame is cropped around the search box, the
+            // previous one around the reference (counted in f64 here).
+            assert_eq!(
+                p.crop_points,
+                [
+                    in_crop(&clouds[t - 1], &p.reference, &range),
+                    in_crop(cloud, &p.search, &range)
+                ],
+                "{what}"
+            );
+            outputs.push(d.pred);
+        }
+        if search != SearchCentre::Last {
+            let moved = (outputs[3].center - outputs[2].center).truncate().length();
+            assert!(moved > 0.4, "the crop moved ahead by {} m", 0.5 * moved);
+        }
+    }
+}
+
+/// The points of `cloud` strictly inside `b`'s crop `range` (in `b`'s frame);
+/// panics on a point within 1e-4 m of a face, where f32 could go either way.
+fn in_crop(cloud: &PointCloud, b: &Box3, range: &[f32; 6]) -> u32 {
+    let mut n = 0;
+    for p in cloud.points() {
+        let q = b.to_local(DVec3::new(
+            f64::from(p[0]),
+            f64::from(p[1]),
+            f64::from(p[2]),
+        ));
+        let mut inside = true;
+        for (axis, x) in q.to_array().into_iter().enumerate() {
+            let (lo, hi) = (f64::from(range[axis]), f64::from(range[axis + 3]));
+            assert!(
+                (x - lo).abs() > 1e-4 && (x - hi).abs() > 1e-4,
+                "{q} on a face"
+            );
+            inside &= lo < x && x < hi;
+        }
+        n += u32::from(inside);
+    }
+    n
 }

@@ -155,13 +155,19 @@ impl<'w> Stage1Spec<'w> {
     }
 }
 
-/// One target's inputs to a Stage 1 step: its reference box and the points
-/// of the previous and current frame near it (see [`near_box`]).
+/// One target's inputs to a Stage 1 step: its reference box, its search
+/// box, and the points of the previous frame near the one and of the
+/// current frame near the other (see [`near_box`]).
 #[derive(Clone, Copy, Debug)]
 pub struct Stage1Item<'a> {
-    /// The reference box (the target's previous output).
+    /// The reference box (the target's previous output): the previous
+    /// frame is cropped around it, and its size is the `wlh` input.
     pub reference: Box3,
-    /// Previous-frame points, (x, y, z, intensity) in the box's frame of reference.
+    /// The box the current frame is cropped around, and b_local's offset
+    /// is relative to: the reference box itself in the paper, or moved
+    /// ahead by a motion prior (`docs/deviations.md` §6).
+    pub search: Box3,
+    /// Previous-frame points, (x, y, z, intensity), in the same frame as the boxes.
     pub prev: &'a [[f32; 4]],
     /// Current-frame points.
     pub this: &'a [[f32; 4]],
@@ -237,6 +243,7 @@ impl CloudCuts {
             .zip(&self.cuts)
             .map(|(r, [a, b])| Stage1Item {
                 reference: *r,
+                search: *r,
                 prev: a,
                 this: b,
             })
@@ -244,35 +251,42 @@ impl CloudCuts {
     }
 }
 
-/// The box target t crops around: `refs[t]`, the last box for an unused
-/// target, a unit box at the origin when none is given.
-fn target_box(refs: &[Box3], t: usize) -> Box3 {
+/// The boxes target t crops around, [reference, search]: `boxes[t]`, the
+/// last pair for an unused target, a unit box at the origin when none is
+/// given.
+fn target_boxes(boxes: &[[Box3; 2]], t: usize) -> [Box3; 2] {
     let fallback = Box3::new(DVec3::ZERO, DVec3::ONE, 0.0);
-    refs.get(t).or(refs.last()).copied().unwrap_or(fallback)
+    boxes
+        .get(t)
+        .or(boxes.last())
+        .copied()
+        .unwrap_or([fallback; 2])
+}
+
+/// The crop of `b`'s frame, its rows not yet set.
+fn crop_item(b: &Box3) -> CropItem {
+    let (s, c) = b.yaw.sin_cos();
+    let rot = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]];
+    CropItem::new(b.center.to_array(), rot, 0, 0)
 }
 
 impl Stage1Tensors {
-    /// The crop items of a step with reference boxes `refs`, two per
-    /// target (previous, current frame), their rows not yet set: target t
-    /// crops around `refs[t]`; an unused target around the last box given
-    /// (a unit box at the origin when none is).
-    pub(super) fn crop_items(&self, refs: &[Box3]) -> Vec<CropItem> {
+    /// The crop items of a step with `boxes` ([reference, search] per
+    /// target), two per target, their rows not yet set: target t's
+    /// previous frame crops around `boxes[t][0]`, its current frame around
+    /// `boxes[t][1]`; an unused target around the last pair given (a unit
+    /// box at the origin when none is).
+    pub(super) fn crop_items(&self, boxes: &[[Box3; 2]]) -> Vec<CropItem> {
         (0..self.targets)
-            .flat_map(|t| {
-                let r = target_box(refs, t);
-                let (s, c) = r.yaw.sin_cos();
-                let rot = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]];
-                let item = CropItem::new(r.center.to_array(), rot, 0, 0);
-                [item, item]
-            })
+            .flat_map(|t| target_boxes(boxes, t).map(|b| crop_item(&b)))
             .collect()
     }
 
-    /// Writes the w, l, h input of every target (that of its crop box).
-    pub(super) fn write_boxes(&self, p: &Program, refs: &[Box3]) -> Result<(), Stage1Error> {
+    /// Writes the w, l, h input of every target (that of its reference box).
+    pub(super) fn write_boxes(&self, p: &Program, boxes: &[[Box3; 2]]) -> Result<(), Stage1Error> {
         let wlh: Vec<f32> = (0..self.targets)
             .flat_map(|t| {
-                let r = target_box(refs, t);
+                let [r, _] = target_boxes(boxes, t);
                 [r.size.x as f32, r.size.y as f32, r.size.z as f32]
             })
             .collect();
@@ -358,7 +372,7 @@ impl GpuStep for Stage1Tensors {
     /// Uploads one step's inputs, one [`Stage1Item`] per target; all
     /// frames together must fit the program's `points` ([`point_rows`]).
     /// Unused targets get empty crops; their outputs are dropped. Keeps
-    /// the reference boxes for [`read`](Self::read).
+    /// the search boxes for [`read`](Self::read).
     fn write(&self, p: &Program, items: &[Stage1Item]) -> Result<Vec<Box3>, Stage1Error> {
         if items.len() > self.targets {
             return Err(Stage1Error::TooManyTargets {
@@ -379,8 +393,8 @@ impl GpuStep for Stage1Tensors {
         }
         let mut cloud: Vec<f32> = Vec::with_capacity(4 * rows);
         let mut crops: Vec<CropItem> = Vec::with_capacity(2 * self.targets);
-        let refs: Vec<Box3> = items.iter().map(|i| i.reference).collect();
-        for (t, crop) in self.crop_items(&refs).chunks_exact(2).enumerate() {
+        let boxes: Vec<[Box3; 2]> = items.iter().map(|i| [i.reference, i.search]).collect();
+        for (t, crop) in self.crop_items(&boxes).chunks_exact(2).enumerate() {
             let item = items.get(t);
             for (frame, c) in [
                 item.map_or(&[][..], |i| i.prev),
@@ -403,18 +417,18 @@ impl GpuStep for Stage1Tensors {
         }
         p.write(self.cloud, &cloud)?;
         p.write(self.items, &crops)?;
-        self.write_boxes(p, &refs)?;
+        self.write_boxes(p, &boxes)?;
         if let Some(sweep) = &self.sweep {
             // The host packed the rows: the gather does nothing this frame.
             p.write(sweep.args, &[0u32, 2 * self.targets as u32, 1])?;
             p.write(sweep.flag, &[0u32, 0])?;
         }
-        Ok(refs)
+        Ok(boxes.iter().map(|[_, search]| *search).collect())
     }
 
     /// Reads one step's results after the program ran: b_local per
-    /// reference box (the sweep gather's overflow first, then the sites').
-    fn read(&self, p: &Program, refs: Vec<Box3>) -> Result<Vec<Stage1Output>, Stage1Error> {
+    /// search box (the sweep gather's overflow first, then the sites').
+    fn read(&self, p: &Program, searches: Vec<Box3>) -> Result<Vec<Stage1Output>, Stage1Error> {
         self.check_sweep(p)?;
         for (stage, &c) in self.stage_counts.iter().enumerate() {
             if p.read::<u32>(c)[2] != 0 {
@@ -426,7 +440,7 @@ impl GpuStep for Stage1Tensors {
         if counts[2 * self.targets] != 0 {
             return Err(Stage1Error::BadItems);
         }
-        Ok(refs
+        Ok(searches
             .iter()
             .enumerate()
             .map(|(t, r)| {

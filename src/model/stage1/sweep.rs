@@ -16,12 +16,16 @@ use crate::gpu::Program;
 use crate::model::step::Standalone;
 use crate::ops::sweep::{MAX_SOURCE_ROWS, Source, args};
 
-/// One target's inputs to a sweep-fed step: its reference box and the
-/// rows of the sweeps buffer its previous and current frame come from.
+/// One target's inputs to a sweep-fed step: its reference and search
+/// boxes (as in [`Stage1Item`](super::program::Stage1Item)) and the rows of
+/// the sweeps buffer its previous and current frame come from.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SweepItem {
-    /// The reference box (the target's previous output).
+    /// The reference box (the target's previous output): the previous
+    /// frame's crop and the `wlh` input.
     pub reference: Box3,
+    /// The current frame's crop, which b_local is relative to.
+    pub search: Box3,
     /// The previous and the current frame's source rows.
     pub sources: [Source; 2],
 }
@@ -29,7 +33,7 @@ pub struct SweepItem {
 impl Stage1Tensors {
     /// Uploads one step's inputs from shared sweeps: `sweeps` (all the
     /// sweeps the items name, concatenated) and one [`SweepItem`] per
-    /// target. Unused targets get empty crops. Keeps the reference boxes
+    /// target. Unused targets get empty crops. Keeps the search boxes
     /// for the step's read, which fails with [`Stage1Error::SweepOverflow`]
     /// when the items needed more rows than the step holds (then nothing
     /// ran on them: cut on the host, [`GpuStep::write`](crate::model::step::GpuStep::write)).
@@ -69,13 +73,13 @@ impl Stage1Tensors {
                 capacity: self.sweep_rows,
             });
         }
-        let refs: Vec<Box3> = items.iter().map(|i| i.reference).collect();
+        let boxes: Vec<[Box3; 2]> = items.iter().map(|i| [i.reference, i.search]).collect();
         p.write(sweep.sweeps, sweeps)?;
         p.write(sweep.sources, &sources)?;
         p.write(sweep.args, &args(longest, sources.len()))?;
-        p.write(self.items, &self.crop_items(&refs))?;
-        self.write_boxes(p, &refs)?;
-        Ok(refs)
+        p.write(self.items, &self.crop_items(&boxes))?;
+        self.write_boxes(p, &boxes)?;
+        Ok(boxes.iter().map(|[_, search]| *search).collect())
     }
 
     /// Fails with [`Stage1Error::SweepOverflow`] when the last run's sweep
@@ -108,6 +112,7 @@ impl Standalone<'_, Stage1Tensors> {
             .iter()
             .map(|&reference| SweepItem {
                 reference,
+                search: reference,
                 sources: [
                     Source {
                         first: 0,

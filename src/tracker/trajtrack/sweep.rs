@@ -64,6 +64,7 @@ impl<P: LocalProposer> TrajTrackBatch<'_, P> {
             };
             items.push(SweepItem {
                 reference: f.reference,
+                search: f.search,
                 sources: [prev, this],
             });
         }
