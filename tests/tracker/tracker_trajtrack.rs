@@ -12,8 +12,9 @@ use glam::DVec3;
 use tracker_common::{car, frame, joined_weights};
 use trajtrack::eval::oracle::{OracleError, OracleTracker};
 use trajtrack::geometry::{Box3, PointCloud};
-use trajtrack::model::stage1::program::near_box;
+use trajtrack::model::stage1::program::{crop_item, near_box};
 use trajtrack::ops::variant::KernelVariant;
+use trajtrack::ops::voxelize::{CropItem, CropShape, crop_ref};
 use trajtrack::tracker::refine::{BlendSettings, GlobalRule, Refinement};
 use trajtrack::tracker::search::SearchCentre;
 use trajtrack::tracker::trajtrack::{
@@ -541,7 +542,7 @@ fn the_velocity_search_crops_the_current_frame_ahead_of_the_last_box() {
             );
             assert_eq!((p.search.size, p.search.yaw), (last.size, last.yaw));
             // The current frame is cropped around the search box, the
-            // previous one around the reference (counted in f64 here).
+            // previous one around the reference.
             assert_eq!(
                 p.crop_points,
                 [
@@ -559,26 +560,18 @@ fn the_velocity_search_crops_the_current_frame_ahead_of_the_last_box() {
     }
 }
 
-/// The points of `cloud` strictly inside `b`'s crop `range` (in `b`'s frame);
-/// panics on a point within 1e-4 m of a face, where f32 could go either way.
+/// The points of `cloud` that Stage 1's crop around `b` keeps: the
+/// crop's CPU reference (`crop_ref`, the kernel's f32 arithmetic).
 fn in_crop(cloud: &PointCloud, b: &Box3, range: &[f32; 6]) -> u32 {
-    let mut n = 0;
-    for p in cloud.points() {
-        let q = b.to_local(DVec3::new(
-            f64::from(p[0]),
-            f64::from(p[1]),
-            f64::from(p[2]),
-        ));
-        let mut inside = true;
-        for (axis, x) in q.to_array().into_iter().enumerate() {
-            let (lo, hi) = (f64::from(range[axis]), f64::from(range[axis + 3]));
-            assert!(
-                (x - lo).abs() > 1e-4 && (x - hi).abs() > 1e-4,
-                "{q} on a face"
-            );
-            inside &= lo < x && x < hi;
-        }
-        n += u32::from(inside);
-    }
-    n
+    let item = CropItem {
+        count: cloud.len() as u32,
+        ..crop_item(b)
+    };
+    let shape = CropShape {
+        batch: 1,
+        cloud_points: cloud.len(),
+        range: *range,
+    };
+    let flat: Vec<f32> = cloud.points().iter().flatten().copied().collect();
+    crop_ref(&shape, &flat, &[item])[0].1 as u32
 }

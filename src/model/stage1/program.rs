@@ -263,8 +263,9 @@ fn target_boxes(boxes: &[[Box3; 2]], t: usize) -> [Box3; 2] {
         .unwrap_or([fallback; 2])
 }
 
-/// The crop of `b`'s frame, its rows not yet set.
-fn crop_item(b: &Box3) -> CropItem {
+/// The crop of `b`'s frame (its centre, and its yaw as a rotation about
+/// +z), its rows not yet set.
+pub fn crop_item(b: &Box3) -> CropItem {
     let (s, c) = b.yaw.sin_cos();
     let rot = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]];
     CropItem::new(b.center.to_array(), rot, 0, 0)
