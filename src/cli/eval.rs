@@ -67,7 +67,7 @@ pub struct Args {
     /// doubles, b_global's floor (m), spread scale (default: the shipped tuning).
     #[arg(long)]
     blend: Option<BlendSettings>,
-    /// With `paper`, `none` or `blend`: Stage 1's deadband, m (a b_local
+    /// With `paper`, `none` or `blend`: the output's deadband, m (an output
     /// within this of the last box in the ground plane keeps the last box;
     /// 0: off, as in the paper).
     #[arg(long, default_value_t = 0.0, value_parser = metres, allow_negative_numbers = true)]

@@ -57,7 +57,7 @@ pub struct RunSettings {
     pub global_rule: GlobalRule,
     /// The blend's settings (`Method::Blend`).
     pub blend: BlendSettings,
-    /// Stage 1's deadband, m ([`TrajTrackConfig::deadband`]).
+    /// The output's deadband, m ([`TrajTrackConfig::deadband`]).
     pub deadband: f64,
     /// Where Stage 1 crops the current frame ([`TrajTrackConfig::search`]).
     pub search: SearchCentre,

@@ -32,9 +32,13 @@ pub enum Refinement {
 /// y σ (the sigmoid of the head's last outputs, which the RLE loss trains)
 /// and n the current crop's point count: it doubles at n = `points_half`.
 /// b_global's variance is `global_floor`² + (`spread_scale`·s)², s the RMS
-/// distance of the IMM's samples from their mean. The output takes
-/// b_local's z, size and yaw and the variance-weighted mean of the two
-/// centres in (x, y); an empty crop outputs b_global, as in the paper's rule.
+/// distance of the IMM's samples from their mean; under the `prior-mean`
+/// rule b_global itself is the prior mean's trajectory, not the samples'
+/// mean ([`GlobalRule::global_and_samples`]). The output takes b_local's
+/// z, size and yaw and the variance-weighted mean of the two centres in
+/// (x, y); an empty crop outputs b_global, as in the paper's rule, and at
+/// frame 1 (one output in the IMM's history) a non-empty crop outputs
+/// b_local.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct BlendSettings {
     /// Multiplies Stage 1's σ (m).
@@ -114,11 +118,20 @@ pub struct Evidence {
     /// RMS distance of the IMM's samples for this frame from their mean, m
     /// (0 for a single trajectory).
     pub global_spread: f64,
+    /// Distinct past outputs the IMM read (1 at frame 1: its history is
+    /// the first box repeated, so b_global holds no motion).
+    pub history_outputs: usize,
 }
 
 impl Evidence {
-    /// The evidence of Stage 1's raw σ logits (x, y) and the IMM's samples.
-    pub fn new(current_points: u32, sigma_logits: [f32; 2], samples: &[[f64; 2]]) -> Self {
+    /// The evidence of Stage 1's raw σ logits (x, y), the IMM's samples and
+    /// the count of distinct outputs in its history.
+    pub fn new(
+        current_points: u32,
+        sigma_logits: [f32; 2],
+        samples: &[[f64; 2]],
+        history_outputs: usize,
+    ) -> Self {
         let sigmoid = |v: f32| 1.0 / (1.0 + (-f64::from(v)).exp());
         let [mx, my] = mean_xy(samples);
         let var = samples
@@ -130,13 +143,18 @@ impl Evidence {
             current_points,
             local_sigma: 0.5 * (sigmoid(sigma_logits[0]) + sigmoid(sigma_logits[1])),
             global_spread: var.sqrt(),
+            history_outputs,
         }
     }
 }
 
 impl BlendSettings {
-    /// b_local's weight in (x, y), in [0, 1].
+    /// b_local's weight in (x, y), in [0, 1]: 1 while the IMM's history
+    /// holds one output (b_global has seen no motion to extrapolate).
     pub fn local_weight(&self, e: &Evidence) -> f64 {
+        if e.history_outputs < 2 {
+            return 1.0;
+        }
         let n = f64::from(e.current_points.max(1));
         let var_local = (self.local_scale * e.local_sigma).powi(2) * (1.0 + self.points_half / n);
         let var_global = self.global_floor.powi(2) + (self.spread_scale * e.global_spread).powi(2);
@@ -197,6 +215,26 @@ impl GlobalRule {
             }
         }
     }
+
+    /// b_global's (x, y) and the samples whose spread the refinement may
+    /// weigh, from the IMM's positions for this frame run with `latent`.
+    /// Under [`Latent::PriorMeanAndSampled`] the first position is the
+    /// prior mean's, which is b_global, and the rest are the K samples;
+    /// otherwise every position is a sample and [`GlobalRule::pick`] forms
+    /// b_global.
+    pub fn global_and_samples(
+        &self,
+        latent: &Latent,
+        mut positions: Vec<[f64; 2]>,
+        local: &Box3,
+    ) -> ([f64; 2], Vec<[f64; 2]>) {
+        if matches!(latent, Latent::PriorMeanAndSampled) && !positions.is_empty() {
+            let prior_mean = positions.remove(0);
+            (prior_mean, positions)
+        } else {
+            (self.pick(&positions, local), positions)
+        }
+    }
 }
 
 /// The mean of sampled (x, y) positions ([0, 0] for none).
@@ -215,6 +253,17 @@ pub fn global_box(template: &Box3, xy: [f64; 2]) -> Box3 {
     b.center.x = xy[0];
     b.center.y = xy[1];
     b
+}
+
+/// `pred`, or `reference` where `pred`'s centre lies less than `deadband`
+/// (m, in the ground plane) from the reference's: the deadband on the
+/// refined output ([`crate::tracker::trajtrack::TrajTrackConfig::deadband`]).
+pub fn hold_within(pred: Box3, reference: &Box3, deadband: f64) -> Box3 {
+    if (pred.center - reference.center).truncate().length() < deadband {
+        *reference
+    } else {
+        pred
+    }
 }
 
 /// The refinement's decision for one target and frame.
@@ -283,6 +332,7 @@ mod tests {
             current_points: n,
             local_sigma: 0.5,
             global_spread: 0.0,
+            history_outputs: 4,
         }
     }
 
@@ -299,6 +349,7 @@ mod tests {
             current_points: 20,
             local_sigma: 0.5,
             global_spread: 0.5,
+            history_outputs: 4,
         };
         assert!((b.local_weight(&e) - 0.5).abs() < 1e-12);
         let d = decide(Refinement::Blend(b), &car(0.0), &car(2.0), &e);
@@ -329,15 +380,33 @@ mod tests {
             (d.pred, d.chosen, d.local_weight),
             (car(2.0), Chosen::Global, 0.0)
         );
+        // At frame 1 (one output in the history) b_global has seen no
+        // motion: b_local whole, unless the crop is empty.
+        let first = Evidence {
+            history_outputs: 1,
+            ..few
+        };
+        assert_eq!(b.local_weight(&first), 1.0);
+        let d = decide(Refinement::Blend(b), &car(0.0), &car(2.0), &first);
+        assert_eq!((d.pred, d.chosen), (car(0.0), Chosen::Local));
+        let first_empty = Evidence {
+            current_points: 0,
+            ..first
+        };
+        let d = decide(Refinement::Blend(b), &car(0.0), &car(2.0), &first_empty);
+        assert_eq!(d.pred, car(2.0));
     }
 
     #[test]
     fn evidence_reads_sigma_logits_and_sample_spread() {
-        let e = Evidence::new(7, [0.0, 0.0], &[[0.0, 0.0], [2.0, 0.0]]);
+        let e = Evidence::new(7, [0.0, 0.0], &[[0.0, 0.0], [2.0, 0.0]], 3);
         assert_eq!(e.current_points, 7);
         assert!((e.local_sigma - 0.5).abs() < 1e-12);
         assert!((e.global_spread - 1.0).abs() < 1e-12);
-        assert_eq!(Evidence::new(1, [0.0; 2], &[[5.0, 5.0]]).global_spread, 0.0);
+        assert_eq!(
+            Evidence::new(1, [0.0; 2], &[[5.0, 5.0]], 3).global_spread,
+            0.0
+        );
     }
 
     #[test]

@@ -9,7 +9,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use super::local::{LocalProposer, LocalRead, LocalSizes};
-use super::refine::{Decision, Evidence, GlobalRule, Refinement, decide, global_box};
+use super::refine::{Decision, Evidence, GlobalRule, Refinement, decide, global_box, hold_within};
 use super::search::SearchCentre;
 use super::{BatchTracker, StepOutput};
 use crate::geometry::{Box3, PointCloud};
@@ -101,10 +101,10 @@ pub struct TrajTrackConfig {
     /// A target whose current crop is empty this many frames in a row is
     /// reported lost (it keeps being tracked until removed).
     pub lost_after: usize,
-    /// Stage 1's deadband, m: a b_local whose centre lies less than this
-    /// from the reference box's in the ground plane is taken to be the
-    /// reference box itself ([`Proposal::local_estimate`]). 0 (the paper)
-    /// turns it off.
+    /// The output's deadband, m: an output box (after the refinement) whose
+    /// centre lies less than this from the reference box's (the last
+    /// output) in the ground plane is replaced by the reference box itself
+    /// ([`Proposal::decide`]). 0 (the paper) turns it off.
     pub deadband: f64,
     /// Where Stage 1 crops the current frame ([`SearchCentre`]); the
     /// paper's `Last` by default.
@@ -112,13 +112,12 @@ pub struct TrajTrackConfig {
 }
 
 impl TrajTrackConfig {
-    /// The latent the IMM runs with: the K samples where the refinement
-    /// weighs their spread (`Blend`), else the global rule's.
+    /// The latent the IMM runs with: the global rule's, plus the K samples
+    /// where the refinement weighs their spread (`Blend`).
     pub fn latent(&self) -> Latent<'static> {
-        if self.refinement.needs_samples() {
-            Latent::Sampled
-        } else {
-            self.global_rule.latent()
+        match self.global_rule.latent() {
+            Latent::PriorMean if self.refinement.needs_samples() => Latent::PriorMeanAndSampled,
+            latent => latent,
         }
     }
 }
@@ -197,6 +196,7 @@ struct SlotFrame {
     search: Box3,
     imm: ImmTarget,
     future: usize,
+    history_outputs: usize,
 }
 
 /// Both estimates of one target for one frame, before the refinement.
@@ -221,31 +221,36 @@ pub struct Proposal {
     pub subsampled: usize,
     /// Stage 1's raw σ logits for x and y (the head's outputs 3 and 4).
     pub sigma_logits: [f32; 2],
+    /// Distinct outputs in the IMM's history (1 at frame 1, when it has
+    /// seen no motion;
+    /// [`crate::model::imm::HistoryWindow::distinct_outputs`]).
+    pub history_outputs: usize,
 }
 
 impl Proposal {
-    /// What the refinement may weigh: point count, Stage 1's σ, the samples' spread.
+    /// What the refinement may weigh: point count, Stage 1's σ, the
+    /// samples' spread, the history's length.
     pub fn evidence(&self) -> Evidence {
-        Evidence::new(self.crop_points[1], self.sigma_logits, &self.samples)
+        Evidence::new(
+            self.crop_points[1],
+            self.sigma_logits,
+            &self.samples,
+            self.history_outputs,
+        )
     }
 
-    /// b_local, or the reference box where b_local's centre lies within
-    /// `deadband` (m, in the ground plane) of the reference's
-    /// ([`TrajTrackConfig::deadband`]).
-    pub fn local_estimate(&self, deadband: f64) -> Box3 {
-        let step = (self.local.center - self.reference.center).truncate();
-        if step.length() < deadband {
-            self.reference
-        } else {
-            self.local
-        }
-    }
-
-    /// `config`'s refinement applied to this proposal's local estimate
-    /// (under `config`'s deadband) and b_global.
+    /// `config`'s refinement applied to b_local and b_global, with the
+    /// output held at the reference box where it lies within `config`'s
+    /// deadband of it ([`TrajTrackConfig::deadband`], [`hold_within`]).
     pub fn decide(&self, config: &TrajTrackConfig) -> Decision {
-        let local = self.local_estimate(config.deadband);
-        decide(config.refinement, &local, &self.global, &self.evidence())
+        let mut d = decide(
+            config.refinement,
+            &self.local,
+            &self.global,
+            &self.evidence(),
+        );
+        d.pred = hold_within(d.pred, &self.reference, config.deadband);
+        d
     }
 }
 
@@ -619,6 +624,7 @@ impl<'g, P: LocalProposer> TrajTrackBatch<'g, P> {
                 stream: s.key.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ s.frames as u64,
             },
             future: window.future_index,
+            history_outputs: window.distinct_outputs(),
         })
     }
 
@@ -659,10 +665,13 @@ impl<'g, P: LocalProposer> TrajTrackBatch<'g, P> {
             .zip(&trajectories)
             .zip(frame.iter().zip(dropped))
             .map(|((s1, traj), (f, dropped))| {
-                let samples: Vec<[f64; 2]> = (0..traj.samples)
+                let positions: Vec<[f64; 2]> = (0..traj.samples)
                     .filter_map(|j| traj.position(j, f.future))
                     .collect();
-                let xy = self.config.global_rule.pick(&samples, &s1.local);
+                let (xy, samples) = self
+                    .config
+                    .global_rule
+                    .global_and_samples(&latent, positions, &s1.local);
                 Proposal {
                     reference: f.reference,
                     search: f.search,
@@ -672,6 +681,7 @@ impl<'g, P: LocalProposer> TrajTrackBatch<'g, P> {
                     crop_points: s1.crop_points,
                     subsampled: *dropped,
                     sigma_logits: s1.sigma_logits,
+                    history_outputs: f.history_outputs,
                 }
             })
             .collect();

@@ -108,7 +108,16 @@ fn window_follows_the_released_test_rule() {
         let win = config.window(t).unwrap();
         // The predicted index always lands on frame t.
         assert_eq!(win.frames[3] + 1 + win.future_index, t, "frame {t}");
+        // Front padding repeats frame 0: the distinct outputs are the
+        // frames before the newest one's successor, at most 4.
+        assert_eq!(
+            win.distinct_outputs(),
+            (win.frames[3] + 1).min(4),
+            "frame {t}"
+        );
     }
+    assert_eq!(config.window(1).unwrap().distinct_outputs(), 1);
+    assert_eq!(config.window(3).unwrap().distinct_outputs(), 3);
 }
 
 #[test]

@@ -122,6 +122,38 @@ fn prior_mean_is_deterministic_and_equals_zero_eps() {
     assert_eq!(a, z0);
 }
 
+/// The point estimate and its samples in one call: sample 0 is the prior
+/// mean's trajectory and samples 1..=K are `Sampled`'s, exactly (each
+/// sample decodes on its own, so the split changes no rounding).
+#[test]
+fn prior_mean_and_sampled_is_the_prior_mean_then_the_samples() {
+    for variant in ["trajformer", "mlp"] {
+        let f = load(variant);
+        let k = f.model.config().num_samples;
+        let both = f
+            .model
+            .predict(&f.targets, &Latent::PriorMeanAndSampled)
+            .unwrap();
+        let mean = f.model.predict(&f.targets, &Latent::PriorMean).unwrap();
+        let sampled = f.model.predict(&f.targets, &Latent::Sampled).unwrap();
+        for (i, t) in both.iter().enumerate() {
+            assert_eq!(t.samples, k + 1, "{variant}: target {i}");
+            assert_eq!(t.origin, mean[i].origin);
+            let (first, rest) = t.offsets.split_at(t.horizon);
+            assert_eq!(
+                first,
+                &mean[i].offsets[..],
+                "{variant}: target {i} prior mean"
+            );
+            assert_eq!(
+                rest,
+                &sampled[i].offsets[..],
+                "{variant}: target {i} samples"
+            );
+        }
+    }
+}
+
 #[test]
 fn seeded_sampling_is_reproducible_and_per_stream() {
     let f = load("trajformer");

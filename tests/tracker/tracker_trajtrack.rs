@@ -18,7 +18,7 @@ use trajtrack::ops::voxelize::{CropItem, CropShape, crop_ref};
 use trajtrack::tracker::refine::{BlendSettings, GlobalRule, Refinement};
 use trajtrack::tracker::search::SearchCentre;
 use trajtrack::tracker::trajtrack::{
-    TrackerError, TrajTrackBatch, TrajTrackConfig, TrajTrackModel, fit_rows,
+    Proposal, TrackerError, TrajTrackBatch, TrajTrackConfig, TrajTrackModel, fit_rows,
 };
 use trajtrack::tracker::{Chosen, TargetOutput, Tracker};
 
@@ -202,7 +202,9 @@ fn the_blend_weighs_k_samples_and_stays_between_the_estimates() {
         ..config(1)
     };
     let k = model.imm.config().num_samples;
+    let mut first: Option<TargetOutput> = None;
     track_car_a(&model, cfg, |o| {
+        first.get_or_insert_with(|| o.clone());
         assert_eq!(o.samples.len(), k);
         let (l, g, p) = (o.local.center, o.global.center, o.pred.center);
         assert_eq!(
@@ -220,6 +222,65 @@ fn the_blend_weighs_k_samples_and_stays_between_the_estimates() {
         let on_segment = g.truncate() + d * w;
         assert!((on_segment - p.truncate()).length() < 1e-9);
     });
+    // Frame 1: the IMM's history is the first box repeated, so the blend
+    // outputs b_local whole; its b_global is the prior mean's, the one the
+    // single-trajectory rule gives, not the samples' mean.
+    let first = first.expect("three frames");
+    assert_eq!(first.pred, first.local);
+    let mut single = None;
+    let none = TrajTrackConfig {
+        refinement: Refinement::None,
+        ..config(1)
+    };
+    track_car_a(&model, none, |o| {
+        single.get_or_insert(o.global);
+    });
+    let single = single.expect("three frames");
+    assert!(close(&first.global, &single), "{first:?} vs {single:?}");
+    let mean = first.samples.iter().fold([0.0; 2], |m, s| {
+        [m[0] + s[0] / k as f64, m[1] + s[1] / k as f64]
+    });
+    let off = (mean[0] - single.center.x).hypot(mean[1] - single.center.y);
+    assert!(off > 1e-4, "the samples' mean is the prior mean: {off}");
+}
+
+/// The deadband holds the refined output, not b_local: a blend that lands
+/// within it of the last output keeps the last output even where b_local
+/// alone would pass, and a b_local beyond it passes under `none`.
+#[test]
+fn the_deadband_holds_the_refined_output() {
+    let reference = car(0.0, 0.0);
+    let proposal = Proposal {
+        reference,
+        search: reference,
+        local: car(1.0, 0.0),
+        global: reference,
+        samples: vec![[0.0, 0.0], [0.2, 0.0]],
+        crop_points: [100, 3],
+        subsampled: 0,
+        sigma_logits: [0.0, 0.0],
+        history_outputs: 4,
+    };
+    // σ 0.5, n 3: var_local = 0.25·(1 + 20/3); var_global = 0.3² + 0.1².
+    let blend = Refinement::Blend(BlendSettings {
+        global_floor: 0.3,
+        ..BlendSettings::default()
+    });
+    let decide = |refinement, deadband| {
+        proposal
+            .decide(&TrajTrackConfig {
+                refinement,
+                deadband,
+                ..config(1)
+            })
+            .pred
+    };
+    let fused = decide(blend, 0.0);
+    assert!(fused.center.x > 0.01 && fused.center.x < 0.75, "{fused:?}");
+    assert_eq!(decide(blend, 0.75), reference);
+    assert_eq!(decide(blend, fused.center.x * 0.999), fused);
+    assert_eq!(decide(Refinement::None, 0.75), proposal.local);
+    assert_eq!(decide(Refinement::None, 1.01), reference);
 }
 
 #[test]

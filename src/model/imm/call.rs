@@ -20,7 +20,7 @@ pub struct ImmTarget {
     /// Yaw in radians.
     pub heading: f64,
     /// ChaCha8 stream of this target's latent samples (e.g. its track id);
-    /// only [`Latent::Sampled`] reads it.
+    /// only [`Latent::Sampled`] and [`Latent::PriorMeanAndSampled`] read it.
     pub stream: u64,
 }
 
@@ -95,7 +95,8 @@ pub enum ImmError {
 }
 
 /// Checks a batch and prepares each target with its ε `[samples, nz]`
-/// (zeros for [`Latent::PriorMean`]).
+/// (zeros for [`Latent::PriorMean`] and the first of
+/// [`Latent::PriorMeanAndSampled`]).
 pub(crate) fn prepare_batch(
     config: &ImmConfig,
     targets: &[ImmTarget],
@@ -120,6 +121,11 @@ pub(crate) fn prepare_batch(
             let eps = match latent {
                 Latent::PriorMean => vec![0.0; nz],
                 Latent::Sampled => sample_eps(config, target.stream),
+                Latent::PriorMeanAndSampled => {
+                    let mut eps = vec![0.0; nz];
+                    eps.extend(sample_eps(config, target.stream));
+                    eps
+                }
                 Latent::Injected { eps, .. } => eps[index * k * nz..(index + 1) * k * nz].to_vec(),
             };
             Ok((inputs, eps))

@@ -53,6 +53,14 @@ pub struct HistoryWindow {
     pub future_index: usize,
 }
 
+impl HistoryWindow {
+    /// How many distinct outputs the history holds: fewer than its length
+    /// while it is front-padded, 1 at frame 1 (no motion seen yet).
+    pub fn distinct_outputs(&self) -> usize {
+        1 + self.frames.windows(2).filter(|w| w[0] != w[1]).count()
+    }
+}
+
 /// Hyper-parameters of the IMM (docs/imm.md §1), as stored in the weight file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

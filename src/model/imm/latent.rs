@@ -13,6 +13,9 @@ pub enum Latent<'a> {
     PriorMean,
     /// `num_samples` samples per target with ε from [`sample_eps`].
     Sampled,
+    /// `1 + num_samples` per target: first z = μ, then the samples of
+    /// [`Latent::Sampled`] (a point estimate and the spread around it).
+    PriorMeanAndSampled,
     /// Caller-given ε, `[targets, samples, nz]` row-major.
     Injected {
         /// The ε values.
@@ -28,6 +31,7 @@ impl Latent<'_> {
         match self {
             Latent::PriorMean => 1,
             Latent::Sampled => config.num_samples,
+            Latent::PriorMeanAndSampled => 1 + config.num_samples,
             Latent::Injected { samples, .. } => *samples,
         }
     }
