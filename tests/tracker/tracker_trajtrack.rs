@@ -237,9 +237,7 @@ fn the_blend_weighs_k_samples_and_stays_between_the_estimates() {
     });
     let single = single.expect("three frames");
     assert!(close(&first.global, &single), "{first:?} vs {single:?}");
-    let mean = first.samples.iter().fold([0.0; 2], |m, s| {
-        [m[0] + s[0] / k as f64, m[1] + s[1] / k as f64]
-    });
+    let mean = GlobalRule::Mean.pick(&first.samples, &first.local);
     let off = (mean[0] - single.center.x).hypot(mean[1] - single.center.y);
     assert!(off > 1e-4, "the samples' mean is the prior mean: {off}");
 }
